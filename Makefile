@@ -1,0 +1,31 @@
+# HumanSDF Bench. `make demo` and `make test` install into .venv first when it is missing.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+DEMO_OUT := data
+
+.PHONY: install demo test bench clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# torch is pinned: an unpinned torch pulls a multi-GB CUDA build.
+	$(PY) -m pip install --quiet torch==2.13.0 -e '.[dev]'
+
+install: $(PY)
+
+demo: $(PY)
+	$(PY) cli.py generate --dataset synthetic --out $(DEMO_OUT) --workers 2
+	$(PY) cli.py validate $(DEMO_OUT)/synthetic/1.0.0
+	$(PY) cli.py show $(DEMO_OUT)/synthetic/1.0.0 --out $(DEMO_OUT)/synthetic/1.0.0/samples.png
+	@echo "picture: $(DEMO_OUT)/synthetic/1.0.0/samples.png"
+
+# pytest exits 5 when it collects no test: that is not a failure of the suite.
+test: $(PY)
+	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+bench: $(PY)
+	$(PY) cli.py bench gt --out $(DEMO_OUT)/bench_gt.json
+
+clean:
+	rm -rf $(VENV) .cache .pytest_cache

@@ -1,0 +1,1 @@
+"""The harness: benchmarks of our components (``python cli.py bench ...``)."""

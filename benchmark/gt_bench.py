@@ -1,0 +1,77 @@
+"""``bench gt``: our exact ground truth against trimesh.proximity.signed_distance, side by side.
+
+Both run on the same posed Anny body (the procedural raise-arm motion, mid-clip) and the same
+stratified query points, in one process, one after the other for each query count.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from generators.ground_truth import MeshSDF
+from generators.plan import GenerateConfig, rng_for
+from generators.sampling import SurfaceSampler, sample_queries
+
+SIZES = (1000, 5000, 20000, 50000)
+
+
+@dataclass(frozen=True)
+class GTBenchRow:
+    queries: int
+    ours_ms: float
+    trimesh_ms: float
+    speedup: float
+    max_abs_diff_m: float
+    sign_agreement: float
+
+
+def bench_body(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """A posed, floor-standing Anny body: (vertices (V, 3) float32, faces (F, 3))."""
+    from generators.bodies import load_body_model
+    from generators.motion import procedural_sequence
+    from generators.shard_builder import place_on_floor
+
+    body = load_body_model("anny")
+    config = GenerateConfig(sequences=10, seed=seed)
+    motion = procedural_sequence(3, config.sequences, seed)  # index 3: raise_arm
+    frame = motion.num_frames // 2
+    shape = body.subject_shape(rng_for(seed, "bench"))
+    batch = body.pose(motion.poses[frame:frame + 1], motion.trans[frame:frame + 1], shape[None])
+    vertices, _ = place_on_floor(batch.vertices, batch.keypoints)
+    return vertices[0], body.faces
+
+
+def trimesh_sdf(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, chunk: int = 5000) -> np.ndarray:
+    """trimesh's signed distance, negated to our convention (positive outside), in chunks."""
+    import trimesh
+
+    mesh = trimesh.Trimesh(vertices.astype(np.float64), faces, process=False)
+    return np.concatenate([-trimesh.proximity.signed_distance(mesh, points[i:i + chunk])
+                           for i in range(0, len(points), chunk)])
+
+
+def run_gt_bench(sizes: tuple[int, ...] = SIZES, seed: int = 0, log=print) -> list[GTBenchRow]:
+    vertices, faces = bench_body(seed)
+    sampler = SurfaceSampler(vertices, faces)
+    rows = []
+    for n in sizes:
+        points, _ = sample_queries(sampler, n, rng_for(seed, "bench-queries", n))
+        t0 = time.perf_counter()
+        ours = MeshSDF(vertices, faces)(points)  # includes building both trees
+        t1 = time.perf_counter()
+        ref = trimesh_sdf(vertices, faces, points)
+        t2 = time.perf_counter()
+        row = GTBenchRow(queries=n, ours_ms=1e3 * (t1 - t0), trimesh_ms=1e3 * (t2 - t1),
+                         speedup=(t2 - t1) / (t1 - t0), max_abs_diff_m=float(np.abs(np.abs(ours) - np.abs(ref)).max()),
+                         sign_agreement=float((np.sign(ours) == np.sign(ref)).mean()))
+        log(f"{row.queries:>7d} {row.ours_ms:>10.1f} {row.trimesh_ms:>12.1f} {row.speedup:>9.1f}x "
+            f"{row.max_abs_diff_m:>12.2e} {row.sign_agreement:>8.4f}")
+        rows.append(row)
+    return rows
+
+
+def rows_as_dicts(rows: list[GTBenchRow]) -> list[dict]:
+    return [asdict(r) for r in rows]

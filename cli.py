@@ -1,0 +1,146 @@
+"""HumanSDF Bench: the one entry point. ``python cli.py COMMAND --help`` for each command.
+
+Thin by design: parse arguments, call one library function, print. Mistakes a user can fix
+exit with code 2 and one line on stderr; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from generators.errors import UserError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        raise UserError(f"{self.prog}: {message} (see --help)")
+
+
+def _ratios(text: str) -> tuple[float, float, float]:
+    try:
+        parts = tuple(float(x) for x in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected TRAIN/VAL/TEST like 0.9/0.05/0.05, got {text!r}") from None
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three numbers TRAIN/VAL/TEST, got {text!r}")
+    return parts
+
+
+def cmd_generate(args) -> int:
+    from generators.pipeline import generate
+    from generators.plan import GenerateConfig
+
+    if args.workers < 1:
+        raise UserError(f"--workers must be at least 1, got {args.workers}")
+    config = GenerateConfig(dataset=args.dataset, body=args.body, sequences=args.sequences,
+                            frames_per_sequence=args.frames_per_sequence, queries=args.queries, seed=args.seed,
+                            split_ratios=args.split, train_vertices=args.train_vertices,
+                            shard_size=args.shard_size)
+    report = generate(config, Path(args.out), workers=args.workers, progress=not args.quiet)
+    rate = report.samples / report.seconds if report.built_shards else float("nan")
+    print(f"{report.samples} samples, {report.built_shards} shards built in {report.seconds:.1f} s"
+          + (f" ({rate:.2f} samples/s)" if report.built_shards else " (nothing left to build)"), file=sys.stderr)
+    print(report.path)
+    return 0
+
+
+def cmd_validate(args) -> int:
+    from generators.validate import validate_dataset
+
+    problems = validate_dataset(Path(args.path))
+    for p in problems:
+        print(p)
+    print(f"{args.path}: {'valid' if not problems else f'{len(problems)} problem(s)'}", file=sys.stderr)
+    return 1 if problems else 0
+
+
+def cmd_show(args) -> int:
+    from generators.render import default_samples, render_samples
+
+    root = Path(args.path)
+    if not (root / "manifest.parquet").exists():
+        raise UserError(f"{root} is not a dataset directory (no manifest.parquet); pass DIR/<dataset>/<version>")
+    ids = args.sample or default_samples(root)
+    print(render_samples(root, ids, Path(args.out)))
+    return 0
+
+
+def cmd_bench(args) -> int:
+    if args.name == "gt":
+        from benchmark.gt_bench import rows_as_dicts, run_gt_bench
+
+        sizes = tuple(int(s) for s in args.sizes.split(","))
+        print(f"{'queries':>7} {'ours_ms':>10} {'trimesh_ms':>12} {'speedup':>10} {'max|Δd| m':>12} {'sign':>8}")
+        rows = run_gt_bench(sizes, seed=args.seed)
+        if args.out:
+            from generators.writer import write_json
+
+            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+            write_json(Path(args.out), {"bench": "gt", "rows": rows_as_dicts(rows)})
+            print(f"wrote {args.out}", file=sys.stderr)
+        return 0
+    raise UserError(f"unknown benchmark {args.name!r}; available: gt")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from generators.bodies import BODY_MODELS
+    from generators.plan import DATASETS, GenerateConfig
+
+    d = GenerateConfig()
+    p = _Parser(prog="cli.py", description="HumanSDF Bench: human-body signed distance fields for HRC.")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    g = sub.add_parser("generate", help="generate a dataset (resumable; same bytes for any --workers)")
+    g.add_argument("--dataset", default=d.dataset, help=f"one of: {', '.join(DATASETS)}")
+    g.add_argument("--body", default=d.body, help=f"body model, one of: {', '.join(BODY_MODELS)}")
+    g.add_argument("--out", default="data", help="output root; the dataset goes to OUT/<dataset>/<version>")
+    g.add_argument("--sequences", type=int, default=d.sequences, help="motion sequences")
+    g.add_argument("--frames-per-sequence", type=int, default=d.frames_per_sequence, help="frames taken per sequence")
+    g.add_argument("--queries", type=int, default=d.queries, help="query points per sample (Q)")
+    g.add_argument("--seed", type=int, default=d.seed)
+    g.add_argument("--split", type=_ratios, default=d.split_ratios, metavar="TRAIN/VAL/TEST",
+                   help="sequence split ratios (default 0.9/0.05/0.05)")
+    g.add_argument("--train-vertices", action="store_true", help="store mesh vertices in train shards too")
+    g.add_argument("--shard-size", type=int, default=d.shard_size, help="samples per shard (default 50, as the paper)")
+    g.add_argument("--workers", type=int, default=1, help="worker processes")
+    g.add_argument("--quiet", action="store_true", help="no progress bar")
+    g.set_defaults(func=cmd_generate)
+
+    v = sub.add_parser("validate", help="check schema, hashes, leakage, shapes, dtypes, NaNs (exit 1 on problems)")
+    v.add_argument("path", help="dataset directory DIR/<dataset>/<version>")
+    v.set_defaults(func=cmd_validate)
+
+    s = sub.add_parser("show", help="draw samples: body, keypoints, surface points, queries coloured by SDF")
+    s.add_argument("path", help="dataset directory DIR/<dataset>/<version>")
+    s.add_argument("--sample", action="append", help="sample id (repeatable; default: 3 test samples)")
+    s.add_argument("--out", required=True, help="PNG file to write")
+    s.set_defaults(func=cmd_show)
+
+    b = sub.add_parser("bench", help="benchmarks that print side-by-side ratios")
+    b.add_argument("name", help="gt: our ground truth vs trimesh")
+    b.add_argument("--sizes", default="1000,5000,20000,50000", help="query counts, comma-separated")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--out", help="write the rows as JSON here")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    os.environ.setdefault("WARP_LOG_LEVEL", "error")
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted: finished shards are kept; rerun the same command to resume", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""Exact signed distance to a closed triangle mesh (metres, positive outside).
+
+* Magnitude: exact distance to the nearest triangle (libigl AABB tree).
+* Sign: inside where the generalised winding number w > 0.5 (Jacobson et al. 2013). This stays
+  right where a posed body intersects itself, where ray parity and pseudonormal signs fail.
+  w comes from the fast winding number (Barill et al. 2018); the few points whose w lies
+  within ``EXACT_BAND`` of 0.5 are recomputed with the exact winding number.
+
+libigl's own ``signed_distance`` with a winding-number sign multiplies the distance by
+(1 - 2w), which is not the distance where w is not exactly 0 or 1: we never use it.
+"""
+
+from __future__ import annotations
+
+import igl
+import numpy as np
+
+from generators.errors import UserError
+
+EXACT_BAND = 0.05
+
+
+class MeshNotClosedError(UserError):
+    """The mesh has a boundary, a non-manifold edge or inconsistently oriented faces."""
+
+
+def check_closed(faces: np.ndarray) -> None:
+    """Raise :class:`MeshNotClosedError` unless every directed edge appears exactly once and
+    its reverse exactly once too (a closed, consistently oriented, edge-manifold surface)."""
+    f = np.asarray(faces, dtype=np.int64)
+    half = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    n = int(f.max()) + 1
+    key = half[:, 0] * n + half[:, 1]
+    uniq, counts = np.unique(key, return_counts=True)
+    if (counts > 1).any():
+        raise MeshNotClosedError(f"mesh is not closed: {int((counts > 1).sum())} directed edges are used twice "
+                                 "(non-manifold or inconsistently oriented faces); repair the mesh first")
+    reverse = half[:, 1] * n + half[:, 0]
+    missing = int((~np.isin(reverse, uniq)).sum())
+    if missing:
+        raise MeshNotClosedError(f"mesh is not closed: {missing} boundary edges; close its holes first")
+
+
+class MeshSDF:
+    """Signed distance of one posed mesh; trees are built once and reused across calls.
+
+    Args:
+        vertices: ``(V, 3)`` metres.
+        faces: ``(F, 3)`` vertex indices of a closed, outward-oriented surface.
+        check: verify closedness first (:func:`check_closed`).
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, check: bool = True) -> None:
+        if check:
+            check_closed(faces)
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        if not np.isfinite(self.vertices).all():
+            raise ValueError("mesh vertices hold NaN or infinite values")
+        self._tree = igl.AABB()
+        self._tree.init(self.vertices, self.faces)
+        self._fwn = igl.FastWindingNumberBVH()
+        self._fwn.init(self.vertices, self.faces, 2)
+
+    def unsigned(self, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` float64 exact distance to the nearest triangle."""
+        sq, _, _ = self._tree.squared_distance(self.vertices, self.faces, np.ascontiguousarray(points, dtype=np.float64))
+        return np.sqrt(sq)
+
+    def winding_number(self, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` generalised winding number (exact within ``EXACT_BAND`` of 0.5)."""
+        p = np.ascontiguousarray(points, dtype=np.float64)
+        w = self._fwn.winding_number(p, 2.0)
+        unsure = np.abs(w - 0.5) < EXACT_BAND
+        if unsure.any():
+            w[unsure] = igl.winding_number(self.vertices, self.faces, np.ascontiguousarray(p[unsure]))
+        return w
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` float64 signed distance, negative inside."""
+        d = self.unsigned(points)
+        return np.where(self.winding_number(points) > 0.5, -d, d)
+
+
+def signed_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, check: bool = True) -> np.ndarray:
+    """One-shot :class:`MeshSDF`: ``(N,)`` float64 signed distance of ``points`` (N, 3)."""
+    return MeshSDF(vertices, faces, check=check)(points)

@@ -1,0 +1,80 @@
+"""``show``: pictures of samples (body, keypoints, surface points, queries coloured by SDF)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from generators.errors import UserError
+
+
+def load_sample(root: Path, sample_id: str) -> dict[str, np.ndarray]:
+    """All stored arrays of one sample (and ``faces`` when its mesh is stored)."""
+    import pyarrow.parquet as pq
+
+    manifest = pq.read_table(root / "manifest.parquet", columns=["sample_id", "shard", "row"]).to_pydict()
+    try:
+        i = manifest["sample_id"].index(sample_id)
+    except ValueError:
+        raise UserError(f"no sample {sample_id!r} in {root}; sample ids are in manifest.parquet") from None
+    with np.load(root / "shards" / f"{manifest['shard'][i]}.npz") as z:
+        sample = {k: z[k][manifest["row"][i]] for k in z.files}
+    if "vertices" in sample:
+        sample["faces"] = np.load(root / "faces.npy")
+    return sample
+
+
+def default_samples(root: Path, count: int = 3) -> list[str]:
+    """The first variant-0 samples of the test split (or of any split if it is empty)."""
+    import pyarrow.parquet as pq
+
+    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shape_variant"]).to_pydict()
+    ids = [s for s, sp, v in zip(m["sample_id"], m["split"], m["shape_variant"]) if sp == "test" and v == 0]
+    return (ids or m["sample_id"])[:count]
+
+
+def render_samples(root: Path, sample_ids: list[str], out: Path) -> Path:
+    """Two panels per sample, like the paper's Fig. 2: the body with its 32 keypoints and
+    2,048 surface points, and the query points coloured by signed distance."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    root = Path(root)
+    if not (root / "manifest.parquet").exists():
+        raise UserError(f"{root} is not a dataset directory (no manifest.parquet); pass DIR/<dataset>/<version>")
+    fig = plt.figure(figsize=(8, 4.2 * len(sample_ids)))
+    for k, sid in enumerate(sample_ids):
+        s = load_sample(root, sid)
+        centre = s["surface_points"].mean(0)
+        body_ax = fig.add_subplot(len(sample_ids), 2, 2 * k + 1, projection="3d")
+        if "vertices" in s:
+            mesh = Poly3DCollection(s["vertices"][s["faces"]], facecolor=(0.8, 0.8, 0.85, 0.35), edgecolor="none")
+            body_ax.add_collection3d(mesh)
+        p = s["surface_points"]
+        body_ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=0.5, c="0.35")
+        kp = s["keypoints"]
+        body_ax.scatter(kp[:, 0], kp[:, 1], kp[:, 2], s=12, c="crimson", depthshade=False)
+        body_ax.set_title(f"{sid}\nbody, 32 keypoints, {len(p)} surface points", fontsize=7)
+        q_ax = fig.add_subplot(len(sample_ids), 2, 2 * k + 2, projection="3d")
+        q, d = s["query_points"], s["sdf"]
+        near = np.abs(d) < 0.25
+        sc = q_ax.scatter(q[near, 0], q[near, 1], q[near, 2], s=1, c=np.clip(d[near], -0.1, 0.1), cmap="coolwarm",
+                          vmin=-0.1, vmax=0.1)
+        fig.colorbar(sc, ax=q_ax, shrink=0.6, label="SDF (m), + outside")
+        q_ax.set_title(f"{int(near.sum())} of {len(q)} queries with |SDF| < 0.25 m", fontsize=7)
+        for ax in (body_ax, q_ax):
+            for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+                setter(c - 1.0, c + 1.0)
+            ax.set_box_aspect((1, 1, 1))
+            ax.view_init(elev=10, azim=-60)
+            ax.tick_params(labelsize=5)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out

@@ -1,0 +1,87 @@
+"""Build one shard: pose its bodies in one batch, sample points, compute exact ground truth."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from generators.bodies import BodyModel, load_body_model
+from generators.ground_truth import MeshSDF
+from generators.plan import GenerateConfig, SampleSpec, load_motion, rng_for
+from generators.sampling import SurfaceSampler, sample_queries
+
+
+@dataclass(frozen=True)
+class ShardTiming:
+    """Seconds spent per stage on one shard."""
+
+    body: float
+    sampling: float
+    ground_truth: float
+
+
+def place_on_floor(vertices: np.ndarray, keypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Shift each body vertically so its lowest vertex touches the floor z = 0."""
+    dz = vertices[..., 2].min(axis=-1)[:, None]
+    offset = np.zeros(vertices.shape[:1] + (1, 3), dtype=vertices.dtype)
+    offset[:, :, 2] = dz
+    return vertices - offset, keypoints - offset
+
+
+def pose_samples(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec]) -> tuple[np.ndarray, np.ndarray]:
+    """Posed vertices ``(n, V, 3)`` and keypoints ``(n, 32, 3)`` of the specs, standing on the floor."""
+    motions = {i: load_motion(config, i) for i in sorted({s.sequence_index for s in specs})}
+    poses = np.stack([motions[s.sequence_index].poses[s.frame_index] for s in specs])
+    trans = np.stack([motions[s.sequence_index].trans[s.frame_index] for s in specs])
+    shapes = np.array([s.shape for s in specs])
+    batch = body.pose(poses, trans, shapes)
+    return place_on_floor(batch.vertices, batch.keypoints)
+
+
+def build_shard(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec]) -> tuple[dict[str, np.ndarray], ShardTiming]:
+    """The arrays of one shard (DESIGN.md 2.2) and the time spent per stage."""
+    t0 = time.perf_counter()
+    vertices, keypoints = pose_samples(body, config, specs)
+    t1 = time.perf_counter()
+    faces = body.faces
+    n, q = len(specs), config.queries
+    out = {
+        "keypoints": keypoints.astype(np.float32),
+        "surface_points": np.empty((n, config.surface_points, 3), np.float32),
+        "surface_normals": np.empty((n, config.surface_points, 3), np.float32),
+        "query_points": np.empty((n, q, 3), np.float32),
+        "sdf": np.empty((n, q), np.float32),
+        "query_stratum": np.empty((n, q), np.uint8),
+    }
+    sampling = gt = 0.0
+    for i, spec in enumerate(specs):
+        ts = time.perf_counter()
+        rng = rng_for(config.seed, "sample", spec.sample_id)
+        sampler = SurfaceSampler(vertices[i], faces)
+        surface = sampler.sample(config.surface_points, rng)
+        points, stratum = sample_queries(sampler, q, rng)
+        out["surface_points"][i] = surface.points
+        out["surface_normals"][i] = surface.normals
+        out["query_points"][i] = points
+        out["query_stratum"][i] = stratum
+        tg = time.perf_counter()
+        # Ground truth of the stored (float32) points on the stored (float32) mesh.
+        out["sdf"][i] = MeshSDF(vertices[i], faces, check=False)(out["query_points"][i])
+        te = time.perf_counter()
+        sampling += tg - ts
+        gt += te - tg
+    if specs[0].split != "train" or config.train_vertices:
+        out["vertices"] = vertices.astype(np.float32)
+    return out, ShardTiming(body=t1 - t0, sampling=sampling, ground_truth=gt)
+
+
+@lru_cache(maxsize=2)
+def worker_body(name: str) -> BodyModel:
+    """The body model of a worker process, loaded once per process."""
+    import torch
+
+    torch.set_num_threads(1)
+    return load_body_model(name)

@@ -1,0 +1,1 @@
+"""Result records with provenance and their rendering (tables, plots)."""

@@ -1,0 +1,34 @@
+"""Shared fixtures: the real Anny body (built once per session) and one small real dataset."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+os.environ.setdefault("WARP_LOG_LEVEL", "error")
+
+from generators.plan import GenerateConfig  # noqa: E402
+
+SMALL = dict(sequences=5, frames_per_sequence=2, queries=600, shard_size=4, split_ratios=(0.6, 0.2, 0.2))
+
+
+@pytest.fixture(scope="session")
+def anny_body():
+    from generators.bodies import load_body_model
+
+    return load_body_model("anny")
+
+
+@pytest.fixture(scope="session")
+def small_config() -> GenerateConfig:
+    return GenerateConfig(**SMALL)
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory, small_config) -> Path:
+    """A real dataset generated with one worker (read-only for the tests that use it)."""
+    from generators.pipeline import generate
+
+    return generate(small_config, tmp_path_factory.mktemp("ds1"), workers=1, progress=False).path

@@ -1,0 +1,166 @@
+"""End-to-end generation on the real Anny body: determinism, resume, validation, CLI errors."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from generators.errors import UserError
+from generators.pipeline import generate
+from generators.plan import GenerateConfig
+from generators.validate import validate_dataset
+from generators.writer import file_sha256, write_json, write_npz
+
+ROOT = Path(__file__).resolve().parents[1]
+CLI_SMALL = ["--sequences", "5", "--frames-per-sequence", "2", "--queries", "600", "--split", "0.6/0.2/0.2",
+             "--shard-size", "4", "--quiet"]
+
+
+def _card(path: Path) -> dict:
+    return json.loads((path / "dataset.json").read_text())
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], capture_output=True, text=True, cwd=ROOT, **kw)
+
+
+def test_small_dataset_is_valid_and_complete(small_dataset, small_config):
+    assert validate_dataset(small_dataset) == []
+    card = _card(small_dataset)
+    total = small_config.sequences * small_config.frames_per_sequence * small_config.variants
+    assert sum(c["samples"] for c in card["counts"].values()) == total
+    assert len(card["shards"]) > 3  # several shards per split (shard_size 4)
+    m = pq.read_table(small_dataset / "manifest.parquet").to_pydict()
+    assert sorted(set(m["shape_variant"])) == [0, 1, 2, 3, 4]
+    with np.load(small_dataset / "shards" / "test-00000.npz") as z:
+        assert z["query_points"].shape[1:] == (600, 3) and z["surface_points"].shape[1:] == (2048, 3)
+        assert "vertices" in z.files
+        # Bodies stand on the floor; the SDF of the stored mesh vertices is zero.
+        assert abs(z["vertices"][:, :, 2].min()) < 1e-6
+    with np.load(small_dataset / "shards" / "train-00000.npz") as z:
+        assert "vertices" not in z.files
+    assert 0.1 < card["statistics"]["fraction_within_1cm"] < 0.3
+
+
+def test_same_content_hash_with_two_workers(small_dataset, small_config, tmp_path):
+    two = generate(small_config, tmp_path, workers=2, progress=False).path
+    assert _card(two)["content_hash"] == _card(small_dataset)["content_hash"]
+    for rel in _card(two)["shards"]:
+        assert file_sha256(two / rel) == file_sha256(small_dataset / rel)
+
+
+def test_killed_run_resumes_to_the_same_hash(small_dataset, tmp_path):
+    args = ["generate", "--out", str(tmp_path), *CLI_SMALL]
+    proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), *args], cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    shards = tmp_path / "synthetic" / "1.0.0" / "shards"
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list(shards.glob("*.npz"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    root = tmp_path / "synthetic" / "1.0.0"
+    finished = {p.name: p.stat().st_mtime_ns for p in shards.glob("*.npz")}
+    assert 2 <= len(finished) < len(_card(small_dataset)["shards"])
+    assert not (root / "dataset.json").exists()
+    # Only complete files are ever visible under a final name.
+    for name in finished:
+        with np.load(shards / name) as z:
+            assert z["sdf"].shape[0] > 0
+    done = _cli(*args)
+    assert done.returncode == 0, done.stderr
+    assert _card(root)["content_hash"] == _card(small_dataset)["content_hash"]
+    assert all(shards.joinpath(n).stat().st_mtime_ns == t for n, t in finished.items())  # not redone
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_validate_catches_a_corrupted_shard(small_dataset, tmp_path):
+    ds = _copy(small_dataset, tmp_path / "ds")
+    shard = ds / "shards" / "val-00000.npz"
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    problems = validate_dataset(ds)
+    assert any("val-00000.npz" in p and "sha256" in p for p in problems)
+    assert _cli("validate", str(ds)).returncode == 1
+
+
+def test_validate_catches_a_leaked_sequence(small_dataset, tmp_path):
+    ds = _copy(small_dataset, tmp_path / "ds")
+    table = pq.read_table(ds / "manifest.parquet")
+    split = table.column("split").to_pylist()
+    split[0] = "test" if split[0] != "test" else "train"
+    pq.write_table(table.set_column(table.schema.get_field_index("split"), "split", pa.array(split)), ds / "manifest.parquet")
+    assert any("leakage" in p for p in validate_dataset(ds))
+
+
+def test_validate_catches_a_nan(small_dataset, tmp_path):
+    ds = _copy(small_dataset, tmp_path / "ds")
+    rel = "shards/train-00000.npz"
+    with np.load(ds / rel) as z:
+        arrays = {k: z[k].copy() for k in z.files}
+    arrays["sdf"][0, 5] = np.nan
+    card = _card(ds)
+    card["shards"][rel] = write_npz(ds / rel, arrays)
+    from generators.writer import content_hash
+
+    card["content_hash"] = content_hash(card["shards"])
+    write_json(ds / "dataset.json", card)
+    problems = validate_dataset(ds)
+    assert problems == ["train-00000: sdf holds 1 NaN/inf values"]
+
+
+def test_other_config_in_the_same_directory_is_refused(small_dataset, small_config):
+    other = GenerateConfig(**{**small_config.to_dict(), "split_ratios": (0.6, 0.2, 0.2), "queries": 700})
+    with pytest.raises(UserError, match="another config"):
+        generate(other, small_dataset.parents[1], progress=False)
+    # A finished dataset rerun with its own config is left as it is.
+    again = generate(small_config, small_dataset.parents[1], progress=False)
+    assert again.built_shards == 0 and validate_dataset(small_dataset) == []
+
+
+@pytest.mark.parametrize("args, message", [
+    (["generate", "--dataset", "nope"], "unknown dataset"),
+    (["generate", "--body", "smplx"], "unknown body model"),
+    (["generate", "--workers", "0"], "--workers"),
+    (["generate", "--queries", "-3"], "--queries"),
+    (["generate", "--split", "0.5/0.5"], "TRAIN/VAL/TEST"),
+    (["generate", "--frobnicate"], "unrecognized arguments"),
+    (["show", "/nonexistent/dir", "--out", "x.png"], "not a dataset directory"),
+    (["bench", "nope"], "unknown benchmark"),
+])
+def test_cli_user_errors_exit_2_in_one_line(args, message, tmp_path):
+    if args[0] == "generate":
+        args = args + ["--out", str(tmp_path)]
+    r = _cli(*args)
+    assert r.returncode == 2
+    assert message in r.stderr
+    assert "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_cli_refuses_another_config_without_traceback(small_dataset):
+    r = _cli("generate", "--out", str(small_dataset.parents[1]), "--sequences", "9", "--quiet")
+    assert r.returncode == 2 and "another config" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_show_writes_a_picture(small_dataset, tmp_path):
+    r = _cli("show", str(small_dataset), "--out", str(tmp_path / "s.png"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "s.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    r = _cli("show", str(small_dataset), "--sample", "nope", "--out", str(tmp_path / "t.png"))
+    assert r.returncode == 2 and "no sample" in r.stderr

@@ -1,0 +1,17 @@
+from generators.splits import assign_splits, split_counts
+
+
+def test_counts_and_determinism():
+    ids = [f"seq{i:03d}" for i in range(100)]
+    a = assign_splits(ids, (0.9, 0.05, 0.05), seed=7)
+    assert sorted(a) == sorted(ids)
+    assert [list(a.values()).count(s) for s in ("train", "val", "test")] == [90, 5, 5]
+    assert assign_splits(list(reversed(ids)), (0.9, 0.05, 0.05), seed=7) == a
+    assert assign_splits(ids, (0.9, 0.05, 0.05), seed=8) != a
+
+
+def test_small_sets_keep_a_sequence_in_each_split():
+    assert split_counts(3, (0.9, 0.05, 0.05)) == (1, 1, 1)
+    assert split_counts(2, (0.9, 0.05, 0.05)) == (1, 1, 0)
+    assert split_counts(1, (0.9, 0.05, 0.05)) == (1, 0, 0)
+    assert split_counts(10, (1.0, 0.0, 0.0)) == (10, 0, 0)
