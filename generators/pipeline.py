@@ -148,6 +148,10 @@ def generate(config: GenerateConfig, out: Path, workers: int = 1, progress: bool
     root = dataset_dir(out, config)
     try:
         _lock(root, config)
+        if (root / "dataset.json").exists():  # finished earlier with this config: leave it as it is
+            card = json.loads((root / "dataset.json").read_text())
+            samples = sum(c["samples"] for c in card["counts"].values())
+            return GenerateReport(root, samples, 0, time.perf_counter() - start, {})
         shard_dir = root / "shards"
         shard_dir.mkdir(exist_ok=True)
         remove_stale_temporaries(root)

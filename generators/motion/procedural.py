@@ -113,6 +113,11 @@ def _const(t: np.ndarray, value: float) -> np.ndarray:
     return np.full(len(t), value)
 
 
+def _identity(t: np.ndarray) -> np.ndarray:
+    """``(T, 3, 3)`` identity rotations: the root stays upright."""
+    return np.tile(np.eye(3), (len(t), 1, 1))
+
+
 def _arms(pose: _Pose, t: np.ndarray, rest: dict, override: dict | None = None) -> None:
     """Pose both arms: the rest values, except the sides given in ``override``."""
     override = override or {}
@@ -154,7 +159,7 @@ def _reach(t, d, rng, side, elevation, azimuth, flexion, lateral=0.0):
     pose.spine(np.radians(rng.uniform(*flexion)) * env, sign * np.radians(rng.uniform(0, 10)) * env * -1,
                sign * np.radians(lateral) * env)
     _arms(pose, t, rest, {side: arm})
-    return _Clip(pose, np.zeros((len(t), 3)), np.tile(np.eye(3), (len(t), 1, 1)))
+    return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
 
 
 def _reach_forward(t, d, rng, side):
@@ -182,7 +187,7 @@ def _wave(t, d, rng, side):
         elbow=r["elbow"] + (elbow - r["elbow"]) * env,
     )
     _arms(pose, t, rest, {side: arm})
-    return _Clip(pose, np.zeros((len(t), 3)), np.tile(np.eye(3), (len(t), 1, 1)))
+    return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
 
 
 def _bend_pick(t, d, rng, side):
@@ -224,7 +229,7 @@ def _twist(t, d, rng, side):
     pose.spine(0 * t, twist, 0 * t)
     pose.apply("head", _axis("y", 0.4 * twist))
     _arms(pose, t, rest)
-    return _Clip(pose, np.zeros((len(t), 3)), np.tile(np.eye(3), (len(t), 1, 1)))
+    return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
 
 
 def _step_in_place(t, d, rng, side):
@@ -242,7 +247,7 @@ def _step_in_place(t, d, rng, side):
                     azimuth=rest[s]["azimuth"] + 0.8 * swings["right" if s == "left" else "left"],
                     elbow=_const(t, rest[s]["elbow"])) for s in ("left", "right")}
     _arms(pose, t, rest, arms)
-    return _Clip(pose, np.zeros((len(t), 3)), np.tile(np.eye(3), (len(t), 1, 1)))
+    return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
 
 
 def _handover(t, d, rng, side):
@@ -256,7 +261,7 @@ def _handover(t, d, rng, side):
     )
     pose.spine(np.radians(rng.uniform(3, 12)) * env, 0 * t, 0 * t)
     _arms(pose, t, rest, {side: arm})
-    return _Clip(pose, np.zeros((len(t), 3)), np.tile(np.eye(3), (len(t), 1, 1)))
+    return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
 
 
 MOTIONS: dict[str, Callable[..., _Clip]] = {
