@@ -62,8 +62,6 @@ def cmd_show(args) -> int:
     from generators.render import default_samples, render_samples
 
     root = Path(args.path)
-    if not (root / "manifest.parquet").exists():
-        raise UserError(f"{root} is not a dataset directory (no manifest.parquet); pass DIR/<dataset>/<version>")
     ids = args.sample or default_samples(root)
     print(render_samples(root, ids, Path(args.out)))
     return 0

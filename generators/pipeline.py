@@ -25,8 +25,7 @@ from generators import GENERATOR_VERSION, PROTOCOL_VERSION
 from generators.bodies import load_body_model
 from generators.errors import UserError
 from generators.ground_truth import check_closed
-from generators.motion import MotionSequence
-from generators.plan import GenerateConfig, Plan, SampleSpec, load_motion, make_plan
+from generators.plan import GenerateConfig, Plan, SampleSpec, make_plan
 from generators.shard_builder import build_shard, worker_body
 from generators.splits import SPLITS
 from generators.writer import (content_hash, file_sha256, remove_stale_temporaries, write_json, write_npy,
@@ -176,15 +175,10 @@ def generate(config: GenerateConfig, out: Path, workers: int = 1, progress: bool
 
 
 def _pose_parameters(plan: Plan) -> dict[str, np.ndarray]:
-    """The pose parameters of every sample, straight from the motion source (no posing)."""
-    motions: dict[int, MotionSequence] = {}
-    poses, trans = [], []
-    for s in plan.samples:
-        if s.sequence_index not in motions:
-            motions[s.sequence_index] = load_motion(plan.config, s.sequence_index)
-        poses.append(motions[s.sequence_index].poses[s.frame_index])
-        trans.append(motions[s.sequence_index].trans[s.frame_index])
-    return {"poses": np.stack(poses), "trans": np.stack(trans)}
+    """The pose parameters of every sample, straight from the plan's motions (no posing)."""
+    poses = np.stack([plan.motions[s.sequence_index].poses[s.frame_index] for s in plan.samples])
+    trans = np.stack([plan.motions[s.sequence_index].trans[s.frame_index] for s in plan.samples])
+    return {"poses": poses, "trans": trans}
 
 
 def _card(config, body, plan: Plan, shard_hashes: dict, stats: dict, root: Path) -> dict:

@@ -92,7 +92,8 @@ class SampleSpec:
 @dataclass
 class Plan:
     config: GenerateConfig
-    samples: list[SampleSpec]
+    motions: list[MotionSequence]
+    samples: list[SampleSpec] = field(default_factory=list)
     shards: dict[str, list[SampleSpec]] = field(default_factory=dict)
 
 
@@ -115,7 +116,7 @@ def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
                     split=splits[motion.sequence_id], sequence_index=index, sequence_id=motion.sequence_id,
                     subject=motion.subject_id, motion=motion.label, frame_index=int(frame),
                     shape_variant=variant, shape=tuple(float(x) for x in shape)))
-    plan = Plan(config, [])
+    plan = Plan(config, motions)
     for split in SPLITS:
         for start in range(0, len(by_split[split]), config.shard_size):
             name = f"{split}-{start // config.shard_size:05d}"

@@ -9,6 +9,14 @@ import numpy as np
 from generators.errors import UserError
 
 
+def require_dataset(root: Path) -> Path:
+    """``root`` if it is a dataset directory, else a :class:`UserError` saying what to pass."""
+    root = Path(root)
+    if not (root / "manifest.parquet").exists():
+        raise UserError(f"{root} is not a dataset directory (no manifest.parquet); pass DIR/<dataset>/<version>")
+    return root
+
+
 def load_sample(root: Path, sample_id: str) -> dict[str, np.ndarray]:
     """All stored arrays of one sample (and ``faces`` when its mesh is stored)."""
     import pyarrow.parquet as pq
@@ -29,7 +37,7 @@ def default_samples(root: Path, count: int = 3) -> list[str]:
     """The first variant-0 samples of the test split (or of any split if it is empty)."""
     import pyarrow.parquet as pq
 
-    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shape_variant"]).to_pydict()
+    m = pq.read_table(require_dataset(root) / "manifest.parquet", columns=["sample_id", "split", "shape_variant"]).to_pydict()
     ids = [s for s, sp, v in zip(m["sample_id"], m["split"], m["shape_variant"]) if sp == "test" and v == 0]
     return (ids or m["sample_id"])[:count]
 
@@ -43,9 +51,7 @@ def render_samples(root: Path, sample_ids: list[str], out: Path) -> Path:
     import matplotlib.pyplot as plt
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    root = Path(root)
-    if not (root / "manifest.parquet").exists():
-        raise UserError(f"{root} is not a dataset directory (no manifest.parquet); pass DIR/<dataset>/<version>")
+    root = require_dataset(root)
     fig = plt.figure(figsize=(8, 4.2 * len(sample_ids)))
     for k, sid in enumerate(sample_ids):
         s = load_sample(root, sid)

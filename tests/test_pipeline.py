@@ -14,6 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from generators.errors import UserError
+from generators.ground_truth import MeshSDF
 from generators.pipeline import generate
 from generators.plan import GenerateConfig
 from generators.validate import validate_dataset
@@ -43,8 +44,12 @@ def test_small_dataset_is_valid_and_complete(small_dataset, small_config):
     with np.load(small_dataset / "shards" / "test-00000.npz") as z:
         assert z["query_points"].shape[1:] == (600, 3) and z["surface_points"].shape[1:] == (2048, 3)
         assert "vertices" in z.files
-        # Bodies stand on the floor; the SDF of the stored mesh vertices is zero.
+        # Bodies stand on the floor.
         assert abs(z["vertices"][:, :, 2].min()) < 1e-6
+        # The stored SDF is the ground truth of the stored points on the stored mesh.
+        faces = np.load(small_dataset / "faces.npy")
+        recomputed = MeshSDF(z["vertices"][0], faces)(z["query_points"][0])
+        np.testing.assert_allclose(z["sdf"][0], recomputed, atol=1e-7)
     with np.load(small_dataset / "shards" / "train-00000.npz") as z:
         assert "vertices" not in z.files
     assert 0.1 < card["statistics"]["fraction_within_1cm"] < 0.3

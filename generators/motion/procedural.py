@@ -136,13 +136,13 @@ def _idle(t, d, rng, side):
     f = rng.uniform(0.2, 0.5)
     phase = rng.uniform(0, 2 * np.pi)
     sway = rng.uniform(0.01, 0.03) * np.sin(2 * np.pi * f * t + phase)
-    pose.spine(np.radians(rng.uniform(-3, 3)) + 0 * t, np.radians(rng.uniform(2, 6)) * np.sin(2 * np.pi * f * t), 0 * t)
+    pose.spine(_const(t, np.radians(rng.uniform(-3, 3))), np.radians(rng.uniform(2, 6)) * np.sin(2 * np.pi * f * t), _const(t, 0.0))
     pose.apply("head", _axis("y", np.radians(rng.uniform(5, 20)) * np.sin(2 * np.pi * 0.5 * f * t + phase)))
     _arms(pose, t, rest)
     roll = _axis("z", -sway * 2.0)
     for s in ("left", "right"):
-        pose.leg(s, 0 * t, _const(t, np.radians(rng.uniform(0, 6))), 0 * t)
-    trans = np.stack([sway, 0 * t, 0 * t], -1)
+        pose.leg(s, _const(t, 0.0), _const(t, np.radians(rng.uniform(0, 6))), _const(t, 0.0))
+    trans = np.stack([sway, _const(t, 0.0), _const(t, 0.0)], -1)
     return _Clip(pose, trans, roll)
 
 
@@ -156,7 +156,7 @@ def _reach(t, d, rng, side, elevation, azimuth, flexion, lateral=0.0):
         elbow=_blend(r["elbow"], np.radians(rng.uniform(0, 15)), env),
     )
     sign = 1.0 if side == "left" else -1.0
-    pose.spine(np.radians(rng.uniform(*flexion)) * env, sign * np.radians(rng.uniform(0, 10)) * env * -1,
+    pose.spine(np.radians(rng.uniform(*flexion)) * env, -sign * np.radians(rng.uniform(0, 10)) * env,
                sign * np.radians(lateral) * env)
     _arms(pose, t, rest, {side: arm})
     return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
@@ -199,7 +199,7 @@ def _bend_pick(t, d, rng, side):
     for s in ("left", "right"):
         # The hips flex by the pelvis pitch, so the thighs stay near vertical.
         pose.leg(s, pitch + 0.5 * knee, knee, 0.5 * knee)
-    pose.spine(spine, 0 * t, 0 * t)
+    pose.spine(spine, _const(t, 0.0), _const(t, 0.0))
     down = dict(elevation=_blend(rest[side]["elevation"], 0.0, env) + (pitch + spine) * 0.9,
                 azimuth=_blend(rest[side]["azimuth"], np.pi / 2, env), elbow=_const(t, np.radians(10)))
     _arms(pose, t, rest, {side: down})
@@ -226,7 +226,7 @@ def _twist(t, d, rng, side):
     env = _go_hold_return(t, d, rng)
     sign = 1.0 if side == "left" else -1.0
     twist = sign * np.radians(rng.uniform(30, 60)) * env
-    pose.spine(0 * t, twist, 0 * t)
+    pose.spine(_const(t, 0.0), twist, _const(t, 0.0))
     pose.apply("head", _axis("y", 0.4 * twist))
     _arms(pose, t, rest)
     return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
@@ -259,7 +259,7 @@ def _handover(t, d, rng, side):
         azimuth=_blend(r["azimuth"], np.radians(rng.uniform(80, 100)), env),
         elbow=_blend(r["elbow"], np.radians(rng.uniform(5, 25)), env) + np.radians(40) * env * (1 - env) * 4,
     )
-    pose.spine(np.radians(rng.uniform(3, 12)) * env, 0 * t, 0 * t)
+    pose.spine(np.radians(rng.uniform(3, 12)) * env, _const(t, 0.0), _const(t, 0.0))
     _arms(pose, t, rest, {side: arm})
     return _Clip(pose, np.zeros((len(t), 3)), _identity(t))
 
