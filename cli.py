@@ -84,6 +84,80 @@ def cmd_bench(args) -> int:
     raise UserError(f"unknown benchmark {args.name!r}; available: gt")
 
 
+def _params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]]:
+    """``--param key=value`` (one method) or ``--param METHOD.key=value`` into {method: {key: value}}."""
+    out: dict[str, dict[str, str]] = {}
+    for pair in pairs:
+        key, eq, value = pair.partition("=")
+        if not eq or not key:
+            raise UserError(f"--param {pair!r}: expected key=value or METHOD.key=value")
+        method, dot, key = key.rpartition(".") if "." in key else ("", "", key)
+        if not method:
+            if len(names) != 1:
+                raise UserError(f"--param {pair!r}: with several methods, write METHOD.{key}={value}")
+            method = names[0]
+        if method not in names:
+            raise UserError(f"--param {pair!r}: {method!r} is not among the methods evaluated ({', '.join(names)})")
+        out.setdefault(method, {})[key] = value
+    return out
+
+
+def cmd_evaluate(args) -> int:
+    from baselines.registry import available
+    from benchmark.evaluate import EvalConfig, evaluate_methods
+    from benchmark.frames import load_eval_set
+    from benchmark.records import write_result
+    from benchmark.report import accuracy_table, timing_table
+
+    names = list(available()) if args.method == "all" else [n for n in args.method.split(",") if n]
+    if not names:
+        raise UserError("--method is empty; give a name, a comma list or 'all'")
+    params = _params(args.param or [], names)
+    if args.device == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise UserError("--device cuda: no CUDA GPU is visible to torch (torch.cuda.is_available() is False); "
+                            "use --device cpu")
+    out = Path(args.out)
+    several = len(names) > 1
+    if not several:  # one method: a bad name or parameter is the user's error, found before any data is read
+        from baselines.registry import make_method
+
+        make_method(names[0], params.get(names[0]), args.device)
+    if several and out.suffix == ".json":
+        raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written)")
+    try:
+        sizes = tuple(int(s) for s in args.sizes.split(",") if s)
+    except ValueError:
+        raise UserError(f"--sizes {args.sizes!r}: expected query counts like 1000,20000") from None
+    config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
+                        budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes))
+    data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed)
+    log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+
+    def path_of(name: str) -> Path:
+        return out / f"{name.replace(':', '_').replace('/', '_')}.json" if several else out
+
+    def save(result) -> None:  # as each method finishes, so an interrupted run keeps what is done
+        write_result(path_of(result.name), result.record, result.predictions, data)
+
+    results = evaluate_methods(names, data, config, params, log=log, on_result=save)
+    for r in results:
+        if r.record["speedup"]:
+            save(r)  # now with the speed-up over trimesh-gt measured in this run
+        if log:
+            log(f"wrote {path_of(r.name)}")
+    records = [r.record for r in results]
+    print(f"{data.dataset['name']} {data.dataset['version']} {data.dataset['split']}: {len(data.sample_ids)} frames "
+          f"x {data.sdf.shape[1]} queries, seed {args.seed}")
+    print(accuracy_table(records))
+    if config.timing:
+        print()
+        print(timing_table(records))
+    return 0 if all(r.ok for r in results) else 1
+
+
 def build_parser() -> argparse.ArgumentParser:
     from generators.bodies import BODY_MODELS
     from generators.plan import DATASETS, GenerateConfig
@@ -106,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--shard-size", type=int, default=d.shard_size, help="samples per shard (default 50, as the paper)")
     g.add_argument("--workers", type=int, default=1, help="worker processes")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
-    g.set_defaults(func=cmd_generate)
+    g.set_defaults(func=cmd_generate, on_interrupt="finished shards are kept; rerun the same command to resume")
 
     v = sub.add_parser("validate", help="check schema, hashes, leakage, shapes, dtypes, NaNs (exit 1 on problems)")
     v.add_argument("path", help="dataset directory DIR/<dataset>/<version>")
@@ -124,11 +198,31 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--out", help="write the rows as JSON here")
     b.set_defaults(func=cmd_bench)
+    e = sub.add_parser("evaluate", help="evaluate methods: accuracy, safety, timing -> result records")
+    e.add_argument("--method", required=True, help="a method name, a comma list, 'all', or module:Class")
+    e.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version>")
+    e.add_argument("--split", default="test", help="split to evaluate on (default test)")
+    e.add_argument("--frames", type=int, default=100, help="frames (samples) chosen by seed (default 100)")
+    e.add_argument("--queries", type=int, default=1000, help="queries per frame, subsampled per stratum (default 1000)")
+    e.add_argument("--device", default="cpu", help="cpu or cuda")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--param", action="append", metavar="KEY=VALUE",
+                   help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
+    e.add_argument("--sizes", default="1000,5000,20000,50000", help="query counts timed (default 1000,5000,20000,50000)")
+    e.add_argument("--warmup", type=int, default=10, help="warm-up calls per measurement (default 10)")
+    e.add_argument("--runs", type=int, default=100, help="timed calls per measurement (default 100)")
+    e.add_argument("--time-budget", type=float, default=10.0,
+                   help="seconds per measurement before runs are cut (default 10; 0 = no limit)")
+    e.add_argument("--no-timing", action="store_true", help="accuracy only")
+    e.add_argument("--out", required=True, help="RESULT.json for one method; a directory for several")
+    e.add_argument("--quiet", action="store_true", help="no progress lines")
+    e.set_defaults(func=cmd_evaluate, on_interrupt="the records of the methods that finished are kept")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     os.environ.setdefault("WARP_LOG_LEVEL", "error")
+    args = None
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
@@ -136,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("interrupted: finished shards are kept; rerun the same command to resume", file=sys.stderr)
+        print(f"interrupted: {getattr(args, 'on_interrupt', 'nothing was written')}", file=sys.stderr)
         return 130
 
 

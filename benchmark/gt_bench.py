@@ -1,4 +1,5 @@
-"""``bench gt``: our exact ground truth against trimesh.proximity.signed_distance, side by side.
+"""``bench gt``: our exact ground truth (``exact-gt``) against trimesh.proximity.signed_distance
+(``trimesh-gt``), side by side, each timed from the mesh to the answer (tree builds included).
 
 Both run on the same posed Anny body (the procedural raise-arm motion, mid-clip) and the same
 stratified query points, in one process, one after the other for each query count.
@@ -11,7 +12,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from generators.ground_truth import MeshSDF
+from baselines.base import Mesh, Observation
+from baselines.mesh_gt import ExactGT, TrimeshGT
 from generators.plan import GenerateConfig, rng_for
 from generators.sampling import SurfaceSampler, sample_queries
 
@@ -44,25 +46,18 @@ def bench_body(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     return vertices[0], body.faces
 
 
-def trimesh_sdf(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, chunk: int = 5000) -> np.ndarray:
-    """trimesh's signed distance, negated to our convention (positive outside), in chunks."""
-    import trimesh
-
-    mesh = trimesh.Trimesh(vertices.astype(np.float64), faces, process=False)
-    return np.concatenate([-trimesh.proximity.signed_distance(mesh, points[i:i + chunk])
-                           for i in range(0, len(points), chunk)])
-
-
 def run_gt_bench(sizes: tuple[int, ...] = SIZES, seed: int = 0, log=print) -> list[GTBenchRow]:
     vertices, faces = bench_body(seed)
+    obs = Observation(mesh=Mesh(vertices, faces))
+    exact, reference = ExactGT(), TrimeshGT()
     sampler = SurfaceSampler(vertices, faces)
     rows = []
     for n in sizes:
         points, _ = sample_queries(sampler, n, rng_for(seed, "bench-queries", n))
         t0 = time.perf_counter()
-        ours = MeshSDF(vertices, faces)(points)  # includes building both trees
+        ours = exact.query(exact.prepare(obs), points)  # includes building both trees
         t1 = time.perf_counter()
-        ref = trimesh_sdf(vertices, faces, points)
+        ref = reference.query(reference.prepare(obs), points)  # includes building trimesh's r-tree
         t2 = time.perf_counter()
         row = GTBenchRow(queries=n, ours_ms=1e3 * (t1 - t0), trimesh_ms=1e3 * (t2 - t1),
                          speedup=(t2 - t1) / (t1 - t0), max_abs_diff_m=float(np.abs(np.abs(ours) - np.abs(ref)).max()),

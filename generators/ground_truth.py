@@ -41,6 +41,32 @@ def check_closed(faces: np.ndarray) -> None:
         raise MeshNotClosedError(f"mesh is not closed: {missing} boundary edges; close its holes first")
 
 
+class WindingNumber:
+    """Generalised winding number of one closed mesh (fast, exact within ``EXACT_BAND`` of 0.5).
+
+    Args:
+        vertices: ``(V, 3)`` metres.
+        faces: ``(F, 3)`` vertex indices.
+    """
+
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        if not np.isfinite(self.vertices).all():
+            raise ValueError("mesh vertices hold NaN or infinite values")
+        self._fwn = igl.FastWindingNumberBVH()
+        self._fwn.init(self.vertices, self.faces, 2)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` winding number of ``points`` (N, 3): 1 inside, 0 outside."""
+        p = np.ascontiguousarray(points, dtype=np.float64)
+        w = self._fwn.winding_number(p, 2.0)
+        unsure = np.abs(w - 0.5) < EXACT_BAND
+        if unsure.any():
+            w[unsure] = igl.winding_number(self.vertices, self.faces, np.ascontiguousarray(p[unsure]))
+        return w
+
+
 class MeshSDF:
     """Signed distance of one posed mesh; trees are built once and reused across calls.
 
@@ -53,28 +79,15 @@ class MeshSDF:
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, check: bool = True) -> None:
         if check:
             check_closed(faces)
-        self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
-        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
-        if not np.isfinite(self.vertices).all():
-            raise ValueError("mesh vertices hold NaN or infinite values")
+        self.winding_number = WindingNumber(vertices, faces)
+        self.vertices, self.faces = self.winding_number.vertices, self.winding_number.faces
         self._tree = igl.AABB()
         self._tree.init(self.vertices, self.faces)
-        self._fwn = igl.FastWindingNumberBVH()
-        self._fwn.init(self.vertices, self.faces, 2)
 
     def unsigned(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` float64 exact distance to the nearest triangle."""
         sq, _, _ = self._tree.squared_distance(self.vertices, self.faces, np.ascontiguousarray(points, dtype=np.float64))
         return np.sqrt(sq)
-
-    def winding_number(self, points: np.ndarray) -> np.ndarray:
-        """``(N,)`` generalised winding number (exact within ``EXACT_BAND`` of 0.5)."""
-        p = np.ascontiguousarray(points, dtype=np.float64)
-        w = self._fwn.winding_number(p, 2.0)
-        unsure = np.abs(w - 0.5) < EXACT_BAND
-        if unsure.any():
-            w[unsure] = igl.winding_number(self.vertices, self.faces, np.ascontiguousarray(p[unsure]))
-        return w
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` float64 signed distance, negative inside."""

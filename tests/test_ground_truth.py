@@ -59,15 +59,18 @@ def test_self_intersecting_union_uses_winding_number_sign():
 
 
 def test_posed_anny_matches_trimesh(anny_body):
-    from benchmark.gt_bench import bench_body, trimesh_sdf
+    from baselines.base import Mesh, Observation
+    from baselines.mesh_gt import TrimeshGT
+    from benchmark.gt_bench import bench_body
 
     v, f = bench_body()
     rng = np.random.default_rng(4)
     tri = v[f[rng.integers(0, len(f), 3000)]].mean(1)
     p = np.concatenate([tri + rng.normal(0, 0.02, tri.shape), rng.uniform(v.min(0) - 0.3, v.max(0) + 0.3, (2000, 3))])
     ours = MeshSDF(v, f)(p)
-    ref = trimesh_sdf(v, f, p)
-    assert np.abs(np.abs(ours) - np.abs(ref)).max() <= 5e-5
+    trimesh_gt = TrimeshGT()
+    ref = trimesh_gt.query(trimesh_gt.prepare(Observation(mesh=Mesh(v, f))), p)
+    assert np.abs(np.abs(ours) - np.abs(ref)).max() <= 5e-5  # trimesh-gt answers in float32
     # Same sign, except where trimesh's ray test contradicts the exact winding number
     # (a posed body touches itself); there ours follows the winding number.
     differ = np.sign(ours) != np.sign(ref)

@@ -1,0 +1,104 @@
+"""The one interface every method implements (DESIGN.md 2.3).
+
+A method sees one frame at a time. :meth:`SDFMethod.prepare` gets the frame's
+:class:`Observation` once (its cost is the method's preprocessing); :meth:`SDFMethod.query`
+then answers any number of point batches from the state ``prepare`` returned. The harness
+fills in only the inputs a method declares in ``inputs`` and never shows it the ground truth.
+
+A new method in ten minutes::
+
+    class Sphere(SDFMethod):
+        name = "sphere"
+        inputs = frozenset({"keypoints"})
+
+        def __init__(self, radius: float = 0.5, device: str = "cpu") -> None:
+            super().__init__(device)
+            self.radius = radius
+
+        def prepare(self, obs):
+            return obs.keypoints[0]                      # the pelvis
+
+        def query(self, state, points):
+            return (np.linalg.norm(points - state, axis=1) - self.radius).astype(np.float32)
+
+Parameters are the keyword arguments of ``__init__``, stored under the same names (as in
+scikit-learn); ``--param radius=0.3`` sets one from the command line.
+"""
+
+from __future__ import annotations
+
+import inspect
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+INPUTS = frozenset({"keypoints", "surface_points", "mesh"})
+DEVICES = ("cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class Mesh:
+    """A closed, outward-oriented triangle mesh: ``vertices (V, 3)`` float32 metres, ``faces (F, 3)`` int."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What one frame offers, world frame, metres, z up.
+
+    ``keypoints (32, 3)`` float32 (the SMPL-H joints of DESIGN.md 3), ``surface_points
+    (2048, 3)`` float32 (area-weighted, no normals: a depth sensor gives none). An input the
+    method did not declare is ``None``; ``mesh`` is privileged (oracle track only).
+    """
+
+    keypoints: np.ndarray | None = None
+    surface_points: np.ndarray | None = None
+    mesh: Mesh | None = None
+
+
+class SDFMethod(ABC):
+    """A signed distance function of the human body: metres, positive outside.
+
+    Class attributes: ``name`` (registry name), ``version`` (bump when results change),
+    ``inputs`` (a subset of :data:`INPUTS`), ``devices`` (those it runs on; the first is the
+    default).
+    """
+
+    name: ClassVar[str]
+    version: ClassVar[str] = "1"
+    inputs: ClassVar[frozenset[str]]
+    devices: ClassVar[tuple[str, ...]] = ("cpu",)
+
+    def __init__(self, device: str = "cpu") -> None:
+        self.device = device
+
+    @property
+    def track(self) -> str:
+        """``"oracle"`` if the method reads the mesh, else ``"sensor"``."""
+        return "oracle" if "mesh" in self.inputs else "sensor"
+
+    @classmethod
+    def param_names(cls) -> list[str]:
+        """The names of the method's parameters (keyword arguments of ``__init__`` but ``device``)."""
+        sig = inspect.signature(cls.__init__)
+        return [p for p in list(sig.parameters)[1:] if p != "device" and sig.parameters[p].kind is not inspect.Parameter.VAR_KEYWORD]
+
+    def get_params(self) -> dict[str, Any]:
+        """The parameters as set, for the result record."""
+        return {name: getattr(self, name) for name in self.param_names()}
+
+    def parameter_count(self) -> int | None:
+        """Learned parameters (``None`` for methods that learn nothing)."""
+        return None
+
+    @abstractmethod
+    def prepare(self, obs: Observation) -> Any:
+        """Per-frame preprocessing; returns the state :meth:`query` reads."""
+
+    @abstractmethod
+    def query(self, state: Any, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` float32 signed distance (metres, positive outside) of ``points`` ``(N, 3)`` float32."""

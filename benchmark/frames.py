@@ -1,0 +1,122 @@
+"""The frames and queries an evaluation runs on, chosen by seed from a dataset's split and
+the same for every method of a run."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from baselines.base import Mesh, Observation
+from generators.errors import UserError
+from generators.plan import rng_for
+from generators.render import require_dataset
+from generators.sampling import stratum_counts
+from generators.validate import validate_dataset
+
+
+@dataclass(frozen=True)
+class EvalSet:
+    """``F`` frames (samples) of one split with ``q`` queries each (metres, world frame, z up).
+
+    keypoints ``(F, 32, 3)``, surface_points ``(F, S, 3)``, vertices ``(F, V, 3)`` or ``None``
+    when the split stores no meshes, faces ``(Fc, 3)``, query_points ``(F, q, 3)``, sdf
+    ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
+    """
+
+    dataset: dict          # name, version, content_hash, split, path
+    sample_ids: list[str]
+    keypoints: np.ndarray
+    surface_points: np.ndarray
+    vertices: np.ndarray | None
+    faces: np.ndarray
+    query_points: np.ndarray
+    sdf: np.ndarray
+    stratum: np.ndarray
+
+    def observation(self, i: int, inputs: frozenset[str]) -> Observation:
+        """Frame ``i`` as a method that declares ``inputs`` may see it."""
+        mesh = None
+        if "mesh" in inputs:
+            if self.vertices is None:
+                raise UserError(f"split {self.dataset['split']!r} stores no meshes, which oracle methods need "
+                                "(evaluate on val/test, or generate with --train-vertices)")
+            mesh = Mesh(self.vertices[i], self.faces)
+        return Observation(keypoints=self.keypoints[i] if "keypoints" in inputs else None,
+                           surface_points=self.surface_points[i] if "surface_points" in inputs else None,
+                           mesh=mesh)
+
+    def timing_points(self, count: int, seed: int) -> np.ndarray:
+        """``(count, 3)`` float32 points for timing: frame 0's queries drawn with replacement."""
+        rng = rng_for(seed, "timing-points", count)
+        return self.query_points[0][rng.integers(0, self.query_points.shape[1], count)]
+
+
+def subsample_queries(stratum: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """Sorted indices of ``count`` queries drawn without replacement, keeping each stratum's
+    share of the stored queries ``stratum (Q,)``."""
+    stored = np.bincount(stratum, minlength=3)
+    wanted = stratum_counts(count, tuple(stored / stored.sum()))
+    picks = []
+    for s, n in enumerate(wanted):
+        pool = np.flatnonzero(stratum == s)
+        picks.append(rng.choice(pool, size=n, replace=False))
+    return np.sort(np.concatenate(picks))
+
+
+def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: int = 1000, seed: int = 0,
+                  check: bool = True) -> EvalSet:
+    """``frames`` samples of ``split`` chosen by ``seed`` (all of them if the split has fewer),
+    each with ``queries`` of its stored queries subsampled per stratum. With ``check`` the
+    dataset must pass :func:`generators.validate.validate_dataset` first."""
+    import pyarrow.parquet as pq
+
+    root = require_dataset(Path(root))
+    if check:
+        problems = validate_dataset(root)
+        if problems:
+            more = f" (and {len(problems) - 1} more; run: python cli.py validate {root})" if len(problems) > 1 else ""
+            raise UserError(f"{root} fails validation: {problems[0]}{more}")
+    card = json.loads((root / "dataset.json").read_text())
+    stored_q = card["config"]["queries"]
+    if not 1 <= queries <= stored_q:
+        raise UserError(f"--queries must be between 1 and the dataset's {stored_q} queries per sample, got {queries}")
+    if frames < 1:
+        raise UserError(f"--frames must be at least 1, got {frames}")
+    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shard", "row"]).to_pydict()
+    in_split = [i for i, s in enumerate(m["split"]) if s == split]
+    if not in_split:
+        raise UserError(f"split {split!r} of {root} has no samples; splits: {', '.join(sorted(set(m['split'])))}")
+    chosen = sorted(rng_for(seed, "eval-frames", split).permutation(in_split)[:frames].tolist())
+
+    faces = np.load(root / "faces.npy")
+    parts: dict[str, list] = {k: [] for k in ("keypoints", "surface_points", "vertices", "query_points", "sdf", "query_stratum")}
+    by_shard: dict[str, list[int]] = {}
+    for i in chosen:
+        by_shard.setdefault(m["shard"][i], []).append(i)
+    order = []
+    for shard, rows in by_shard.items():
+        with np.load(root / "shards" / f"{shard}.npz") as z:
+            arrays = {k: z[k] for k in z.files if k in parts}
+        for i in rows:
+            r = m["row"][i]
+            keep = subsample_queries(arrays["query_stratum"][r], queries, rng_for(seed, "eval-queries", m["sample_id"][i]))
+            parts["keypoints"].append(arrays["keypoints"][r])
+            parts["surface_points"].append(arrays["surface_points"][r])
+            if "vertices" in arrays:
+                parts["vertices"].append(arrays["vertices"][r])
+            parts["query_points"].append(arrays["query_points"][r][keep])
+            parts["sdf"].append(arrays["sdf"][r][keep])
+            parts["query_stratum"].append(arrays["query_stratum"][r][keep])
+            order.append(i)
+    has_mesh = len(parts["vertices"]) == len(order)
+    return EvalSet(
+        dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
+                 "split": split, "path": str(root)},
+        sample_ids=[m["sample_id"][i] for i in order],
+        keypoints=np.stack(parts["keypoints"]), surface_points=np.stack(parts["surface_points"]),
+        vertices=np.stack(parts["vertices"]) if has_mesh else None, faces=faces,
+        query_points=np.stack(parts["query_points"]), sdf=np.stack(parts["sdf"]),
+        stratum=np.stack(parts["query_stratum"]))

@@ -1,0 +1,69 @@
+"""Accuracy and safety metrics of predicted signed distances (metres, positive outside).
+
+Pure functions of ``pred`` and ``gt`` (same shape, any number of points); every figure in a
+result record is computed here, so anyone can recompute it from the saved predictions.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from generators.sampling import STRATUM_NAMES
+
+# Distance bands on |gt| (metres): contact, near, mid-range, far.
+BANDS = (("lt_1cm", 0.0, 0.01), ("1_5cm", 0.01, 0.05), ("5_25cm", 0.05, 0.25), ("ge_25cm", 0.25, np.inf))
+SAFETY_RANGE_M = 0.25
+
+
+def accuracy(pred: np.ndarray, gt: np.ndarray) -> dict:
+    """MAE, RMSE, Std and P95 of the absolute error (m), sign accuracy (outside is gt > 0 and
+    pred > 0; a prediction of exactly 0 counts as inside), and the point count. ``None``
+    values for an empty selection."""
+    pred, gt = np.asarray(pred, np.float64).ravel(), np.asarray(gt, np.float64).ravel()
+    if gt.size == 0:
+        return {"count": 0, "mae": None, "rmse": None, "std": None, "p95": None, "sign_accuracy": None}
+    err = np.abs(pred - gt)
+    return {
+        "count": int(gt.size),
+        "mae": float(err.mean()),
+        "rmse": float(np.sqrt(np.mean(err ** 2))),
+        "std": float(err.std()),
+        "p95": float(np.percentile(err, 95)),
+        "sign_accuracy": float(np.mean((pred > 0) == (gt > 0))),
+    }
+
+
+def safety(pred: np.ndarray, gt: np.ndarray) -> dict:
+    """For collision avoidance the dangerous error is claiming more clearance than exists.
+
+    * ``missed_contact_rate``: of the points inside the body (gt < 0), the fraction predicted outside.
+    * ``overestimate_p99`` / ``overestimate_p999``: percentiles of max(0, pred - gt) over the
+      points within ``SAFETY_RANGE_M`` of the surface (|gt| < 0.25 m).
+    * ``conservativeness``: mean of max(0, gt - pred) over the same points (clearance given up).
+    """
+    pred, gt = np.asarray(pred, np.float64).ravel(), np.asarray(gt, np.float64).ravel()
+    inside = gt < 0
+    near = np.abs(gt) < SAFETY_RANGE_M
+    over = np.maximum(0.0, pred[near] - gt[near])
+    under = np.maximum(0.0, gt[near] - pred[near])
+    return {
+        "inside_count": int(inside.sum()),
+        "missed_contact_rate": float(np.mean(pred[inside] > 0)) if inside.any() else None,
+        "near_count": int(near.sum()),
+        "overestimate_p99": float(np.percentile(over, 99)) if near.any() else None,
+        "overestimate_p999": float(np.percentile(over, 99.9)) if near.any() else None,
+        "conservativeness": float(under.mean()) if near.any() else None,
+    }
+
+
+def evaluate_predictions(pred: np.ndarray, gt: np.ndarray, stratum: np.ndarray) -> dict:
+    """The ``metrics`` block of a result record: overall, per stratum, per band, safety."""
+    pred, gt, stratum = (np.asarray(x).ravel() for x in (pred, gt, stratum))
+    band_of = np.abs(gt)
+    return {
+        "overall": accuracy(pred, gt),
+        "per_stratum": {name: accuracy(pred[stratum == i], gt[stratum == i]) for i, name in enumerate(STRATUM_NAMES)},
+        "per_band": {name: accuracy(pred[(band_of >= lo) & (band_of < hi)], gt[(band_of >= lo) & (band_of < hi)])
+                     for name, lo, hi in BANDS},
+        "safety": safety(pred, gt),
+    }

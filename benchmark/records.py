@@ -1,0 +1,109 @@
+"""Result records (DESIGN.md 2.4): building, validating against ``schemas/result.schema.json``,
+and writing them with the per-query predictions beside them."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from baselines.base import SDFMethod
+from generators.writer import write_json, write_npz
+from schemas import load_schema
+
+RECORD_VERSION = "1.0.0"
+REPO = Path(__file__).resolve().parent.parent
+
+
+def _cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _git_commit() -> str | None:
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True,
+                               text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return head + ("-dirty" if dirty else "")
+
+
+def environment() -> dict:
+    """The machine and software a record was measured on."""
+    import scipy
+    import torch
+
+    return {
+        "cpu": _cpu_name(),
+        "cpu_count": os.cpu_count(),
+        "gpu": torch.cuda.get_device_name(0) if torch.cuda.is_available() else None,
+        "torch_threads": torch.get_num_threads(),
+        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "torch": torch.__version__,
+        "platform": platform.platform(),
+        "git_commit": _git_commit(),
+    }
+
+
+def method_block(method: SDFMethod) -> dict:
+    return {"name": method.name, "version": method.version, "params": method.get_params(), "track": method.track,
+            "inputs": sorted(method.inputs), "parameter_count": method.parameter_count(), "device": method.device}
+
+
+def new_record(name: str, data, protocol: dict) -> dict:
+    """A record with everything but the outcome (status, metrics, timing)."""
+    return {
+        "record_version": RECORD_VERSION,
+        "status": "failed",
+        "error": None,
+        "method": {"name": name},
+        "dataset": {**{k: data.dataset[k] for k in ("name", "version", "content_hash", "split")},
+                    "frames": len(data.sample_ids), "queries_per_frame": int(data.sdf.shape[1])},
+        "protocol": protocol,
+        "metrics": None,
+        "timing": None,
+        "speedup": None,
+        "predictions": None,
+        "environment": environment(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def validation_errors(record: dict) -> list[str]:
+    """Where ``record`` breaks the result schema (empty when it is valid)."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema("result"))
+    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+
+
+def write_result(path: Path, record: dict, predictions: np.ndarray | None, data) -> dict:
+    """Write ``record`` to ``path`` (JSON) and, for a finished method, its predictions to
+    ``path`` with suffix ``.npz`` (sample_ids, query_points, sdf (ground truth), pred,
+    stratum); the record names the npz and its sha256. Returns the record as written."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if predictions is not None:
+        npz = path.with_suffix(".npz")
+        digest = write_npz(npz, {"sample_ids": np.array(data.sample_ids), "query_points": data.query_points,
+                                 "sdf": data.sdf, "pred": predictions, "stratum": data.stratum})
+        record = {**record, "predictions": {"file": npz.name, "sha256": digest}}
+    errors = validation_errors(record)
+    if errors:
+        raise ValueError(f"result record breaks schemas/result.schema.json: {errors[0]}")
+    write_json(path, json.loads(json.dumps(record)))
+    return record
