@@ -159,6 +159,7 @@ def cmd_evaluate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from baselines.registry import BUILTIN
     from generators.bodies import BODY_MODELS
     from generators.plan import DATASETS, GenerateConfig
 
@@ -199,12 +200,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", help="write the rows as JSON here")
     b.set_defaults(func=cmd_bench)
     e = sub.add_parser("evaluate", help="evaluate methods: accuracy, safety, timing -> result records")
-    e.add_argument("--method", required=True, help="a method name, a comma list, 'all', or module:Class")
+    e.add_argument("--method", required=True,
+                   help=f"a method name ({', '.join(BUILTIN)} or a plugin's), a comma list, 'all', or module:Class")
     e.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version>")
     e.add_argument("--split", default="test", help="split to evaluate on (default test)")
     e.add_argument("--frames", type=int, default=100, help="frames (samples) chosen by seed (default 100)")
     e.add_argument("--queries", type=int, default=1000, help="queries per frame, subsampled per stratum (default 1000)")
-    e.add_argument("--device", default="cpu", help="cpu or cuda")
+    e.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
+                   help="where methods that can run on a GPU run (default cpu)")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--param", action="append", metavar="KEY=VALUE",
                    help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")

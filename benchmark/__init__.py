@@ -1,1 +1,2 @@
-"""The harness: benchmarks of our components (``python cli.py bench ...``)."""
+"""The harness: evaluation of SDF methods (frames, metrics, timing, result records) and the
+benchmarks of our own components (``python cli.py evaluate``, ``python cli.py bench``)."""
