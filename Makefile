@@ -16,10 +16,10 @@ install: $(PY)
 
 demo: $(PY)
 	$(PY) cli.py generate --dataset synthetic --out $(DEMO_OUT) --workers 2
-	$(PY) cli.py validate $(DEMO_OUT)/synthetic/1.0.0
-	$(PY) cli.py show $(DEMO_OUT)/synthetic/1.0.0 --out $(DEMO_OUT)/synthetic/1.0.0/samples.png
-	$(PY) cli.py evaluate --method all --data $(DEMO_OUT)/synthetic/1.0.0 --sizes 1000,20000 --out $(DEMO_OUT)/results
-	@echo "picture: $(DEMO_OUT)/synthetic/1.0.0/samples.png; result records: $(DEMO_OUT)/results/"
+	$(PY) cli.py validate $(DEMO_OUT)/synthetic/1.1.0
+	$(PY) cli.py show $(DEMO_OUT)/synthetic/1.1.0 --out $(DEMO_OUT)/synthetic/1.1.0/samples.png
+	$(PY) cli.py evaluate --method all --data $(DEMO_OUT)/synthetic/1.1.0 --sizes 1000,20000 --out $(DEMO_OUT)/results
+	@echo "picture: $(DEMO_OUT)/synthetic/1.1.0/samples.png; result records: $(DEMO_OUT)/results/"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
 test: $(PY)

@@ -158,6 +158,35 @@ def cmd_evaluate(args) -> int:
     return 0 if all(r.ok for r in results) else 1
 
 
+def cmd_train(args) -> int:
+    from baselines.posefilm.train import TrainConfig, train
+
+    config = TrainConfig.from_file(Path(args.config)) if args.config else TrainConfig()
+    record = train(Path(args.data), Path(args.out), config, resume=args.resume, progress=not args.quiet,
+                   log=lambda msg: print(msg, file=sys.stderr))
+    best = record["best"] or {}
+    print(f"{record['epochs']} epochs, {record['steps']} steps in {record['seconds'] / 60:.1f} min; best epoch "
+          f"{best.get('epoch')}: val MAE {best.get('val_mae', float('nan')):.4f} m, sign "
+          f"{100 * best.get('val_sign_accuracy', float('nan')):.1f}%", file=sys.stderr)
+    print(Path(args.out) / "best.pt")
+    return 0
+
+
+def cmd_export(args) -> int:
+    from baselines.posefilm.export import export_model, export_weights
+    from baselines.posefilm.method import resolve_checkpoint
+
+    checkpoint = resolve_checkpoint(args.checkpoint)
+    suffix = {"onnx": ".onnx", "torchscript": ".ts", "weights": ".fp16.pt"}[args.format]
+    out = Path(args.out) if args.out else checkpoint.with_suffix(suffix)
+    if args.format == "weights":
+        record = checkpoint.parent / "training.json"
+        print(export_weights(checkpoint, out, json.loads(record.read_text()) if record.exists() else None))
+    else:
+        print(export_model(checkpoint, args.format, out))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     from baselines.registry import BUILTIN
     from generators.bodies import BODY_MODELS
@@ -199,6 +228,22 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--out", help="write the rows as JSON here")
     b.set_defaults(func=cmd_bench)
+    t = sub.add_parser("train", help="train PoseFiLM (resumable; best.pt, last.pt, log.csv, training.json)")
+    t.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version> (train and val splits)")
+    t.add_argument("--config", help="JSON training config (configs/*.json); default: the paper's settings")
+    t.add_argument("--out", required=True, help="run directory")
+    t.add_argument("--resume", action="store_true", help="continue the run in --out after its last epoch")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_train, on_interrupt="RUN_DIR/last.pt holds the last finished epoch; rerun with --resume")
+
+    x = sub.add_parser("export", help="export a PoseFiLM checkpoint: fp16 weights to ship, TorchScript or ONNX")
+    x.add_argument("--checkpoint", required=True, help="a checkpoint path (RUN_DIR/best.pt) or a shipped name")
+    x.add_argument("--format", required=True, choices=("weights", "torchscript", "onnx"),
+                   help="weights: small fp16 checkpoint (+ training summary); torchscript/onnx: one-call model "
+                        "(keypoints, surface, queries) -> sdf")
+    x.add_argument("--out", help="file to write (default: beside the checkpoint, .ts or .onnx)")
+    x.set_defaults(func=cmd_export)
+
     e = sub.add_parser("evaluate", help="evaluate methods: accuracy, safety, timing -> result records")
     e.add_argument("--method", required=True,
                    help=f"a method name ({', '.join(BUILTIN)} or a plugin's), a comma list, 'all', or module:Class")

@@ -39,6 +39,8 @@ BUILTIN = {s.name: s for s in (
     MethodSpec("aabb", "baselines.aabb:AxisAlignedBox"),
     MethodSpec("nearest-point", "baselines.nearest_point:NearestPoint", {"sign": "normal"}),
     MethodSpec("nearest-point-wn", "baselines.nearest_point:NearestPoint", {"sign": "wn"}),
+    MethodSpec("posefilm", "baselines.posefilm.method:PoseFiLMMethod"),
+    MethodSpec("posefilm-bf16", "baselines.posefilm.method:PoseFiLMMethod", {"precision": "bf16"}),
 )}
 
 

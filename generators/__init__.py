@@ -4,5 +4,5 @@
 bytes of a generated sample bumps it (the dataset directory is named after it).
 """
 
-PROTOCOL_VERSION = "1.0.0"
-GENERATOR_VERSION = "0.1.0"
+PROTOCOL_VERSION = "1.1.0"
+GENERATOR_VERSION = "0.2.0"

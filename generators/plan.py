@@ -70,8 +70,8 @@ def select_frames(num_frames: int, count: int, rng: np.random.Generator) -> np.n
     of the clip (all frames if the clip is shorter)."""
     if num_frames <= count:
         return np.arange(num_frames)
-    edges = np.linspace(0, num_frames, count + 1)
-    return np.floor(edges[:-1] + rng.random(count) * np.diff(edges)).astype(int)
+    bounds = np.round(np.linspace(0, num_frames, count + 1)).astype(int)   # integer stretches, none empty
+    return bounds[:-1] + np.floor(rng.random(count) * np.diff(bounds)).astype(int)
 
 
 @dataclass(frozen=True)

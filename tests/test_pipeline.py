@@ -66,13 +66,13 @@ def test_killed_run_resumes_to_the_same_hash(small_dataset, tmp_path):
     args = ["generate", "--out", str(tmp_path), *CLI_SMALL]
     proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), *args], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    shards = tmp_path / "synthetic" / "1.0.0" / "shards"
+    shards = tmp_path / "synthetic" / "1.1.0" / "shards"
     deadline = time.time() + 300
     while time.time() < deadline and len(list(shards.glob("*.npz"))) < 2:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    root = tmp_path / "synthetic" / "1.0.0"
+    root = tmp_path / "synthetic" / "1.1.0"
     finished = {p.name: p.stat().st_mtime_ns for p in shards.glob("*.npz")}
     assert 2 <= len(finished) < len(_card(small_dataset)["shards"])
     assert not (root / "dataset.json").exists()

@@ -15,3 +15,16 @@ def test_small_sets_keep_a_sequence_in_each_split():
     assert split_counts(2, (0.9, 0.05, 0.05)) == (1, 1, 0)
     assert split_counts(1, (0.9, 0.05, 0.05)) == (1, 0, 0)
     assert split_counts(10, (1.0, 0.0, 0.0)) == (10, 0, 0)
+
+
+def test_selected_frames_are_distinct_and_one_per_stretch():
+    import numpy as np
+
+    from generators.plan import select_frames
+
+    for num_frames in range(6, 200):
+        for seed in range(5):
+            frames = select_frames(num_frames, 5, np.random.default_rng(seed))
+            assert len(set(frames.tolist())) == 5 and (np.diff(frames) > 0).all()
+            assert frames.min() >= 0 and frames.max() < num_frames
+    assert select_frames(3, 5, np.random.default_rng(0)).tolist() == [0, 1, 2]

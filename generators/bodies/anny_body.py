@@ -19,7 +19,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -100,13 +102,14 @@ class AnnyBody(BodyModel):
     licence = "Anny: Apache-2.0 (code), CC0 (MakeHuman assets)"
 
     def __init__(self, cache_dir: str | os.PathLike | None = None) -> None:
-        import anny
-        import anny.paths
+        with contextlib.redirect_stdout(sys.stderr):  # warp prints its start-up banner to stdout
+            import anny
+            import anny.paths
 
-        cache = Path(cache_dir or os.environ.get("ANNY_CACHE_DIR") or DEFAULT_CACHE)
-        anny.paths.set_anny_cache_path(cache)
-        self._anny_version = anny.__version__
-        self.model = anny.Anny(topology=TOPOLOGY, pose_parameterization="world-orient").eval()
+            cache = Path(cache_dir or os.environ.get("ANNY_CACHE_DIR") or DEFAULT_CACHE)
+            anny.paths.set_anny_cache_path(cache)
+            self._anny_version = anny.__version__
+            self.model = anny.Anny(topology=TOPOLOGY, pose_parameterization="world-orient").eval()
         self.shape_labels = tuple(self.model.phenotype_labels)
         labels = list(self.model.bone_labels)
         self._parents = list(self.model.bone_parents)
@@ -183,7 +186,8 @@ class AnnyBody(BodyModel):
             pose_params[:, 0, :3, 3] = root
             transforms, bone_poses = m.get_bone_transforms(
                 torch.as_tensor(pose_params, dtype=m.dtype), rest["rest_bone_poses"], "world-orient")
-            verts = m.get_skinned_vertices(rest["rest_vertices"], transforms).cpu().numpy()
+            with contextlib.redirect_stdout(sys.stderr):  # warp reports its kernel loads on stdout
+                verts = m.get_skinned_vertices(rest["rest_vertices"], transforms).cpu().numpy()
             heads = bone_poses[..., :3, 3].cpu().numpy()
         vertices = self.closing.apply(verts).astype(np.float32)
         return BodyBatch(vertices=vertices, keypoints=heads[:, self._keypoint_bones].astype(np.float32))

@@ -1,0 +1,1 @@
+"""PoseFiLM-SDF: the model, its training pipeline, the method and its exports."""

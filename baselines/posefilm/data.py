@@ -1,0 +1,85 @@
+"""Training samples from a dataset's NPZ shards: a torch ``Dataset`` with an LRU cache of shards.
+
+Each item is one sample (one posed body) with ``queries`` of its stored query points drawn
+at random per epoch, so every epoch sees other queries of the same bodies. Draws depend only
+on (seed, epoch, sample index): a resumed run sees the same queries as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import OrderedDict
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from generators.errors import UserError
+from generators.plan import rng_for
+from generators.render import require_dataset
+from generators.sampling import UNIFORM
+
+ARRAYS = ("keypoints", "surface_points", "query_points", "sdf", "query_stratum")
+
+
+class ShardSamples(torch.utils.data.Dataset):
+    """The samples of one split.
+
+    Args:
+        root: dataset directory ``DIR/<dataset>/<version>``.
+        split: ``train``, ``val`` or ``test``.
+        queries: P, query points drawn per sample per epoch.
+        seed: seeds the draws.
+        uniform_only: draw only from the uniform stratum (the "w/o stratified sampling" ablation).
+        cache_shards: how many decoded shards stay in memory.
+    """
+
+    def __init__(self, root: Path, split: str, queries: int, seed: int = 0, uniform_only: bool = False,
+                 cache_shards: int = 8) -> None:
+        import pyarrow.parquet as pq
+
+        self.root = require_dataset(Path(root))
+        self.card = json.loads((self.root / "dataset.json").read_text())
+        m = pq.read_table(self.root / "manifest.parquet", columns=["sample_id", "split", "shard", "row"]).to_pydict()
+        self.index = [(s, r) for sp, s, r in zip(m["split"], m["shard"], m["row"]) if sp == split]
+        self.sample_ids = [sid for sp, sid in zip(m["split"], m["sample_id"]) if sp == split]
+        self.split, self.queries, self.seed, self.uniform_only = split, queries, seed, uniform_only
+        self.cache_shards = cache_shards
+        self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+        self.epoch = 0
+        stored = self.card["config"]["queries"]
+        if queries > stored:
+            raise UserError(f"{queries} queries per sample asked, the dataset stores {stored}")
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Queries drawn from now on are those of ``epoch``."""
+        self.epoch = epoch
+
+    def shard(self, name: str) -> dict[str, np.ndarray]:
+        """The arrays of one shard, from the LRU cache when it holds them."""
+        if name in self._cache:
+            self._cache.move_to_end(name)
+            return self._cache[name]
+        with np.load(self.root / "shards" / f"{name}.npz") as z:
+            arrays = {k: z[k] for k in ARRAYS}
+        self._cache[name] = arrays
+        if len(self._cache) > self.cache_shards:
+            self._cache.popitem(last=False)
+        return arrays
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        name, row = self.index[i]
+        a = self.shard(name)
+        rng = rng_for(self.seed, "train-queries", self.epoch, i)
+        pool = np.flatnonzero(a["query_stratum"][row] == UNIFORM) if self.uniform_only else None
+        pick = rng.choice(pool, self.queries, replace=len(pool) < self.queries) if pool is not None \
+            else rng.choice(a["sdf"].shape[1], self.queries, replace=False)
+        return {
+            "keypoints": torch.from_numpy(a["keypoints"][row]),
+            "surface": torch.from_numpy(a["surface_points"][row]),
+            "queries": torch.from_numpy(a["query_points"][row][pick]),
+            "sdf": torch.from_numpy(a["sdf"][row][pick]),
+        }

@@ -1,0 +1,69 @@
+"""Exports of a trained PoseFiLM: a small fp16 checkpoint to ship, and TorchScript / ONNX
+models for robot stacks (one call: keypoints, surface points, queries -> SDF)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+from torch import nn
+
+from baselines.posefilm.model import PoseFiLM
+from baselines.posefilm.train import CHECKPOINT_FORMAT, load_checkpoint, model_from_checkpoint, save_checkpoint
+from generators.errors import UserError
+
+FORMATS = ("torchscript", "onnx")
+
+
+def export_weights(checkpoint: Path, out: Path, training: dict | None = None) -> Path:
+    """``checkpoint``'s weights as fp16 with its model config, dataset identity and (optionally)
+    a summary of its ``training`` record: what ``baselines/posefilm/weights/`` ships."""
+    ckpt = load_checkpoint(checkpoint)
+    small = {"format": CHECKPOINT_FORMAT, "model_config": ckpt["model_config"], "train_config": ckpt["train_config"],
+             "dataset": ckpt["dataset"], "state_dict": {k: (v.half() if v.is_floating_point() else v)
+                                                        for k, v in ckpt["state_dict"].items()}}
+    if training is not None:
+        small["training"] = {k: training[k] for k in ("epochs", "steps", "seconds", "best", "parameter_count")}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    save_checkpoint(out, small)
+    return out
+
+
+class SingleFrameSDF(nn.Module):
+    """``forward(keypoints (32, 3), surface (2048, 3), queries (N, 3)) -> sdf (N,)``, metres, world
+    frame: the centring on the pelvis, the encoding and the decoding in one call."""
+
+    def __init__(self, model: PoseFiLM) -> None:
+        super().__init__()
+        self.model = model.eval()
+
+    def forward(self, keypoints: torch.Tensor, surface: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        origin = keypoints[0:1]
+        c, _ = self.model.encode((keypoints - origin)[None], (surface - origin)[None])
+        return self.model.decode(c, (queries - origin)[None])[0]
+
+
+def example_inputs(queries: int = 1000, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return (torch.randn(32, 3, generator=g) * 0.3, torch.randn(2048, 3, generator=g) * 0.3,
+            torch.randn(queries, 3, generator=g))
+
+
+def export_model(checkpoint: Path, fmt: str, out: Path) -> Path:
+    """Write ``checkpoint`` as a TorchScript (``torch.jit.load``) or ONNX file (inputs
+    ``keypoints, surface, queries``; the query count is dynamic)."""
+    if fmt not in FORMATS:
+        raise UserError(f"unknown export format {fmt!r}; choose one of: {', '.join(FORMATS)}")
+    module = SingleFrameSDF(model_from_checkpoint(load_checkpoint(checkpoint), checkpoint))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with torch.no_grad():
+        if fmt == "torchscript":
+            torch.jit.save(torch.jit.script(module), str(out))
+        else:
+            try:
+                import onnx  # noqa: F401
+            except ImportError:
+                raise UserError("ONNX export needs the onnx package: pip install 'humansdf-bench[robot]'") from None
+            torch.onnx.export(module, example_inputs(), str(out), input_names=["keypoints", "surface", "queries"],
+                              output_names=["sdf"], dynamic_axes={"queries": {0: "n"}, "sdf": {0: "n"}}, dynamo=False)
+    return out

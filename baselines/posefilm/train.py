@@ -1,0 +1,300 @@
+"""Training PoseFiLM: AdamW, warm-up then cosine, gradient clipping, validation every N epochs,
+early stopping, best and last checkpoints, resumable after a kill, seeded.
+
+A run directory holds ``last.pt`` (everything to resume, written after every epoch),
+``best.pt`` (the weights with the best validation loss), ``log.csv`` (one row per epoch) and
+``training.json`` (config, dataset hash, curves, best validation metrics). Every write is
+atomic. Training draws depend only on (seed, epoch), so a resumed run continues exactly as an
+uninterrupted one would have.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from baselines.posefilm.data import ShardSamples
+from baselines.posefilm.losses import LossWeights, training_loss
+from baselines.posefilm.model import ModelConfig, PoseFiLM, centre_on_pelvis, parameter_count
+from generators.errors import UserError
+from generators.plan import rng_for
+from generators.writer import write_json
+
+CHECKPOINT_FORMAT = "humansdf-posefilm/1"
+LOG_COLUMNS = ("epoch", "step", "lr", "loss", "sdf", "sign", "chamfer", "latent", "val_loss", "val_mae",
+               "val_sign_accuracy", "seconds")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that decides a training run (the paper's settings by default; ``configs/``
+    holds them and a CPU budget). ``queries`` is P, the queries drawn per sample per step;
+    ``max_minutes`` ends training after the epoch that passes it."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    loss: LossWeights = field(default_factory=LossWeights)
+    epochs: int = 1000
+    batch_size: int = 128
+    queries: int = 1024
+    lr: float = 5e-4
+    weight_decay: float = 1e-5
+    warmup_epochs: int = 5
+    min_lr: float = 1e-6
+    grad_clip: float = 1.0
+    val_every: int = 10
+    patience: int = 100
+    val_frames: int = 50
+    val_queries: int = 1000
+    uniform_only: bool = False
+    seed: int = 0
+    device: str = "cpu"
+    amp: bool = False
+    cache_shards: int = 64
+    max_minutes: float | None = None
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TrainConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise UserError(f"unknown training config keys: {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+        d = dict(d)
+        try:
+            if "model" in d:
+                d["model"] = ModelConfig(**d["model"])
+            if "loss" in d:
+                d["loss"] = LossWeights(**d["loss"])
+            return cls(**d)
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"bad training config: {exc}") from None
+
+    @classmethod
+    def from_file(cls, path: Path) -> "TrainConfig":
+        try:
+            return cls.from_dict(json.loads(Path(path).read_text()))
+        except FileNotFoundError:
+            raise UserError(f"config file {path} does not exist") from None
+        except json.JSONDecodeError as exc:
+            raise UserError(f"config file {path} is not valid JSON: {exc}") from None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class TrainingDiverged(UserError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+def _resumable(config: dict) -> dict:
+    """The config without what may change on resume (the wall-clock budget)."""
+    return {k: v for k, v in config.items() if k != "max_minutes"}
+
+
+def learning_rate(step: int, steps_per_epoch: int, config: TrainConfig) -> float:
+    """Linear warm-up over ``warmup_epochs``, then cosine from ``lr`` to ``min_lr`` at the last epoch."""
+    warm = config.warmup_epochs * steps_per_epoch
+    total = config.epochs * steps_per_epoch
+    if step < warm:
+        return config.lr * (step + 1) / warm
+    t = min(1.0, (step - warm) / max(1, total - warm))
+    return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1 + math.cos(math.pi * t))
+
+
+def epoch_order(data: ShardSamples, epoch: int, seed: int) -> list[int]:
+    """Sample order of one epoch: shards shuffled and taken ``cache_shards`` at a time, samples
+    shuffled within each group (random, yet every shard is decoded once per epoch)."""
+    rng = rng_for(seed, "train-order", epoch)
+    by_shard: dict[str, list[int]] = {}
+    for i, (shard, _) in enumerate(data.index):
+        by_shard.setdefault(shard, []).append(i)
+    shards = [list(by_shard)[k] for k in rng.permutation(len(by_shard))]
+    order: list[int] = []
+    for g in range(0, len(shards), data.cache_shards):
+        group = [i for s in shards[g:g + data.cache_shards] for i in by_shard[s]]
+        order += [group[k] for k in rng.permutation(len(group))]
+    return order
+
+
+def _batches(data: ShardSamples, order: list[int], batch_size: int):
+    for b in range(0, len(order) - batch_size + 1, batch_size):  # full batches only (BatchNorm)
+        items = [data[i] for i in order[b:b + batch_size]]
+        yield {k: torch.stack([it[k] for it in items]) for k in items[0]}
+
+
+def _forward(model: PoseFiLM, batch: dict, device: str, weights: LossWeights, amp: bool):
+    kp, surf, q = centre_on_pelvis(*(batch[k].to(device) for k in ("keypoints", "surface", "queries")))
+    with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=amp):
+        c, z = model.encode(kp, surf)
+        pred = model.decode(c, q)
+        aux = model.aux_points(z)
+    return training_loss(pred.float(), batch["sdf"].to(device), aux.float(), surf, z.float(), weights), pred
+
+
+def save_checkpoint(path: Path, obj: dict) -> None:
+    """``torch.save`` of ``obj`` to ``path``, atomically (temp file + rename)."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(buffer.getvalue())
+    os.replace(tmp, path)
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A checkpoint written by :func:`train` or :func:`export_weights`; a clear error otherwise."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise UserError(f"checkpoint {path} does not exist") from None
+    except Exception as exc:  # torch raises many types for truncated or foreign files
+        raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); is it a PoseFiLM checkpoint?") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"{path} is not a PoseFiLM checkpoint (format {ckpt.get('format') if isinstance(ckpt, dict) else None!r}, "
+                        f"expected {CHECKPOINT_FORMAT!r})")
+    return ckpt
+
+
+def model_from_checkpoint(ckpt: dict, path: Path | str = "checkpoint") -> PoseFiLM:
+    """The model of a checkpoint, its weights loaded; a mismatch names the offending tensors."""
+    model = PoseFiLM(ModelConfig(**ckpt["model_config"]))
+    state = {k: v.float() for k, v in ckpt["state_dict"].items()}
+    expected = model.state_dict()
+    missing, unexpected = sorted(set(expected) - set(state)), sorted(set(state) - set(expected))
+    wrong = sorted(k for k in set(expected) & set(state) if expected[k].shape != state[k].shape)
+    if missing or unexpected or wrong:
+        raise UserError(f"{path}: weights do not fit the {ckpt['model_config']} architecture "
+                        f"(missing {missing[:3]}, unexpected {unexpected[:3]}, wrong shape {wrong[:3]})")
+    model.load_state_dict(state)
+    return model.eval()
+
+
+@torch.no_grad()
+def validate(model: PoseFiLM, val, config: TrainConfig) -> dict:
+    """Loss, MAE and sign accuracy on the fixed validation frames and queries."""
+    from benchmark.metrics import accuracy
+
+    model.eval()
+    preds, losses = [], []
+    for b in range(0, len(val.sample_ids), config.batch_size):
+        sl = slice(b, b + config.batch_size)
+        batch = {"keypoints": torch.from_numpy(val.keypoints[sl]), "surface": torch.from_numpy(val.surface_points[sl]),
+                 "queries": torch.from_numpy(val.query_points[sl]), "sdf": torch.from_numpy(val.sdf[sl])}
+        (loss, _), pred = _forward(model, batch, config.device, config.loss, config.amp)
+        preds.append(pred.float().cpu().numpy())
+        losses.append(float(loss) * len(batch["sdf"]))
+    model.train()
+    m = accuracy(np.concatenate(preds), val.sdf)
+    return {"val_loss": sum(losses) / len(val.sample_ids), "val_mae": m["mae"], "val_sign_accuracy": m["sign_accuracy"]}
+
+
+def _write_log(run: Path, history: list[dict]) -> None:
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=LOG_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(history)
+    tmp = run / f"log.csv.tmp-{os.getpid()}"
+    tmp.write_text(out.getvalue())
+    os.replace(tmp, run / "log.csv")
+
+
+def train(data_root: Path, run: Path, config: TrainConfig, resume: bool = False,
+          progress: bool = True, log: Callable[[str], None] = lambda _: None) -> dict:
+    """Train on ``data_root``'s train split, validate on its val split; returns the training record."""
+    from tqdm import tqdm
+
+    from benchmark.frames import load_eval_set
+
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise UserError("device cuda: no CUDA GPU is visible to torch; set \"device\": \"cpu\" in the config")
+    run = Path(run)
+    last = run / "last.pt"
+    if last.exists() and not resume:
+        raise UserError(f"{run} already holds a training run; pass --resume to continue it or choose another --out")
+    train_set = ShardSamples(data_root, "train", config.queries, config.seed, config.uniform_only, config.cache_shards)
+    if len(train_set) < config.batch_size:
+        raise UserError(f"{data_root} has {len(train_set)} train samples, fewer than one batch of {config.batch_size}; "
+                        "generate more (--sequences) or lower batch_size in the config")
+    val = load_eval_set(data_root, split="val", frames=config.val_frames, queries=config.val_queries, seed=config.seed,
+                        check=False)
+    run.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(config.seed)
+    model = PoseFiLM(config.model).to(config.device)
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    dataset = {k: train_set.card[k] for k in ("name", "version", "content_hash")}
+    state = {"epoch": 0, "step": 0, "history": [], "best": None, "stale": 0, "seconds": 0.0}
+    if resume and last.exists():
+        ckpt = load_checkpoint(last)
+        if _resumable(ckpt["train_config"]) != _resumable(json.loads(json.dumps(config.to_dict()))):
+            raise UserError(f"{last} was trained with another config; resume with the same --config")
+        if ckpt["dataset"]["content_hash"] != dataset["content_hash"]:
+            raise UserError(f"{last} was trained on another dataset (content hash {ckpt['dataset']['content_hash'][:12]}...)")
+        model.load_state_dict(ckpt["state_dict"])
+        optimiser.load_state_dict(ckpt["optimizer"])
+        state = ckpt["state"]
+        log(f"resuming {run} after epoch {state['epoch']}")
+    steps_per_epoch = len(train_set) // config.batch_size
+
+    def checkpoint(weights_only: bool = False) -> dict:
+        return {"format": CHECKPOINT_FORMAT, "model_config": config.model.to_dict(),
+                "train_config": json.loads(json.dumps(config.to_dict())), "dataset": dataset,
+                "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+                **({} if weights_only else {"optimizer": optimiser.state_dict(), "state": state})}
+
+    started = time.perf_counter() - state["seconds"]
+    bar = tqdm(total=config.epochs, initial=state["epoch"], desc="train", unit="epoch", disable=not progress)
+    model.train()
+    while state["epoch"] < config.epochs and state["stale"] < config.patience:
+        epoch = state["epoch"]
+        train_set.set_epoch(epoch)
+        sums: dict[str, float] = {}
+        for batch in _batches(train_set, epoch_order(train_set, epoch, config.seed), config.batch_size):
+            lr = learning_rate(state["step"], steps_per_epoch, config)
+            for group in optimiser.param_groups:
+                group["lr"] = lr
+            (loss, terms), _ = _forward(model, batch, config.device, config.loss, config.amp)
+            if not torch.isfinite(loss):
+                raise TrainingDiverged(f"loss became {float(loss.detach())} at step {state['step']} (epoch {epoch}); "
+                                       f"{last if last.exists() else 'no checkpoint'} holds the last good state")
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            optimiser.step()
+            state["step"] += 1
+            for k, v in {"loss": float(loss.detach()), **terms}.items():
+                sums[k] = sums.get(k, 0.0) + v
+        state["epoch"] = epoch + 1
+        row = {"epoch": epoch + 1, "step": state["step"], "lr": lr, **{k: v / steps_per_epoch for k, v in sums.items()}}
+        if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
+            row.update(validate(model, val, config))
+            if state["best"] is None or row["val_loss"] < state["best"]["val_loss"]:
+                state["best"] = {k: row[k] for k in ("epoch", "val_loss", "val_mae", "val_sign_accuracy")}
+                state["stale"] = 0
+                save_checkpoint(run / "best.pt", checkpoint(weights_only=True))
+            else:
+                state["stale"] += config.val_every
+        state["seconds"] = time.perf_counter() - started
+        row["seconds"] = state["seconds"]
+        state["history"].append(row)
+        save_checkpoint(last, checkpoint())
+        _write_log(run, state["history"])
+        bar.update(1)
+        bar.set_postfix(loss=f"{row['loss']:.4g}", **({"val_mae": f"{row['val_mae']:.4f}"} if "val_mae" in row else {}))
+        if config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes:
+            log(f"stopping after epoch {epoch + 1}: the {config.max_minutes} min budget is spent")
+            break
+    bar.close()
+    record = {"config": config.to_dict(), "dataset": dataset, "parameter_count": parameter_count(model),
+              "epochs": state["epoch"], "steps": state["step"], "seconds": state["seconds"], "best": state["best"],
+              "stopped_early": state["stale"] >= config.patience, "torch": torch.__version__,
+              "device": config.device, "threads": torch.get_num_threads(), "history": state["history"]}
+    write_json(run / "training.json", record)
+    return record

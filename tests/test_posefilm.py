@@ -1,0 +1,209 @@
+"""PoseFiLM: shapes and parameter count, FiLM modulation, a training step, resume, checkpoints."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.posefilm.model import VARIANTS, ModelConfig, PoseFiLM, parameter_count
+from generators.errors import UserError
+
+
+def _inputs(batch=2, queries=50, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return (torch.randn(batch, 32, 3, generator=g), torch.randn(batch, 2048, 3, generator=g),
+            torch.randn(batch, queries, 3, generator=g))
+
+
+def test_shapes_and_true_parameter_count():
+    model = PoseFiLM().eval()
+    kp, surf, q = _inputs()
+    c, z = model.encode(kp, surf)
+    assert c.shape == (2, 96) and z.shape == (2, 64)
+    assert model.decode(c, q).shape == (2, 50)
+    assert model.aux_points(z).shape == (2, 256, 3)
+    # PointNet 6,720 + keypoint MLP 23,136 + fusion 20,928 + aux decoder 238,720 + decoder input 768
+    # + 5 FiLM layers 83,840 + FiLM generator 353,792 + head 8,321: the paper's sizes, not its 2.8 M.
+    sizes = {name: parameter_count(child) for name, child in model.named_children() if parameter_count(child)}
+    assert sizes == {"pointnet": 6720, "keypoint_mlp": 23136, "fusion": 20928, "aux_decoder": 238720, "input": 768,
+                     "film": 83840, "film_generator": 353792, "head": 8321}
+    assert parameter_count(model) == 736225
+    assert {v: parameter_count(PoseFiLM(ModelConfig(variant=v))) for v in VARIANTS} == {
+        "full": 736225, "no-film": 394721, "no-keypoint-encoder": 700801}
+
+
+def test_film_modulates_the_decoder():
+    model = PoseFiLM().eval()
+    kp, surf, q = _inputs()
+    c, _ = model.encode(kp, surf)
+    with torch.no_grad():
+        a = model.decode(c, q)
+        b = model.decode(c + torch.randn_like(c), q)
+    assert (a - b).abs().max() > 1e-3
+
+
+def test_unknown_variant_is_refused():
+    with pytest.raises(ValueError, match="unknown PoseFiLM variant"):
+        ModelConfig(variant="bigger")
+
+
+def test_chamfer_matches_the_full_distance_matrix():
+    from baselines.posefilm.losses import chamfer
+
+    g = torch.Generator().manual_seed(1)
+    a = torch.randn(3, 40, 3, generator=g, requires_grad=True)
+    b = torch.randn(3, 70, 3, generator=g)
+    d = torch.cdist(a, b).square()
+    reference = d.min(dim=2).values.mean() + d.min(dim=1).values.mean()
+    (grad_ref,) = torch.autograd.grad(reference, a)
+    value = chamfer(a, b)
+    (grad,) = torch.autograd.grad(value, a)
+    assert torch.allclose(value, reference, atol=1e-6) and torch.allclose(grad, grad_ref, atol=1e-6)
+
+
+TINY = dict(batch_size=8, queries=64, epochs=2, warmup_epochs=1, val_every=1, val_frames=4, val_queries=100)
+
+
+def _tiny(**kw):
+    from baselines.posefilm.train import TrainConfig
+
+    return TrainConfig.from_dict({**TINY, **kw})
+
+
+def test_one_training_step_lowers_the_loss(small_dataset):
+    from baselines.posefilm.data import ShardSamples
+    from baselines.posefilm.train import _batches, _forward, epoch_order
+
+    torch.manual_seed(0)
+    config = _tiny()
+    data = ShardSamples(small_dataset, "train", config.queries, seed=0)
+    batch = next(_batches(data, epoch_order(data, 0, 0), config.batch_size))
+    model = PoseFiLM()
+    optimiser = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    (before, _), _ = _forward(model, batch, "cpu", config.loss, False)
+    optimiser.zero_grad()
+    before.backward()
+    optimiser.step()
+    (after, _), _ = _forward(model, batch, "cpu", config.loss, False)
+    assert float(after.detach()) < float(before.detach())
+
+
+def test_resume_continues_identically(small_dataset, tmp_path):
+    from baselines.posefilm.train import load_checkpoint, train
+
+    straight = train(small_dataset, tmp_path / "a", _tiny(), progress=False)
+    first = train(small_dataset, tmp_path / "b", _tiny(max_minutes=0), progress=False)   # stops after epoch 1
+    assert first["epochs"] == 1
+    with pytest.raises(UserError, match="--resume"):
+        train(small_dataset, tmp_path / "b", _tiny(), progress=False)
+    with pytest.raises(UserError, match="another config"):
+        train(small_dataset, tmp_path / "b", _tiny(lr=1e-3), resume=True, progress=False)
+    resumed = train(small_dataset, tmp_path / "b", _tiny(), resume=True, progress=False)
+    assert resumed["epochs"] == straight["epochs"] == 2
+    a, b = load_checkpoint(tmp_path / "a" / "last.pt"), load_checkpoint(tmp_path / "b" / "last.pt")
+    for k in a["state_dict"]:
+        assert torch.equal(a["state_dict"][k], b["state_dict"][k]), k
+    assert [r["loss"] for r in straight["history"]] == [r["loss"] for r in resumed["history"]]
+    log = (tmp_path / "b" / "log.csv").read_text().splitlines()
+    assert log[0].startswith("epoch,step,lr,loss") and len(log) == 3
+    record = json.loads((tmp_path / "b" / "training.json").read_text())
+    assert record["dataset"]["content_hash"] and record["best"]["val_mae"] > 0
+
+
+def test_divergence_stops_and_keeps_the_last_good_checkpoint(small_dataset, tmp_path):
+    from baselines.posefilm.train import TrainingDiverged, train
+
+    with pytest.raises(TrainingDiverged, match="at step"):
+        train(small_dataset, tmp_path / "nan", _tiny(lr=1e30, epochs=20, warmup_epochs=0), progress=False)
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(small_dataset, tmp_path_factory):
+    """best.pt of a one-epoch run on the small dataset."""
+    from baselines.posefilm.train import train
+
+    run = tmp_path_factory.mktemp("posefilm-run")
+    train(small_dataset, run, _tiny(epochs=1), progress=False)
+    return run / "best.pt"
+
+
+def test_too_few_train_samples_and_bad_checkpoints_are_clear(small_dataset, tmp_path, tiny_checkpoint):
+    from baselines.posefilm.train import load_checkpoint, model_from_checkpoint, train
+
+    with pytest.raises(UserError, match="fewer than one batch of 128"):
+        train(small_dataset, tmp_path / "big", _tiny(batch_size=128), progress=False)
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"not a checkpoint")
+    with pytest.raises(UserError, match="unreadable"):
+        load_checkpoint(junk)
+    ckpt = load_checkpoint(tiny_checkpoint)
+    ckpt["model_config"] = {**ckpt["model_config"], "variant": "no-film"}
+    with pytest.raises(UserError, match="do not fit"):
+        model_from_checkpoint(ckpt)
+
+
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+def test_export_round_trips(tmp_path, tiny_checkpoint, fmt):
+    from baselines.posefilm.export import SingleFrameSDF, example_inputs, export_model
+    from baselines.posefilm.train import load_checkpoint, model_from_checkpoint
+
+    checkpoint = tiny_checkpoint
+    out = export_model(checkpoint, fmt, tmp_path / f"model.{fmt}")
+    reference = SingleFrameSDF(model_from_checkpoint(load_checkpoint(checkpoint)))
+    for n in (7, 2500):   # the query count is dynamic
+        kp, surf, q = example_inputs(n, seed=n)
+        with torch.no_grad():
+            expected = reference(kp, surf, q).numpy()
+            if fmt == "torchscript":
+                got = torch.jit.load(str(out))(kp, surf, q).numpy()
+        if fmt == "onnx":
+            import onnxruntime
+
+            session = onnxruntime.InferenceSession(str(out))
+            got = session.run(None, {"keypoints": kp.numpy(), "surface": surf.numpy(), "queries": q.numpy()})[0]
+        assert got.shape == (n,)
+        np.testing.assert_allclose(got, expected, atol=1e-5)
+
+
+def test_posefilm_method_in_the_harness(small_dataset, tiny_checkpoint, tmp_path):
+    from baselines.posefilm.export import export_weights
+    from benchmark.evaluate import EvalConfig, evaluate_methods
+    from benchmark.frames import load_eval_set
+
+    shipped = export_weights(tiny_checkpoint, tmp_path / "small.pt")
+    assert shipped.stat().st_size < tiny_checkpoint.stat().st_size   # fp16
+    data = load_eval_set(small_dataset, frames=3, queries=200)
+    method = "baselines.posefilm.method:PoseFiLMMethod"
+    config = EvalConfig(sizes=(300,), warmup=1, runs=2, budget_s=None)
+    fp32, bf16 = evaluate_methods([method], data, config, {method: {"checkpoint": str(shipped)}})[0], \
+        evaluate_methods([method], data, config, {method: {"checkpoint": str(shipped), "precision": "bf16"}})[0]
+    for r in (fp32, bf16):
+        assert r.ok, r.record["error"]
+        assert r.record["method"]["parameter_count"] == 736225 and r.record["method"]["track"] == "sensor"
+    assert np.abs(fp32.predictions - bf16.predictions).mean() < 0.01
+    with pytest.raises(UserError, match="not found"):
+        evaluate_methods([method], data, config, {method: {"checkpoint": str(tmp_path / "missing.pt")}})
+
+
+def test_shipped_checkpoint_beats_an_untrained_model(small_dataset, tmp_path):
+    """The shipped weights (trained on a --seed 1 dataset, so the seed-0 test frames are unseen)
+    score far better than the same architecture untrained."""
+    from baselines.posefilm.method import SHIPPED, WEIGHTS_DIR
+    from baselines.posefilm.train import load_checkpoint, save_checkpoint
+    from benchmark.evaluate import EvalConfig, evaluate_methods
+    from benchmark.frames import load_eval_set
+
+    shipped = load_checkpoint(WEIGHTS_DIR / SHIPPED)
+    assert shipped["dataset"]["content_hash"] and shipped["training"]["best"]["val_mae"] > 0
+    torch.manual_seed(0)
+    untrained = {**shipped, "state_dict": PoseFiLM(ModelConfig(**shipped["model_config"])).state_dict()}
+    save_checkpoint(tmp_path / "untrained.pt", untrained)
+    data = load_eval_set(small_dataset, frames=4, queries=300)
+    config = EvalConfig(timing=False)
+    trained = evaluate_methods(["posefilm"], data, config)[0]
+    baseline = evaluate_methods(["posefilm"], data, config, {"posefilm": {"checkpoint": str(tmp_path / "untrained.pt")}})[0]
+    assert trained.ok and baseline.ok
+    mae, mae0 = trained.record["metrics"]["overall"]["mae"], baseline.record["metrics"]["overall"]["mae"]
+    assert mae < 0.5 * mae0
+    assert trained.record["metrics"]["overall"]["sign_accuracy"] > 0.8
