@@ -26,7 +26,7 @@ class EvalSet:
     ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
     """
 
-    dataset: dict          # name, version, content_hash, split, path
+    dataset: dict          # name, version, content_hash, split
     sample_ids: list[str]
     keypoints: np.ndarray
     surface_points: np.ndarray
@@ -114,7 +114,7 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
     has_mesh = len(parts["vertices"]) == len(order)
     return EvalSet(
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
-                 "split": split, "path": str(root)},
+                 "split": split},
         sample_ids=[m["sample_id"][i] for i in order],
         keypoints=np.stack(parts["keypoints"]), surface_points=np.stack(parts["surface_points"]),
         vertices=np.stack(parts["vertices"]) if has_mesh else None, faces=faces,

@@ -40,9 +40,8 @@ class ShardSamples(torch.utils.data.Dataset):
 
         self.root = require_dataset(Path(root))
         self.card = json.loads((self.root / "dataset.json").read_text())
-        m = pq.read_table(self.root / "manifest.parquet", columns=["sample_id", "split", "shard", "row"]).to_pydict()
+        m = pq.read_table(self.root / "manifest.parquet", columns=["split", "shard", "row"]).to_pydict()
         self.index = [(s, r) for sp, s, r in zip(m["split"], m["shard"], m["row"]) if sp == split]
-        self.sample_ids = [sid for sp, sid in zip(m["split"], m["sample_id"]) if sp == split]
         self.split, self.queries, self.seed, self.uniform_only = split, queries, seed, uniform_only
         self.cache_shards = cache_shards
         self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()

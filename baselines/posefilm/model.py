@@ -97,7 +97,6 @@ class PoseFiLM(nn.Module):
         self.use_keypoints = config.variant != "no-keypoint-encoder"
         self.use_film = config.variant != "no-film"
         cond = 64 + 32 if self.use_keypoints else 64
-        self.cond_dim = cond
         self.pointnet = PointNetEncoder()
         self.keypoint_mlp = _mlp([3 * KEYPOINTS, 128, 64, 32], nn.LayerNorm) if self.use_keypoints else nn.Identity()
         self.fusion = _mlp([cond, 128, 64], nn.LayerNorm)
