@@ -19,7 +19,8 @@ import numpy as np
 _ZIP_EPOCH = (1980, 1, 1, 0, 0, 0)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a temp file in the same directory (fsync, rename)."""
     tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
     try:
         with open(tmp, "wb") as fh:
@@ -48,7 +49,7 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
 def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> str:
     """Write ``arrays`` atomically to ``path``; returns the file's sha256."""
     data = npz_bytes(arrays)
-    _atomic_write(path, data)
+    atomic_write(path, data)
     return hashlib.sha256(data).hexdigest()
 
 
@@ -56,13 +57,13 @@ def write_npy(path: Path, array: np.ndarray) -> str:
     """Write one array as ``.npy`` atomically; returns its sha256."""
     member = io.BytesIO()
     np.lib.format.write_array(member, np.ascontiguousarray(array), allow_pickle=False)
-    _atomic_write(path, member.getvalue())
+    atomic_write(path, member.getvalue())
     return hashlib.sha256(member.getvalue()).hexdigest()
 
 
 def write_json(path: Path, obj: dict) -> None:
     """Pretty JSON, keys sorted, written atomically."""
-    _atomic_write(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+    atomic_write(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 def write_parquet(path: Path, table) -> None:
@@ -71,7 +72,7 @@ def write_parquet(path: Path, table) -> None:
 
     sink = io.BytesIO()
     pq.write_table(table, sink)
-    _atomic_write(path, sink.getvalue())
+    atomic_write(path, sink.getvalue())
 
 
 def file_sha256(path: Path) -> str:

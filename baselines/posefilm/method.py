@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from baselines.base import Observation, SDFMethod
-from baselines.posefilm.model import parameter_count
+from baselines.posefilm.model import PELVIS, centre_on_pelvis, parameter_count
 from baselines.posefilm.train import load_checkpoint, model_from_checkpoint
 from generators.errors import UserError
 
@@ -60,10 +60,9 @@ class PoseFiLMMethod(SDFMethod):
     def prepare(self, obs: Observation) -> tuple[torch.Tensor, torch.Tensor]:
         kp = torch.as_tensor(np.asarray(obs.keypoints, np.float32), device=self.device)[None]
         surf = torch.as_tensor(np.asarray(obs.surface_points, np.float32), device=self.device)[None]
-        origin = kp[:, 0:1]
         with self._autocast():
-            c, _ = self.model.encode(kp - origin, surf - origin)
-        return c, origin
+            c, _ = self.model.encode(*centre_on_pelvis(kp, surf)[:2])
+        return c, kp[:, PELVIS:PELVIS + 1]
 
     @torch.inference_mode()
     def query(self, state, points: np.ndarray) -> np.ndarray:

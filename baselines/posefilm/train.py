@@ -14,7 +14,6 @@ import csv
 import io
 import json
 import math
-import os
 import time
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -28,7 +27,7 @@ from baselines.posefilm.losses import LossWeights, training_loss
 from baselines.posefilm.model import ModelConfig, PoseFiLM, centre_on_pelvis, parameter_count
 from generators.errors import UserError
 from generators.plan import rng_for
-from generators.writer import write_json
+from generators.writer import atomic_write, write_json
 
 CHECKPOINT_FORMAT = "humansdf-posefilm/1"
 LOG_COLUMNS = ("epoch", "step", "lr", "loss", "sdf", "sign", "chamfer", "latent", "val_loss", "val_mae",
@@ -144,9 +143,7 @@ def save_checkpoint(path: Path, obj: dict) -> None:
     """``torch.save`` of ``obj`` to ``path``, atomically (temp file + rename)."""
     buffer = io.BytesIO()
     torch.save(obj, buffer)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(buffer.getvalue())
-    os.replace(tmp, path)
+    atomic_write(path, buffer.getvalue())
 
 
 def load_checkpoint(path: Path) -> dict:
@@ -201,9 +198,7 @@ def _write_log(run: Path, history: list[dict]) -> None:
     writer = csv.DictWriter(out, fieldnames=LOG_COLUMNS, extrasaction="ignore")
     writer.writeheader()
     writer.writerows(history)
-    tmp = run / f"log.csv.tmp-{os.getpid()}"
-    tmp.write_text(out.getvalue())
-    os.replace(tmp, run / "log.csv")
+    atomic_write(run / "log.csv", out.getvalue().encode())
 
 
 def train(data_root: Path, run: Path, config: TrainConfig, resume: bool = False,
