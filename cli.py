@@ -30,16 +30,29 @@ def _ratios(text: str) -> tuple[float, float, float]:
     return parts
 
 
+def _env(name: str, wanted: bool) -> str | None:
+    """An environment variable's value, only where the command needs it."""
+    return os.environ.get(name) if wanted else None
+
+
 def cmd_generate(args) -> int:
     from generators.pipeline import generate
-    from generators.plan import GenerateConfig
+    from generators.plan import AMASS_DATASETS, MOCAP_DATASETS, GenerateConfig, default_frames, default_split
+
+    d = GenerateConfig()
 
     if args.workers < 1:
         raise UserError(f"--workers must be at least 1, got {args.workers}")
-    config = GenerateConfig(dataset=args.dataset, body=args.body, sequences=args.sequences,
-                            frames_per_sequence=args.frames_per_sequence, queries=args.queries, seed=args.seed,
-                            split_ratios=args.split, train_vertices=args.train_vertices,
-                            shard_size=args.shard_size)
+    frames = default_frames(args.dataset)
+    if args.frames_per_sequence or args.total_frames:
+        frames = {"frames_per_sequence": args.frames_per_sequence or d.frames_per_sequence, "total_frames": args.total_frames}
+    config = GenerateConfig(dataset=args.dataset, body=args.body, sequences=args.sequences, **frames,
+                            queries=args.queries, seed=args.seed,
+                            split_ratios=args.split or default_split(args.dataset), train_vertices=args.train_vertices,
+                            shard_size=args.shard_size,
+                            mocap_dir=args.mocap_dir or _env("HSDF_MOCAP_DIR", args.dataset in MOCAP_DATASETS),
+                            amass_dir=args.amass_dir or _env("HSDF_AMASS_DIR", args.dataset in AMASS_DATASETS),
+                            smplh_dir=args.smplh_dir or _env("HSDF_SMPLH_DIR", args.body == "smplh"))
     report = generate(config, Path(args.out), workers=args.workers, progress=not args.quiet)
     rate = report.samples / report.seconds if report.built_shards else float("nan")
     print(f"{report.samples} samples, {report.built_shards} shards built in {report.seconds:.1f} s"
@@ -67,21 +80,96 @@ def cmd_show(args) -> int:
     return 0
 
 
+def _sizes(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(s) for s in text.split(",") if s)
+    except ValueError:
+        raise UserError(f"--sizes {text!r}: expected query counts like 1000,20000") from None
+
+
+def _write_bench(out: str | None, payload: dict) -> None:
+    if out:
+        from generators.writer import write_json
+
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        write_json(Path(out), payload)
+        print(f"wrote {out}", file=sys.stderr)
+
+
+def cmd_show_motion(args) -> int:
+    from generators.bodies import load_body_model
+    from generators.motion.asf_amc import read_amc, read_asf
+    from generators.motion.bvh import read_bvh
+    from generators.motion.mocap import clip_ids, source_joint_positions, to_motion
+    import numpy as np
+
+    from generators.render import render_retarget
+    from generators.shard_builder import place_on_floor
+
+    path = Path(args.file)
+    if path.suffix.lower() == ".bvh":
+        clip = read_bvh(path, drop_first=not args.keep_first)
+    elif path.suffix.lower() == ".amc":
+        if not args.skeleton:
+            raise UserError(f"{path} is an AMC motion: pass its ASF skeleton with --skeleton FILE")
+        clip = read_amc(path, read_asf(Path(args.skeleton)), fps=args.fps)
+    else:
+        raise UserError(f"{path}: expected a .bvh or .amc file")
+    frames = [int(f) for f in args.frames.split(",")] if args.frames else \
+        list(np.linspace(0, clip.num_frames - 1, 3).astype(int))
+    bad = [f for f in frames if not 0 <= f < clip.num_frames]
+    if bad:
+        raise UserError(f"--frames {bad}: {path} has frames 0..{clip.num_frames - 1}")
+    sequence, subject, label = clip_ids(path)
+    motion = to_motion(clip, sequence, subject, "show", label).select(np.array(frames))
+    body = load_body_model(args.body)
+    rng = np.random.default_rng(0)
+    batch = body.pose(motion.poses, motion.trans, np.stack([body.subject_shape(rng)] * len(frames)))
+    vertices, keypoints = place_on_floor(batch.vertices, batch.keypoints)   # as in the datasets
+    print(render_retarget(source_joint_positions(clip)[frames], vertices, keypoints, frames, path.name, Path(args.out)))
+    return 0
+
+
 def cmd_bench(args) -> int:
+    sizes = _sizes(args.sizes)
     if args.name == "gt":
         from benchmark.gt_bench import rows_as_dicts, run_gt_bench
 
-        sizes = tuple(int(s) for s in args.sizes.split(","))
         print(f"{'queries':>7} {'ours_ms':>10} {'trimesh_ms':>12} {'speedup':>10} {'max|Δd| m':>12} {'sign':>8}")
         rows = run_gt_bench(sizes, seed=args.seed)
-        if args.out:
-            from generators.writer import write_json
-
-            Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-            write_json(Path(args.out), {"bench": "gt", "rows": rows_as_dicts(rows)})
-            print(f"wrote {args.out}", file=sys.stderr)
+        _write_bench(args.out, {"bench": "gt", "rows": rows_as_dicts(rows)})
         return 0
-    raise UserError(f"unknown benchmark {args.name!r}; available: gt")
+    if args.name == "posefilm":
+        from baselines.posefilm.method import SHIPPED
+        from benchmark.frames import load_eval_set
+        from dataclasses import asdict
+
+        from benchmark.posefilm_bench import rows_as_dicts, run_path_bench, run_stage_bench
+        from benchmark.records import environment
+
+        if not args.data:
+            raise UserError("bench posefilm needs --data DIR/<dataset>/<version> (its test frame 0 is timed)")
+        data = load_eval_set(Path(args.data), frames=1, seed=args.seed)
+        checkpoint = args.checkpoint or SHIPPED
+        rows = run_stage_bench(data, checkpoint, sizes, args.precision, args.device, seed=args.seed)
+        print(f"{'stage':<28} {'per':<14} {'median ms':>10} {'p90 ms':>9}")
+        for r in rows:
+            print(f"{r.stage:<28} {r.per:<14} {r.median_ms:>10.3f} {r.p90_ms:>9.3f}")
+        paths = run_path_bench(data, checkpoint, sizes, args.device, seed=args.seed)
+        print(f"\n{'path':<14} {'prepare ms':>10} " + " ".join(f"{'q' + str(n) + ' ms':>10}" for n in sizes)
+              + " " + " ".join(f"{'x' + str(n):>7}" for n in sizes) + f" {'max |d| m':>10} {'mean |d| m':>10} {'first s':>8}")
+        for p in paths:
+            print(f"{p.path:<14} {p.prepare_ms:>10.3f} " + " ".join(f"{p.query_ms[str(n)]:>10.3f}" for n in sizes) + " "
+                  + " ".join(f"{p.speedup[str(n)]:>7.2f}" for n in sizes)
+                  + f" {p.max_deviation_m:>10.5f} {p.mean_deviation_m:>10.6f} {p.first_call_s:>8.1f}")
+        print("(x N: eager fp32's prepare + query time over the path's; |d|: deviation from eager fp32 on the frame's "
+              "queries)")
+        _write_bench(args.out, {"bench": "posefilm", "checkpoint": checkpoint, "precision": args.precision,
+                                "dataset": {k: data.dataset[k] for k in ("name", "version", "content_hash")},
+                                "frame": data.sample_ids[0], "stages": rows_as_dicts(rows),
+                                "paths": [asdict(p) for p in paths], "environment": environment()})
+        return 0
+    raise UserError(f"unknown benchmark {args.name!r}; available: gt, posefilm")
 
 
 def _params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]]:
@@ -127,10 +215,7 @@ def cmd_evaluate(args) -> int:
         make_method(names[0], params.get(names[0]), args.device)
     if several and out.suffix == ".json":
         raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written)")
-    try:
-        sizes = tuple(int(s) for s in args.sizes.split(",") if s)
-    except ValueError:
-        raise UserError(f"--sizes {args.sizes!r}: expected query counts like 1000,20000") from None
+    sizes = _sizes(args.sizes)
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
                         budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes))
     data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed)
@@ -156,6 +241,34 @@ def cmd_evaluate(args) -> int:
         print()
         print(timing_table(records))
     return 0 if all(r.ok for r in results) else 1
+
+
+def cmd_verify(args) -> int:
+    from leaderboard.verify import verify_record
+
+    failed = 0
+    for path in args.records:
+        checked = verify_record(Path(path), Path(args.data))
+        if checked.ok:
+            print(f"{path}: verified (every metric recomputed from its predictions and {args.data})")
+        else:
+            failed += 1
+            print(f"{path}: does not verify", file=sys.stderr)
+            for problem in checked.problems:
+                print(f"  {problem}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def cmd_leaderboard(args) -> int:
+    from leaderboard.build import build_leaderboard
+
+    built = build_leaderboard(Path(args.results), [Path(d) for d in args.data], Path(args.out),
+                              Path(args.markdown) if args.markdown else None,
+                              log=lambda msg: print(msg, file=sys.stderr))
+    print(f"{len(built.rendered)} records rendered, {len(built.skipped)} skipped", file=sys.stderr)
+    print(built.markdown)
+    print(built.page)
+    return 1 if built.skipped else 0
 
 
 def cmd_train(args) -> int:
@@ -200,12 +313,20 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--dataset", default=d.dataset, help=f"one of: {', '.join(DATASETS)}")
     g.add_argument("--body", default=d.body, help=f"body model, one of: {', '.join(BODY_MODELS)}")
     g.add_argument("--out", default="data", help="output root; the dataset goes to OUT/<dataset>/<version>")
-    g.add_argument("--sequences", type=int, default=d.sequences, help="motion sequences")
-    g.add_argument("--frames-per-sequence", type=int, default=d.frames_per_sequence, help="frames taken per sequence")
+    g.add_argument("--sequences", type=int, default=d.sequences,
+                   help="motion sequences (mocap datasets: at most this many takes, the first by path)")
+    g.add_argument("--mocap-dir", help="cmu-mocap, hdm05-mocap: your motion-capture files (default $HSDF_MOCAP_DIR)")
+    g.add_argument("--amass-dir", help="cmu, grab, humaneva, hdm05: your AMASS download (default $HSDF_AMASS_DIR)")
+    g.add_argument("--smplh-dir", help="--body smplh: your SMPL-H model files (default $HSDF_SMPLH_DIR)")
+    g.add_argument("--frames-per-sequence", type=int, default=None,
+                   help="frames taken per sequence (default 4; cmu, cmu-mocap 10)")
+    g.add_argument("--total-frames", type=int, default=None,
+                   help="frames over the whole set, spread evenly over its sequences (default for grab, humaneva, "
+                        "hdm05, hdm05-mocap: 2000, as in the paper)")
     g.add_argument("--queries", type=int, default=d.queries, help="query points per sample (Q)")
     g.add_argument("--seed", type=int, default=d.seed)
-    g.add_argument("--split", type=_ratios, default=d.split_ratios, metavar="TRAIN/VAL/TEST",
-                   help="sequence split ratios (default 0.9/0.05/0.05)")
+    g.add_argument("--split", type=_ratios, default=None, metavar="TRAIN/VAL/TEST",
+                   help="sequence split ratios (default 0.9/0.05/0.05; grab, humaneva, hdm05, hdm05-mocap: 0/0/1)")
     g.add_argument("--train-vertices", action="store_true", help="store mesh vertices in train shards too")
     g.add_argument("--shard-size", type=int, default=d.shard_size, help="samples per shard (default 50, as the paper)")
     g.add_argument("--workers", type=int, default=1, help="worker processes")
@@ -222,12 +343,38 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="PNG file to write")
     s.set_defaults(func=cmd_show)
 
+    m = sub.add_parser("show-motion", help="draw mocap frames: the source skeleton beside the retargeted body")
+    m.add_argument("file", help="a .bvh file, or an .amc file with --skeleton")
+    m.add_argument("--skeleton", help="the ASF skeleton of an AMC file")
+    m.add_argument("--frames", help="comma-separated frame indices (default: first, middle, last)")
+    m.add_argument("--fps", type=float, default=120.0, help="AMC frame rate (not stored in the file; CMU, HDM05: 120)")
+    m.add_argument("--keep-first", action="store_true", help="BVH: keep frame 0 (CMU's conversions start with a T-pose)")
+    m.add_argument("--body", default="anny")
+    m.add_argument("--out", required=True, help="PNG file to write")
+    m.set_defaults(func=cmd_show_motion)
+
     b = sub.add_parser("bench", help="benchmarks that print side-by-side ratios")
-    b.add_argument("name", help="gt: our ground truth vs trimesh")
+    b.add_argument("name", help="gt: our ground truth vs trimesh; posefilm: PoseFiLM's time per stage")
     b.add_argument("--sizes", default="1000,5000,20000,50000", help="query counts, comma-separated")
     b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--data", help="posefilm: dataset directory DIR/<dataset>/<version>")
+    b.add_argument("--checkpoint", help="posefilm: checkpoint path or shipped name (default: the shipped one)")
+    b.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="posefilm: autocast precision")
+    b.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     b.add_argument("--out", help="write the rows as JSON here")
     b.set_defaults(func=cmd_bench)
+    r = sub.add_parser("verify", help="recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)")
+    r.add_argument("records", nargs="+", help="result record JSON files")
+    r.add_argument("--data", required=True, help="the dataset directory DIR/<dataset>/<version> they were measured on")
+    r.set_defaults(func=cmd_verify)
+
+    lb = sub.add_parser("leaderboard", help="verify every record and render LEADERBOARD.md and an offline HTML page")
+    lb.add_argument("--results", default="leaderboard/results", help="folder of result records (searched recursively)")
+    lb.add_argument("--data", nargs="+", default=[], help="dataset directories the records were measured on")
+    lb.add_argument("--out", default="leaderboard/site", help="folder for index.html and its plots")
+    lb.add_argument("--markdown", help="where LEADERBOARD.md goes (default OUT/LEADERBOARD.md)")
+    lb.set_defaults(func=cmd_leaderboard)
+
     t = sub.add_parser("train", help="train PoseFiLM (resumable; best.pt, last.pt, log.csv, training.json)")
     t.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version> (train and val splits)")
     t.add_argument("--config", help="JSON training config (configs/*.json); default: the paper's settings")

@@ -95,6 +95,11 @@ class SDFMethod(ABC):
         """Learned parameters (``None`` for methods that learn nothing)."""
         return None
 
+    def training_data(self) -> dict | None:
+        """What a learned method was trained on (``name``, ``version``, ``content_hash`` of the
+        dataset), so that a leaderboard can tell training on test sequences; ``None`` otherwise."""
+        return None
+
     @abstractmethod
     def prepare(self, obs: Observation) -> Any:
         """Per-frame preprocessing; returns the state :meth:`query` reads."""

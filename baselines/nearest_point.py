@@ -57,6 +57,28 @@ class PointCloud:
     octree: tuple | None
 
 
+def oriented_cloud(surface_points: np.ndarray, keypoints: np.ndarray, neighbours: int = 10,
+                   winding: bool = True) -> PointCloud:
+    """The observed points ``(N, 3)`` with PCA normals oriented by the ``keypoints (32, 3)``
+    skeleton, their KD-tree, per-point areas and (``winding``) the winding-number octree."""
+    p = np.asarray(surface_points, np.float64)
+    tree = cKDTree(p)
+    normals, reach = pca_normals(p, tree, neighbours)
+    normals = orient_outward(p, normals, np.asarray(keypoints, np.float64))
+    areas = np.full(len(p), np.pi * np.median(reach) ** 2 / neighbours)
+    octree = None
+    if winding:
+        cells, children, _, _ = igl.octree(p)
+        octree = (cells, children) + tuple(igl.fast_winding_number_precompute(p, normals, areas, cells, children, 2))
+    return PointCloud(points=p, normals=normals, tree=tree, areas=areas, octree=octree)
+
+
+def winding_number(cloud: PointCloud, queries: np.ndarray) -> np.ndarray:
+    """Fast winding number ``(Q,)`` of the oriented ``cloud`` (built with ``winding=True``) at ``queries (Q, 3)``."""
+    return igl.fast_winding_number(cloud.points, cloud.normals, cloud.areas, *cloud.octree,
+                                   np.asarray(queries, np.float64), 2.0)
+
+
 class NearestPoint(SDFMethod):
     """Distance to the nearest surface point; sign by its normal or by the winding number."""
 
@@ -71,16 +93,7 @@ class NearestPoint(SDFMethod):
         self.neighbours = neighbours
 
     def prepare(self, obs: Observation) -> PointCloud:
-        p = np.asarray(obs.surface_points, np.float64)
-        tree = cKDTree(p)
-        normals, reach = pca_normals(p, tree, self.neighbours)
-        normals = orient_outward(p, normals, np.asarray(obs.keypoints, np.float64))
-        areas = np.full(len(p), np.pi * np.median(reach) ** 2 / self.neighbours)
-        octree = None
-        if self.sign == "wn":
-            cells, children, _, _ = igl.octree(p)
-            octree = (cells, children) + tuple(igl.fast_winding_number_precompute(p, normals, areas, cells, children, 2))
-        return PointCloud(points=p, normals=normals, tree=tree, areas=areas, octree=octree)
+        return oriented_cloud(obs.surface_points, obs.keypoints, self.neighbours, winding=self.sign == "wn")
 
     def query(self, state: PointCloud, points: np.ndarray) -> np.ndarray:
         q = np.asarray(points, np.float64)
@@ -88,6 +101,5 @@ class NearestPoint(SDFMethod):
         if self.sign == "normal":
             outside = np.einsum("nd,nd->n", q - state.points[nearest], state.normals[nearest]) >= 0
         else:
-            wn = igl.fast_winding_number(state.points, state.normals, state.areas, *state.octree, q, 2.0)
-            outside = wn <= 0.5
+            outside = winding_number(state, q) <= 0.5
         return np.where(outside, dist, -dist).astype(np.float32)

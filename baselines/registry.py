@@ -41,6 +41,15 @@ BUILTIN = {s.name: s for s in (
     MethodSpec("nearest-point-wn", "baselines.nearest_point:NearestPoint", {"sign": "wn"}),
     MethodSpec("posefilm", "baselines.posefilm.method:PoseFiLMMethod"),
     MethodSpec("posefilm-bf16", "baselines.posefilm.method:PoseFiLMMethod", {"precision": "bf16"}),
+    MethodSpec("posefilm-fast", "baselines.posefilm.method:PoseFiLMMethod", {"precision": "bf16", "compiled": True}),
+    # the ablations and our local variant, all trained for 20 epochs (configs/ablation/, configs/cpu-local.json)
+    MethodSpec("posefilm-20ep", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-20ep.pt"}),
+    MethodSpec("posefilm-no-film", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-no-film-20ep.pt"}),
+    MethodSpec("posefilm-no-keypoint-encoder", "baselines.posefilm.method:PoseFiLMMethod",
+               {"checkpoint": "posefilm-no-keypoint-encoder-20ep.pt"}),
+    MethodSpec("posefilm-uniform-only", "baselines.posefilm.method:PoseFiLMMethod",
+               {"checkpoint": "posefilm-uniform-only-20ep.pt"}),
+    MethodSpec("posefilm-local", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-local-20ep.pt"}),
 )}
 
 

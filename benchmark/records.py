@@ -62,7 +62,8 @@ def environment() -> dict:
 
 def method_block(method: SDFMethod) -> dict:
     return {"name": method.name, "version": method.version, "params": method.get_params(), "track": method.track,
-            "inputs": sorted(method.inputs), "parameter_count": method.parameter_count(), "device": method.device}
+            "inputs": sorted(method.inputs), "parameter_count": method.parameter_count(), "device": method.device,
+            "training_data": method.training_data()}
 
 
 def new_record(name: str, data, protocol: dict) -> dict:

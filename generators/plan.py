@@ -14,9 +14,29 @@ import numpy as np
 from generators.bodies.base import BodyModel
 from generators.errors import UserError
 from generators.motion import MotionSequence, procedural_sequence
+from generators.motion.amass import SUBSETS as AMASS_DATASETS
+from generators.motion.amass import amass_files, read_amass, subset_dir
+from generators.motion.mocap_clip import MocapFileError
+from generators.motion.mocap_source import FORMATS as MOCAP_DATASETS
+from generators.motion.mocap_source import clip_files, read_clip
 from generators.splits import SPLITS, assign_splits
 
-DATASETS = ("synthetic",)
+DATASETS = ("synthetic", *AMASS_DATASETS, *MOCAP_DATASETS)
+TEST_ONLY = ("grab", "humaneva", "hdm05", "hdm05-mocap")   # the paper's generalization sets
+
+
+def default_split(dataset: str) -> tuple[float, float, float]:
+    """Split ratios when none are given: the generalization sets are test-only, others 90/5/5."""
+    return (0.0, 0.0, 1.0) if dataset in TEST_ONLY else (0.9, 0.05, 0.05)
+
+
+def default_frames(dataset: str) -> dict:
+    """Frame selection when none is given, after the paper: ~2,000 frames per generalization set,
+    10 per CMU sequence, 4 per procedural clip."""
+    if dataset in TEST_ONLY:
+        return {"total_frames": 2000}
+    return {"frames_per_sequence": 10 if dataset in ("cmu", "cmu-mocap") else 4}
+
 
 
 @dataclass(frozen=True)
@@ -25,6 +45,11 @@ class GenerateConfig:
 
     ``queries`` is Q, the query points per sample (default 8,192: 4,096 near, 1,638 mid,
     2,458 uniform; the paper evaluates on 1,000 per frame and trains on subsets).
+    ``amass_dir`` is the user's AMASS download (``cmu``, ``grab``, ``humaneva``, ``hdm05``),
+    ``mocap_dir`` where the raw motion capture of ``cmu-mocap`` / ``hdm05-mocap`` lies;
+    ``sequences`` then caps the number of takes used (the first ones by path).
+    ``smplh_dir`` holds the user's SMPL-H model files (``--body smplh``).
+    ``total_frames``, when set, replaces ``frames_per_sequence`` by ceil(total / sequences used).
     """
 
     dataset: str = "synthetic"
@@ -38,19 +63,42 @@ class GenerateConfig:
     split_ratios: tuple[float, float, float] = (0.9, 0.05, 0.05)
     train_vertices: bool = False
     shard_size: int = 50
+    mocap_dir: str | None = None
+    amass_dir: str | None = None
+    smplh_dir: str | None = None
+    total_frames: int | None = None
 
     def __post_init__(self) -> None:
         if self.dataset not in DATASETS:
             raise UserError(f"unknown dataset {self.dataset!r}; choose one of: {', '.join(DATASETS)}")
+        if self.dataset in MOCAP_DATASETS and not self.mocap_dir:
+            raise UserError(f"--dataset {self.dataset} reads your motion-capture files: pass --mocap-dir DIR "
+                            "(or set HSDF_MOCAP_DIR)")
+        if self.dataset not in MOCAP_DATASETS and self.mocap_dir:
+            raise UserError(f"--mocap-dir is for {' and '.join(MOCAP_DATASETS)}, not {self.dataset}")
+        if self.dataset in AMASS_DATASETS and not self.amass_dir:
+            raise UserError(f"--dataset {self.dataset} reads your AMASS download: pass --amass-dir DIR "
+                            "(or set HSDF_AMASS_DIR); nothing is ever downloaded")
+        if self.body == "smplh" and not self.smplh_dir:
+            raise UserError("--body smplh needs your SMPL-H model files: pass --smplh-dir DIR (or set HSDF_SMPLH_DIR)")
+        if self.body != "smplh" and self.smplh_dir:
+            raise UserError("--smplh-dir is for --body smplh")
+        if self.dataset not in AMASS_DATASETS and self.amass_dir:
+            raise UserError(f"--amass-dir is for {', '.join(AMASS_DATASETS)}, not {self.dataset}")
         for name in ("sequences", "frames_per_sequence", "queries", "surface_points", "variants", "shard_size"):
             if getattr(self, name) < 1:
                 raise UserError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.total_frames is not None and self.total_frames < 1:
+            raise UserError(f"--total-frames must be at least 1, got {self.total_frames}")
         if len(self.split_ratios) != 3 or min(self.split_ratios) < 0 or abs(sum(self.split_ratios) - 1) > 1e-9:
             raise UserError(f"split ratios must be 3 non-negative numbers adding up to 1, got {self.split_ratios}")
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["split_ratios"] = list(self.split_ratios)
+        for key in ("mocap_dir", "amass_dir", "smplh_dir", "total_frames"):   # unset: the same config (and card) as before these sources
+            if d[key] is None:
+                del d[key]
         return d
 
 
@@ -60,9 +108,28 @@ def rng_for(seed: int, *keys: str | int) -> np.random.Generator:
     return np.random.default_rng(words)
 
 
+def _files(config: GenerateConfig) -> list:
+    """The motion files of an AMASS or mocap dataset, sorted by path."""
+    if config.dataset in AMASS_DATASETS:
+        return amass_files(config.dataset, config.amass_dir)
+    return clip_files(config.dataset, config.mocap_dir)
+
+
+def sequence_count(config: GenerateConfig) -> int:
+    """How many sequences the motion source offers (files: those found, at most ``sequences``)."""
+    if config.dataset == "synthetic":
+        return config.sequences
+    return min(config.sequences, len(_files(config)))
+
+
 def load_motion(config: GenerateConfig, index: int) -> MotionSequence:
-    """Sequence ``index`` of the dataset's motion source."""
-    return procedural_sequence(index, config.sequences, config.seed)
+    """Sequence ``index`` of the dataset's motion source (:class:`MocapFileError` for a bad file)."""
+    if config.dataset == "synthetic":
+        return procedural_sequence(index, config.sequences, config.seed)
+    path = _files(config)[index]
+    if config.dataset in AMASS_DATASETS:
+        return read_amass(path, config.dataset, subset_dir(config.dataset, config.amass_dir))
+    return read_clip(path, config.dataset)
 
 
 def select_frames(num_frames: int, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -91,24 +158,42 @@ class SampleSpec:
 
 @dataclass
 class Plan:
+    """``motions[i]`` is sequence i, None where its file was bad (``skipped`` says why)."""
+
     config: GenerateConfig
-    motions: list[MotionSequence]
+    motions: list[MotionSequence | None]
     samples: list[SampleSpec] = field(default_factory=list)
     shards: dict[str, list[SampleSpec]] = field(default_factory=dict)
+    skipped: list[dict] = field(default_factory=list)
 
 
 def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
-    """Frames, shapes, splits and shard placement of every sample."""
-    motions = [load_motion(config, i) for i in range(config.sequences)]
-    splits = assign_splits([m.sequence_id for m in motions], config.split_ratios, config.seed)
+    """Frames, shapes, splits and shard placement of every sample. A take whose file is bad
+    is skipped and listed; the run stops only when no take is usable."""
+    motions: list[MotionSequence | None] = []
+    skipped = []
+    for i in range(sequence_count(config)):
+        try:
+            motions.append(load_motion(config, i))
+        except MocapFileError as exc:
+            motions.append(None)
+            skipped.append({"sequence": i, "reason": str(exc)})
+    if not any(m is not None for m in motions):
+        raise UserError(f"no usable motion: all {len(motions)} takes are bad (first: {skipped[0]['reason']})")
+    usable = sum(m is not None for m in motions)
+    per_sequence = config.frames_per_sequence if config.total_frames is None else -(-config.total_frames // usable)
+    splits = assign_splits([m.sequence_id for m in motions if m is not None], config.split_ratios, config.seed)
     subject_shapes: dict[str, np.ndarray] = {}
     by_split: dict[str, list[SampleSpec]] = {s: [] for s in SPLITS}
     for index, motion in enumerate(motions):
-        if motion.subject_id not in subject_shapes:
-            subject_shapes[motion.subject_id] = body.subject_shape(rng_for(config.seed, "subject", motion.subject_id))
-        frames = select_frames(motion.num_frames, config.frames_per_sequence, rng_for(config.seed, "frames", motion.sequence_id))
+        if motion is None:
+            continue
+        key = motion.sequence_id if body.uses_motion_shape else motion.subject_id
+        if key not in subject_shapes:
+            subject_shapes[key] = body.subject_shape(rng_for(config.seed, "subject", motion.subject_id), motion)
+        frames = select_frames(motion.num_frames, per_sequence, rng_for(config.seed, "frames", motion.sequence_id))
         for frame in frames:
-            shapes = body.shape_variants(subject_shapes[motion.subject_id],
+            shapes = body.shape_variants(subject_shapes[key],
                                          rng_for(config.seed, "variants", motion.sequence_id, int(frame)), config.variants)
             for variant, shape in enumerate(shapes):
                 by_split[splits[motion.sequence_id]].append(SampleSpec(
@@ -116,7 +201,7 @@ def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
                     split=splits[motion.sequence_id], sequence_index=index, sequence_id=motion.sequence_id,
                     subject=motion.subject_id, motion=motion.label, frame_index=int(frame),
                     shape_variant=variant, shape=tuple(float(x) for x in shape)))
-    plan = Plan(config, motions)
+    plan = Plan(config, motions, skipped=skipped)
     for split in SPLITS:
         for start in range(0, len(by_split[split]), config.shard_size):
             name = f"{split}-{start // config.shard_size:05d}"

@@ -73,11 +73,50 @@ def render_samples(root: Path, sample_ids: list[str], out: Path) -> Path:
         fig.colorbar(sc, ax=q_ax, shrink=0.6, label="SDF (m), + outside")
         q_ax.set_title(f"{int(near.sum())} of {len(q)} queries with |SDF| < 0.25 m", fontsize=7)
         for ax in (body_ax, q_ax):
-            for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
-                setter(c - 1.0, c + 1.0)
-            ax.set_box_aspect((1, 1, 1))
-            ax.view_init(elev=10, azim=-60)
-            ax.tick_params(labelsize=5)
+            _frame_axes(ax, centre)
+    return _save(fig, out)
+
+
+def render_retarget(source_joints: np.ndarray, vertices: np.ndarray, keypoints: np.ndarray, frames: list[int],
+                    title: str, out: Path) -> Path:
+    """A check of the retargeting: per frame, the source skeleton (SMPL-H body joints on the
+    mocap skeleton, ``(F, 22, 3)`` world metres) beside the posed body (``vertices (F, V, 3)``,
+    ``keypoints (F, 32, 3)``), both drawn from the same viewpoint and centred on the pelvis."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from generators.motion.skeleton import SMPLH_PARENTS
+
+    fig = plt.figure(figsize=(8, 4.2 * len(frames)))
+    for k, frame in enumerate(frames):
+        for col, (name, joints) in enumerate((("source skeleton", source_joints[k]), ("retargeted body", keypoints[k]))):
+            ax = fig.add_subplot(len(frames), 2, 2 * k + col + 1, projection="3d")
+            if col == 1:
+                v = vertices[k][::4]
+                ax.scatter(v[:, 0], v[:, 1], v[:, 2], s=0.3, c="0.6")
+            for j, parent in enumerate(SMPLH_PARENTS[:22]):
+                if parent >= 0:
+                    seg = joints[[parent, j]]
+                    ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], c="crimson", lw=1.5)
+            _frame_axes(ax, joints[0])
+            ax.set_title(f"{title} frame {frame}: {name}", fontsize=7)
+    return _save(fig, out)
+
+
+def _frame_axes(ax, centre: np.ndarray) -> None:
+    """A 2 m cube around ``centre``, equal aspect, the shared viewpoint."""
+    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
+        setter(c - 1.0, c + 1.0)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev=10, azim=-60)
+    ax.tick_params(labelsize=5)
+
+
+def _save(fig, out: Path) -> Path:
+    import matplotlib.pyplot as plt
+
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()

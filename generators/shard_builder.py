@@ -79,9 +79,9 @@ def build_shard(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec]
 
 
 @lru_cache(maxsize=2)
-def worker_body(name: str) -> BodyModel:
+def worker_body(name: str, smplh_dir: str | None = None) -> BodyModel:
     """The body model of a worker process, loaded once per process."""
     import torch
 
     torch.set_num_threads(1)
-    return load_body_model(name)
+    return load_body_model(name, smplh_dir)

@@ -9,11 +9,13 @@ SPLITS = ("train", "val", "test")
 
 def split_counts(total: int, ratios: tuple[float, float, float]) -> tuple[int, int, int]:
     """Sequences per split: val and test get round(ratio * total), at least one each when their
-    ratio is positive and there are enough sequences; train gets the rest."""
+    ratio is positive and there are enough sequences; train gets the rest (at least one unless
+    its ratio is 0: a test-only dataset)."""
     if total < 1:
         return 0, 0, 0
     wanted = [max(1, round(r * total)) if r > 0 else 0 for r in ratios[1:]]
-    while sum(wanted) >= total and max(wanted) > 0:  # train keeps at least one; test gives way first
+    keep = 1 if ratios[0] > 0 else 0
+    while sum(wanted) > total - keep and max(wanted) > 0:  # train keeps its one; test gives way first
         wanted[len(wanted) - 1 - wanted[::-1].index(max(wanted))] -= 1
     return total - sum(wanted), wanted[0], wanted[1]
 

@@ -30,7 +30,7 @@ def test_shapes_and_true_parameter_count():
                      "film": 83840, "film_generator": 353792, "head": 8321}
     assert parameter_count(model) == 736225
     assert {v: parameter_count(PoseFiLM(ModelConfig(variant=v))) for v in VARIANTS} == {
-        "full": 736225, "no-film": 394721, "no-keypoint-encoder": 700801}
+        "full": 736225, "no-film": 394721, "no-keypoint-encoder": 700801, "local": 741473}
 
 
 def test_film_modulates_the_decoder():
@@ -207,3 +207,105 @@ def test_shipped_checkpoint_beats_an_untrained_model(small_dataset, tmp_path):
     mae, mae0 = trained.record["metrics"]["overall"]["mae"], baseline.record["metrics"]["overall"]["mae"]
     assert mae < 0.5 * mae0
     assert trained.record["metrics"]["overall"]["sign_accuracy"] > 0.8
+
+
+def test_local_features_describe_the_nearest_points():
+    from baselines.posefilm.local_features import SCALE, feature_count, frame_cloud, local_features
+
+    g = np.random.default_rng(0)
+    sphere = g.normal(size=(2048, 3))
+    sphere /= np.linalg.norm(sphere, axis=1, keepdims=True)
+    keypoints = np.zeros((32, 3))                       # every bone collapses to the centre
+    cloud = frame_cloud(sphere, keypoints)
+    q = np.array([[0.0, 0.0, 2.0], [0.0, 0.0, 0.5]])    # 1 m outside, 0.5 m inside
+    f = local_features(cloud, q, 4)
+    assert f.shape == (2, feature_count(4))
+    nearest = np.linalg.norm(sphere[None] - q[:, None], axis=2).min(axis=1)
+    np.testing.assert_allclose(f[:, 12] / SCALE, nearest, rtol=1e-5)           # first distance
+    np.testing.assert_allclose(f[:, 16] / SCALE, [1.0, -0.5], atol=0.02)      # tangent-plane distance
+    assert f[0, -1] < 0 < f[1, -1]                                             # winding number - 0.5
+
+
+def test_local_variant_trains_and_runs_in_the_harness(small_dataset, tmp_path):
+    from baselines.posefilm.train import train
+    from benchmark.evaluate import EvalConfig, evaluate_methods
+    from benchmark.frames import load_eval_set
+
+    record = train(small_dataset, tmp_path / "local", _tiny(epochs=1, model={"variant": "local", "neighbours": 4},
+                                                            loss={"sdf_norm": "l1", "sign": 0.01}), progress=False)
+    assert record["parameter_count"] == 736225 + 128 * 5 * 4 + 128 and record["best"]["val_mae"] > 0
+    data = load_eval_set(small_dataset, frames=2, queries=150)
+    method = "baselines.posefilm.method:PoseFiLMMethod"
+    result = evaluate_methods([method], data, EvalConfig(timing=False),
+                              {method: {"checkpoint": str(tmp_path / "local" / "best.pt")}})[0]
+    assert result.ok, result.record["error"]
+    assert result.predictions.shape == (2, 150) and np.isfinite(result.predictions).all()
+    assert result.record["method"]["version"] == "1+local"
+
+
+def test_folded_pointnet_matches_the_encoder_in_eval_mode():
+    from baselines.posefilm.model import FoldedPointNet
+
+    model = PoseFiLM()
+    kp, surf, _ = _inputs()
+    model.train()
+    model.pointnet(surf)            # moves the BatchNorm running statistics off their defaults
+    model.eval()
+    with torch.no_grad():
+        expected = model.pointnet(surf)
+        got = FoldedPointNet(model.pointnet)(surf)
+    assert torch.allclose(got, expected, atol=1e-5)
+
+
+def test_optimised_paths_agree_with_the_eager_model(small_dataset):
+    """Folded PointNet + torch.compile (fp32) give the eager model's SDF; bf16 is off by under 5 mm on average (about 2 mm measured)."""
+    from baselines.posefilm.method import SHIPPED, WEIGHTS_DIR, PoseFiLMMethod
+    from baselines.posefilm.model import centre_on_pelvis
+    from baselines.posefilm.train import load_checkpoint, model_from_checkpoint
+    from benchmark.frames import load_eval_set
+
+    data = load_eval_set(small_dataset, frames=1, queries=300)
+    obs = data.observation(0, frozenset({"keypoints", "surface_points"}))
+    points = data.query_points[0]
+    kp, surf, q = centre_on_pelvis(*(torch.from_numpy(np.asarray(a, np.float32))[None]
+                                     for a in (obs.keypoints, obs.surface_points, points)))
+    model = model_from_checkpoint(load_checkpoint(WEIGHTS_DIR / SHIPPED))
+    with torch.no_grad():
+        expected = model(kp, surf, q)[0].numpy()
+    for params, max_error, mean_error in (({}, 1e-5, 1e-6), ({"compiled": True}, 1e-4, 1e-5),
+                                          ({"precision": "bf16"}, 0.05, 0.005)):
+        method = PoseFiLMMethod(**params)
+        error = np.abs(method.query(method.prepare(obs), points) - expected)
+        assert error.max() < max_error and error.mean() < mean_error, (params, error.max(), error.mean())
+
+
+def test_stage_bench_times_every_stage(small_dataset):
+    from benchmark.frames import load_eval_set
+    from benchmark.posefilm_bench import run_stage_bench
+
+    data = load_eval_set(small_dataset, frames=1, queries=300)
+    rows = run_stage_bench(data, "posefilm-synthetic.pt", (100, 300), warmup=1, runs=2)
+    assert [(r.stage, r.per) for r in rows] == [
+        ("pointnet", "frame"), ("keypoint_mlp", "frame"), ("fusion", "frame"), ("film_generator", "frame"),
+        ("encode (all of the above)", "frame"), ("decode", "100 queries"), ("decode", "300 queries")]
+    assert all(r.median_ms > 0 and r.runs == 2 for r in rows)
+
+
+def test_untrained_local_variant_starts_at_the_nearest_point_wn_baseline(small_dataset):
+    from baselines.nearest_point import NearestPoint
+    from baselines.posefilm.local_features import frame_cloud, local_features
+    from baselines.posefilm.model import centre_on_pelvis
+    from benchmark.frames import load_eval_set
+
+    data = load_eval_set(small_dataset, frames=1, queries=300)
+    obs = data.observation(0, frozenset({"keypoints", "surface_points"}))
+    q = data.query_points[0]
+    baseline = NearestPoint(sign="wn")
+    expected = baseline.query(baseline.prepare(obs), q)
+    model = PoseFiLM(ModelConfig(variant="local")).eval()
+    local = torch.from_numpy(local_features(frame_cloud(obs.surface_points, obs.keypoints), q, 8))[None]
+    kp, surf, qc = centre_on_pelvis(*(torch.from_numpy(np.asarray(a, np.float32))[None]
+                                      for a in (obs.keypoints, obs.surface_points, q)))
+    with torch.no_grad():
+        got = model(kp, surf, qc, local)[0].numpy()
+    np.testing.assert_allclose(got, expected, atol=1e-6)

@@ -28,3 +28,11 @@ def test_selected_frames_are_distinct_and_one_per_stretch():
             assert len(set(frames.tolist())) == 5 and (np.diff(frames) > 0).all()
             assert frames.min() >= 0 and frames.max() < num_frames
     assert select_frames(3, 5, np.random.default_rng(0)).tolist() == [0, 1, 2]
+
+
+def test_a_test_only_dataset_puts_every_sequence_in_test():
+    from generators.splits import split_counts
+
+    assert split_counts(1, (0.0, 0.0, 1.0)) == (0, 0, 1)
+    assert split_counts(7, (0.0, 0.0, 1.0)) == (0, 0, 7)
+    assert split_counts(1, (0.9, 0.05, 0.05)) == (1, 0, 0)

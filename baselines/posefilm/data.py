@@ -3,6 +3,10 @@
 Each item is one sample (one posed body) with ``queries`` of its stored query points drawn
 at random per epoch, so every epoch sees other queries of the same bodies. Draws depend only
 on (seed, epoch, sample index): a resumed run sees the same queries as an uninterrupted one.
+For the ``local`` variant an item also carries its queries' local features. On a sample's
+first use its oriented point cloud is built and the cloud's winding number computed at all
+its stored queries (about 0.2 s); both are kept with its shard in the cache, the
+winding-number octree (23 MB) is not.
 """
 
 from __future__ import annotations
@@ -11,9 +15,13 @@ import json
 from collections import OrderedDict
 from pathlib import Path
 
+import dataclasses
+
 import numpy as np
 import torch
 
+from baselines.nearest_point import winding_number
+from baselines.posefilm.local_features import frame_cloud, local_features
 from generators.errors import UserError
 from generators.plan import rng_for
 from generators.render import require_dataset
@@ -32,10 +40,11 @@ class ShardSamples(torch.utils.data.Dataset):
         seed: seeds the draws.
         uniform_only: draw only from the uniform stratum (the "w/o stratified sampling" ablation).
         cache_shards: how many decoded shards stay in memory.
+        neighbours: k of the local features (the ``local`` variant); 0 for none.
     """
 
     def __init__(self, root: Path, split: str, queries: int, seed: int = 0, uniform_only: bool = False,
-                 cache_shards: int = 8) -> None:
+                 cache_shards: int = 8, neighbours: int = 0) -> None:
         import pyarrow.parquet as pq
 
         self.root = require_dataset(Path(root))
@@ -43,7 +52,7 @@ class ShardSamples(torch.utils.data.Dataset):
         m = pq.read_table(self.root / "manifest.parquet", columns=["split", "shard", "row"]).to_pydict()
         self.index = [(s, r) for sp, s, r in zip(m["split"], m["shard"], m["row"]) if sp == split]
         self.split, self.queries, self.seed, self.uniform_only = split, queries, seed, uniform_only
-        self.cache_shards = cache_shards
+        self.cache_shards, self.neighbours = cache_shards, neighbours
         self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
         self.epoch = 0
         stored = self.card["config"]["queries"]
@@ -64,6 +73,7 @@ class ShardSamples(torch.utils.data.Dataset):
             return self._cache[name]
         with np.load(self.root / "shards" / f"{name}.npz") as z:
             arrays = {k: z[k] for k in ARRAYS}
+        arrays["clouds"] = [None] * len(arrays["sdf"])
         self._cache[name] = arrays
         if len(self._cache) > self.cache_shards:
             self._cache.popitem(last=False)
@@ -76,9 +86,17 @@ class ShardSamples(torch.utils.data.Dataset):
         pool = np.flatnonzero(a["query_stratum"][row] == UNIFORM) if self.uniform_only else None
         pick = rng.choice(pool, self.queries, replace=len(pool) < self.queries) if pool is not None \
             else rng.choice(a["sdf"].shape[1], self.queries, replace=False)
-        return {
+        item = {
             "keypoints": torch.from_numpy(a["keypoints"][row]),
             "surface": torch.from_numpy(a["surface_points"][row]),
             "queries": torch.from_numpy(a["query_points"][row][pick]),
             "sdf": torch.from_numpy(a["sdf"][row][pick]),
         }
+        if self.neighbours:
+            if a["clouds"][row] is None:
+                cloud = frame_cloud(a["surface_points"][row], a["keypoints"][row])
+                a["clouds"][row] = (dataclasses.replace(cloud, octree=None), winding_number(cloud, a["query_points"][row]))
+            cloud, winding = a["clouds"][row]
+            item["local"] = torch.from_numpy(local_features(cloud, a["query_points"][row][pick], self.neighbours,
+                                                            winding[pick]))
+        return item

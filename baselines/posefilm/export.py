@@ -54,7 +54,12 @@ def export_model(checkpoint: Path, fmt: str, out: Path) -> Path:
     ``keypoints, surface, queries``; the query count is dynamic)."""
     if fmt not in FORMATS:
         raise UserError(f"unknown export format {fmt!r}; choose one of: {', '.join(FORMATS)}")
-    module = SingleFrameSDF(model_from_checkpoint(load_checkpoint(checkpoint), checkpoint))
+    model = model_from_checkpoint(load_checkpoint(checkpoint), checkpoint)
+    if model.local_count:
+        raise UserError(f"{checkpoint} is the local variant: its decoder needs KD-tree and winding-number features "
+                        "computed outside the network, which a single TorchScript/ONNX graph does not hold; "
+                        "export the paper's variants, or run it through baselines.posefilm.method")
+    module = SingleFrameSDF(model)
     out.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         if fmt == "torchscript":

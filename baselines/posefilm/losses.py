@@ -4,15 +4,18 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
+from scipy.spatial import cKDTree
 
 
 @dataclass(frozen=True)
 class LossWeights:
     """1.0 MSE(sdf) + 0.1 sign BCE + 0.5 Chamfer + reg * ||z||^2. The paper gives no value for the
     latent regulariser; 1e-4 is ours. The sign term sees points with |gt| < ``sign_band`` m,
-    its logits are ``sign_scale`` * f."""
+    its logits are ``sign_scale`` * f. ``sdf_norm="l1"`` (ours) replaces the MSE by the mean
+    absolute error, the benchmark's own metric."""
 
     sdf: float = 1.0
     sign: float = 0.1
@@ -20,6 +23,11 @@ class LossWeights:
     latent: float = 1e-4
     sign_band: float = 0.05
     sign_scale: float = 10.0
+    sdf_norm: str = "l2"
+
+    def __post_init__(self) -> None:
+        if self.sdf_norm not in ("l2", "l1"):
+            raise ValueError(f"sdf_norm must be 'l2' (the paper's MSE) or 'l1', got {self.sdf_norm!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -33,14 +41,28 @@ def sign_loss(pred: torch.Tensor, gt: torch.Tensor, band: float, scale: float) -
     return F.binary_cross_entropy_with_logits(scale * pred[near], (gt[near] > 0).to(pred.dtype))
 
 
+def nearest_pairs(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Index of the nearest point of ``b`` for each point of ``a`` ``(B, N)`` and of ``a`` for
+    each of ``b`` ``(B, M)``. Exact: KD-trees on a CPU (a quarter of a training step's time
+    went to the dense B x N x M matrix there), the dense matrix on a GPU."""
+    if a.device.type != "cpu":
+        d = torch.cdist(a, b)
+        return d.argmin(dim=2), d.argmin(dim=1)
+    an, bn = a.detach().double().numpy(), b.detach().double().numpy()
+    if not (np.isfinite(an).all() and np.isfinite(bn).all()):  # diverged: the loss is NaN whatever the pairs
+        return torch.zeros(a.shape[:2], dtype=torch.long), torch.zeros(b.shape[:2], dtype=torch.long)
+    a_to_b = np.stack([cKDTree(y).query(x)[1] for x, y in zip(an, bn)])
+    b_to_a = np.stack([cKDTree(x).query(y)[1] for x, y in zip(an, bn)])
+    return torch.from_numpy(a_to_b), torch.from_numpy(b_to_a)
+
+
 def chamfer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     """Symmetric Chamfer distance (mean squared nearest-neighbour distance, both ways) between
     point sets ``a (B, N, 3)`` and ``b (B, M, 3)``. The nearest pairs are found without
     gradient and their distances recomputed with it: the same value and gradient as a min
     over the full distance matrix, without back-propagating through B x N x M entries."""
     with torch.no_grad():
-        d = torch.cdist(a, b)
-        a_to_b, b_to_a = d.argmin(dim=2), d.argmin(dim=1)
+        a_to_b, b_to_a = nearest_pairs(a, b)
     nearest_b = b.gather(1, a_to_b[..., None].expand(-1, -1, 3))
     nearest_a = a.gather(1, b_to_a[..., None].expand(-1, -1, 3))
     return (a - nearest_b).square().sum(-1).mean() + (b - nearest_a).square().sum(-1).mean()
@@ -50,7 +72,7 @@ def training_loss(pred: torch.Tensor, gt: torch.Tensor, aux: torch.Tensor, surfa
                   w: LossWeights) -> tuple[torch.Tensor, dict[str, float]]:
     """The weighted sum and its terms (as floats, for the log)."""
     terms = {
-        "sdf": F.mse_loss(pred, gt),
+        "sdf": F.mse_loss(pred, gt) if w.sdf_norm == "l2" else F.l1_loss(pred, gt),
         "sign": sign_loss(pred, gt, w.sign_band, w.sign_scale),
         "chamfer": chamfer(aux, surface),
         "latent": z.square().sum(dim=1).mean(),

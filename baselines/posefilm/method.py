@@ -1,7 +1,16 @@
 """``posefilm``: the trained network behind the SDFMethod interface (sensor track).
 
-``prepare`` centres the frame on its pelvis and encodes it once (PointNet, keypoint MLP,
-fusion, FiLM generator); ``query`` decodes batches of points under ``torch.inference_mode``.
+``prepare`` centres the frame on its pelvis and encodes it once (PointNet, with its
+BatchNorms folded, keypoint MLP, fusion, FiLM generator); ``query`` decodes batches of points under ``torch.inference_mode``.
+
+Inference paths (the record's ``method.params`` say which ran): ``precision`` ``fp32`` or
+``bf16`` (the decoder's hidden layers under bf16 autocast, on the bf16 matrix units of the
+CPU or GPU; the encoder, run once per frame, the input layer and the head stay fp32), and ``compiled`` (the encoder
+and decoder through ``torch.compile``, which fuses each FiLM layer's LayerNorm, scale, shift
+and ReLU; the decoder is compiled for dynamic query counts, once per method instance, on the
+first call, so it is paid in the harness's warm-up).
+For the ``local`` variant ``prepare`` also builds the frame's oriented point cloud and
+``query`` computes each point's local features before decoding.
 """
 
 from __future__ import annotations
@@ -12,8 +21,9 @@ import numpy as np
 import torch
 
 from baselines.base import Observation, SDFMethod
-from baselines.posefilm.model import PELVIS, centre_on_pelvis, parameter_count
-from baselines.posefilm.train import load_checkpoint, model_from_checkpoint
+from baselines.posefilm.model import PELVIS, FoldedPointNet, centre_on_pelvis, parameter_count
+from baselines.posefilm.local_features import frame_cloud, local_features
+from baselines.posefilm.train import load_checkpoint, model_from_checkpoint, neighbours
 from generators.errors import UserError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -34,42 +44,67 @@ def resolve_checkpoint(name: str) -> Path:
 
 
 class PoseFiLMMethod(SDFMethod):
-    """PoseFiLM-SDF from a checkpoint; ``precision="bf16"`` decodes under bf16 autocast."""
+    """PoseFiLM-SDF from a checkpoint, run along the inference path that ``precision`` and ``compiled`` pick."""
 
     name = "posefilm"
     inputs = frozenset({"keypoints", "surface_points"})
     devices = ("cpu", "cuda")
 
-    def __init__(self, checkpoint: str = SHIPPED, precision: str = "fp32", batch: int = 65536,
-                 device: str = "cpu") -> None:
+    def __init__(self, checkpoint: str = SHIPPED, precision: str = "fp32", compiled: bool = False,
+                 batch: int = 65536, device: str = "cpu") -> None:
         super().__init__(device)
         if precision not in PRECISIONS:
             raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
-        self.checkpoint, self.precision, self.batch = checkpoint, precision, batch
+        self.checkpoint, self.precision, self.compiled, self.batch = checkpoint, precision, compiled, batch
         path = resolve_checkpoint(checkpoint)
-        self.model = model_from_checkpoint(load_checkpoint(path), path).to(device)
+        ckpt = load_checkpoint(path)
+        self.model = model_from_checkpoint(ckpt, path).to(device)
+        self._training_data = dict(ckpt["dataset"])
+        self._parameters = parameter_count(self.model)
+        self.model.pointnet = FoldedPointNet(self.model.pointnet).to(device)
+        self._encode, self._decode = self.model.encode, self._decode_eager
+        if compiled:
+            self._encode = torch.compile(self.model.encode, dynamic=False)
+            self._decode = torch.compile(self._decode_eager, dynamic=True)
         self.version = f"1+{self.model.config.variant}"
+        self.neighbours = neighbours(self.model.config)
 
     def parameter_count(self) -> int:
-        return parameter_count(self.model)
+        return self._parameters
+
+    def training_data(self) -> dict:
+        return self._training_data
 
     def _autocast(self):
         return torch.autocast(device_type=self.device, dtype=torch.bfloat16, enabled=self.precision == "bf16")
 
+    def _decode_eager(self, cond: torch.Tensor, q: torch.Tensor, local: torch.Tensor | None) -> torch.Tensor:
+        """The decoder with only its hidden layers under ``precision``: the input layer and the
+        head stay fp32 (bf16 coordinates would be rounded to 2-4 mm, and so would the SDF)."""
+        h = self.model.embed(cond, q, local)
+        with self._autocast():
+            h = self.model.hidden_layers(cond, h)
+        return self.model.output(h.float(), local)
+
     @torch.inference_mode()
-    def prepare(self, obs: Observation) -> tuple[torch.Tensor, torch.Tensor]:
+    def prepare(self, obs: Observation) -> tuple:
+        """``(cond, pelvis, cloud)``: the decoder's per-frame condition (FiLM parameters), the
+        frame's origin and (``local``) its point cloud."""
         kp = torch.as_tensor(np.asarray(obs.keypoints, np.float32), device=self.device)[None]
         surf = torch.as_tensor(np.asarray(obs.surface_points, np.float32), device=self.device)[None]
-        with self._autocast():
-            c, _ = self.model.encode(*centre_on_pelvis(kp, surf)[:2])
-        return c, kp[:, PELVIS:PELVIS + 1]
+        c, _ = self._encode(*centre_on_pelvis(kp, surf)[:2])
+        c = self.model.condition(c)
+        cloud = frame_cloud(obs.surface_points, obs.keypoints) if self.neighbours else None
+        return c, kp[:, PELVIS:PELVIS + 1], cloud
 
     @torch.inference_mode()
     def query(self, state, points: np.ndarray) -> np.ndarray:
-        c, origin = state
-        q = torch.as_tensor(np.asarray(points, np.float32), device=self.device)[None] - origin
+        c, origin, cloud = state
+        points = np.asarray(points, np.float32)
+        q = torch.as_tensor(points, device=self.device)[None] - origin
         out = []
-        with self._autocast():
-            for b in range(0, q.shape[1], self.batch):
-                out.append(self.model.decode(c, q[:, b:b + self.batch]).float())
+        for b in range(0, q.shape[1], self.batch):
+            local = None if cloud is None else torch.as_tensor(
+                local_features(cloud, points[b:b + self.batch], self.neighbours), device=self.device)[None]
+            out.append(self._decode(c, q[:, b:b + self.batch], local))
         return torch.cat(out, dim=1)[0].cpu().numpy()

@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from baselines.posefilm.data import ShardSamples
+from baselines.posefilm.local_features import frame_cloud, local_features
 from baselines.posefilm.losses import LossWeights, training_loss
 from baselines.posefilm.model import ModelConfig, PoseFiLM, centre_on_pelvis, parameter_count
 from generators.errors import UserError
@@ -132,9 +133,10 @@ def _batches(data: ShardSamples, order: list[int], batch_size: int):
 
 def _forward(model: PoseFiLM, batch: dict, device: str, weights: LossWeights, amp: bool):
     kp, surf, q = centre_on_pelvis(*(batch[k].to(device) for k in ("keypoints", "surface", "queries")))
+    local = batch["local"].to(device) if "local" in batch else None
     with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=amp):
         c, z = model.encode(kp, surf)
-        pred = model.decode(c, q)
+        pred = model.decode(c, q, local)
         aux = model.aux_points(z)
     return training_loss(pred.float(), batch["sdf"].to(device), aux.float(), surf, z.float(), weights), pred
 
@@ -174,23 +176,42 @@ def model_from_checkpoint(ckpt: dict, path: Path | str = "checkpoint") -> PoseFi
     return model.eval()
 
 
-@torch.no_grad()
-def validate(model: PoseFiLM, val, config: TrainConfig) -> dict:
-    """Loss, MAE and sign accuracy on the fixed validation frames and queries."""
-    from benchmark.metrics import accuracy
+def neighbours(model: ModelConfig) -> int:
+    """k of the local features a model's decoder takes (0 but for the ``local`` variant)."""
+    return model.neighbours if model.variant == "local" else 0
 
-    model.eval()
-    preds, losses = [], []
+
+def validation_batches(val, config: TrainConfig) -> list[dict]:
+    """The fixed validation frames and queries as batches (with local features where the model takes them)."""
+    k = neighbours(config.model)
+    batches = []
     for b in range(0, len(val.sample_ids), config.batch_size):
         sl = slice(b, b + config.batch_size)
         batch = {"keypoints": torch.from_numpy(val.keypoints[sl]), "surface": torch.from_numpy(val.surface_points[sl]),
                  "queries": torch.from_numpy(val.query_points[sl]), "sdf": torch.from_numpy(val.sdf[sl])}
+        if k:
+            batch["local"] = torch.from_numpy(np.stack([
+                local_features(frame_cloud(s, kp), q, k)
+                for s, kp, q in zip(val.surface_points[sl], val.keypoints[sl], val.query_points[sl])]))
+        batches.append(batch)
+    return batches
+
+
+@torch.no_grad()
+def validate(model: PoseFiLM, batches: list[dict], config: TrainConfig) -> dict:
+    """Loss, MAE and sign accuracy on the validation batches (:func:`validation_batches`)."""
+    from benchmark.metrics import accuracy
+
+    model.eval()
+    preds, losses = [], []
+    for batch in batches:
         (loss, _), pred = _forward(model, batch, config.device, config.loss, config.amp)
         preds.append(pred.float().cpu().numpy())
         losses.append(float(loss) * len(batch["sdf"]))
     model.train()
-    m = accuracy(np.concatenate(preds), val.sdf)
-    return {"val_loss": sum(losses) / len(val.sample_ids), "val_mae": m["mae"], "val_sign_accuracy": m["sign_accuracy"]}
+    gt = np.concatenate([b["sdf"].numpy() for b in batches])
+    m = accuracy(np.concatenate(preds), gt)
+    return {"val_loss": sum(losses) / len(gt), "val_mae": m["mae"], "val_sign_accuracy": m["sign_accuracy"]}
 
 
 def _write_log(run: Path, history: list[dict]) -> None:
@@ -214,12 +235,13 @@ def train(data_root: Path, run: Path, config: TrainConfig, resume: bool = False,
     last = run / "last.pt"
     if last.exists() and not resume:
         raise UserError(f"{run} already holds a training run; pass --resume to continue it or choose another --out")
-    train_set = ShardSamples(data_root, "train", config.queries, config.seed, config.uniform_only, config.cache_shards)
+    train_set = ShardSamples(data_root, "train", config.queries, config.seed, config.uniform_only, config.cache_shards,
+                             neighbours(config.model))
     if len(train_set) < config.batch_size:
         raise UserError(f"{data_root} has {len(train_set)} train samples, fewer than one batch of {config.batch_size}; "
                         "generate more (--sequences) or lower batch_size in the config")
-    val = load_eval_set(data_root, split="val", frames=config.val_frames, queries=config.val_queries, seed=config.seed,
-                        check=False)
+    val = validation_batches(load_eval_set(data_root, split="val", frames=config.val_frames, queries=config.val_queries,
+                                           seed=config.seed, check=False), config)
     run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
     model = PoseFiLM(config.model).to(config.device)

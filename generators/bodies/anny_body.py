@@ -154,9 +154,10 @@ class AnnyBody(BodyModel):
         hi = np.array([self._BOUNDS[k][1] for k in self.shape_labels])
         return np.clip(shape, lo, hi)
 
-    def subject_shape(self, rng: np.random.Generator) -> np.ndarray:
+    def subject_shape(self, rng: np.random.Generator, motion=None) -> np.ndarray:
         """An adult: gender uniform in [0, 1] (0 male, 1 female), age uniform over adulthood
-        (Anny age 0.62-0.9, about 20-70 years), the other phenotypes N(0.5, 0.15) clipped."""
+        (Anny age 0.62-0.9, about 20-70 years), the other phenotypes N(0.5, 0.15) clipped.
+        ``motion`` is not used: SMPL-H betas do not transfer to Anny."""
         values = [rng.uniform(0, 1) if k == "gender" else rng.uniform(*self._BOUNDS["age"]) if k == "age"
                   else rng.normal(self._PRIOR_MEAN[k], self._PRIOR_SD[k]) for k in self.shape_labels]
         return self._clip(np.array(values))

@@ -33,6 +33,9 @@ class BodyModel(ABC):
     licence: str
     shape_labels: tuple[str, ...]
     faces: np.ndarray
+    #: True when a sequence's own recorded shape is used (SMPL-H betas of AMASS): shapes are then
+    #: drawn per sequence; otherwise one shape per subject.
+    uses_motion_shape: bool = False
 
     @property
     @abstractmethod
@@ -40,8 +43,10 @@ class BodyModel(ABC):
         """Version string of the model and its data (goes into the dataset card)."""
 
     @abstractmethod
-    def subject_shape(self, rng: np.random.Generator) -> np.ndarray:
-        """A realistic adult shape ``(S,)`` drawn from ``rng``."""
+    def subject_shape(self, rng: np.random.Generator, motion=None) -> np.ndarray:
+        """A realistic adult shape ``(S,)`` drawn from ``rng``, or the one the subject's
+        ``motion`` (:class:`~generators.motion.base.MotionSequence`) records, where the body
+        model can use it (SMPL-H betas of AMASS)."""
 
     @abstractmethod
     def shape_variants(self, shape: np.ndarray, rng: np.random.Generator, count: int = 5) -> np.ndarray:

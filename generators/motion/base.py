@@ -14,6 +14,7 @@ all drive any body model through one path:
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -33,6 +34,8 @@ class MotionSequence:
         fps: frames per second.
         poses: ``(T, 52, 3)`` axis-angle, see the module docstring.
         trans: ``(T, 3)`` metres, world frame.
+        gender: the performer's body-model gender where the source records one (AMASS).
+        betas: the performer's SMPL-H shape where the source records one (AMASS, ``(16,)``).
     """
 
     sequence_id: str
@@ -42,6 +45,8 @@ class MotionSequence:
     fps: float
     poses: np.ndarray
     trans: np.ndarray
+    gender: str | None = None
+    betas: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.poses.ndim != 3 or self.poses.shape[1:] != (NUM_JOINTS, 3):
@@ -57,7 +62,4 @@ class MotionSequence:
 
     def select(self, frames: np.ndarray) -> "MotionSequence":
         """The same clip restricted to the given frame indices."""
-        return MotionSequence(
-            self.sequence_id, self.subject_id, self.source, self.label, self.fps,
-            self.poses[frames], self.trans[frames],
-        )
+        return dataclasses.replace(self, poses=self.poses[frames], trans=self.trans[frames])

@@ -1,0 +1,118 @@
+"""PoseFiLM's per-stage inference time, as in the paper's section IV-F: PointNet, keypoint
+MLP, fusion and FiLM generator (once per frame), then decoding at each query count.
+
+Each stage is timed on its own with the harness's clock (``measure``) on frame 0 of an
+evaluation set and the harness's timing points, in eager mode at the given precision.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+
+from benchmark.frames import EvalSet
+from generators.errors import UserError
+from benchmark.timing import clock_for, measure
+
+
+@dataclass(frozen=True)
+class StageRow:
+    """One stage: median and 90th-percentile time (ms) over ``runs`` calls."""
+
+    stage: str
+    per: str
+    median_ms: float
+    p90_ms: float
+    runs: int
+
+
+def run_stage_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], precision: str = "fp32",
+                    device: str = "cpu", warmup: int = 10, runs: int = 100, seed: int = 0) -> list[StageRow]:
+    """Time each stage of the ``checkpoint``'s model on ``data``'s frame 0."""
+    from baselines.posefilm.method import PoseFiLMMethod
+    from baselines.posefilm.model import centre_on_pelvis
+
+    method = PoseFiLMMethod(checkpoint=checkpoint, precision=precision, device=device)
+    model, clock = method.model, clock_for(device)
+    if model.local_count:
+        raise UserError("bench posefilm times the paper's variants; the local variant's features are not a model stage")
+    obs = data.observation(0, method.inputs)
+    kp = torch.as_tensor(np.asarray(obs.keypoints, np.float32), device=device)[None]
+    surf = torch.as_tensor(np.asarray(obs.surface_points, np.float32), device=device)[None]
+    kp, surf, _ = centre_on_pelvis(kp, surf)
+    origin = kp.new_tensor(np.asarray(obs.keypoints[0], np.float32))
+    rows = []
+
+    def timed(stage: str, per: str, fn) -> object:
+        out = fn()
+        stats = measure(fn, clock, warmup, runs)
+        rows.append(StageRow(stage, per, stats.median_ms, stats.p90_ms, stats.runs))
+        return out
+
+    with torch.inference_mode(), method._autocast():
+        g = timed("pointnet", "frame", lambda: model.pointnet(surf))
+        if model.use_keypoints:
+            k = timed("keypoint_mlp", "frame", lambda: model.keypoint_mlp(kp.flatten(1)))
+            fused = torch.cat([g, k], dim=1)
+            z = timed("fusion", "frame", lambda: model.fusion(fused))
+            c = torch.cat([z, k], dim=1)
+        else:
+            c = timed("fusion", "frame", lambda: model.fusion(g))
+        cond = timed("film_generator", "frame", lambda: model.condition(c))
+        timed("encode (all of the above)", "frame", lambda: model.condition(model.encode(kp, surf)[0]))
+        for n in sizes:
+            q = torch.as_tensor(data.timing_points(n, seed), device=device)[None] - origin
+            timed("decode", f"{n} queries", lambda: model.decode_conditioned(cond, q))
+    return rows
+
+
+def rows_as_dicts(rows: list[StageRow]) -> list[dict]:
+    return [asdict(r) for r in rows]
+
+
+PATHS = (("eager fp32", "fp32", False), ("eager bf16", "bf16", False), ("compiled fp32", "fp32", True),
+         ("compiled bf16", "bf16", True))
+
+
+@dataclass(frozen=True)
+class PathRow:
+    """One inference path on frame 0: median times (ms), the speed-up of prepare + query over
+    the eager fp32 path at each size, and its deviation from eager fp32 on the frame's queries (m)."""
+
+    path: str
+    prepare_ms: float
+    query_ms: dict[str, float]
+    speedup: dict[str, float]
+    max_deviation_m: float
+    mean_deviation_m: float
+    first_call_s: float
+
+
+def run_path_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], device: str = "cpu", warmup: int = 10,
+                   runs: int = 100, seed: int = 0) -> list[PathRow]:
+    """Every inference path of :class:`~baselines.posefilm.method.PoseFiLMMethod`, side by side."""
+    import time
+
+    from baselines.posefilm.method import PoseFiLMMethod
+
+    clock = clock_for(device)
+    obs = data.observation(0, frozenset({"keypoints", "surface_points"}))
+    points = {n: data.timing_points(n, seed) for n in sizes}
+    rows, reference = [], None
+    for label, precision, compiled in PATHS:
+        method = PoseFiLMMethod(checkpoint=checkpoint, precision=precision, compiled=compiled, device=device)
+        start = time.perf_counter()
+        state = method.prepare(obs)
+        pred = method.query(state, data.query_points[0])     # compiles here, for the compiled paths
+        first = time.perf_counter() - start
+        reference = pred if reference is None else reference
+        prepare = measure(lambda: method.prepare(obs), clock, warmup, runs).median_ms
+        query = {str(n): measure(lambda: method.query(state, points[n]), clock, warmup, runs).median_ms for n in sizes}
+        base = rows[0] if rows else None
+        total = {k: prepare + v for k, v in query.items()}
+        speedup = {k: ((base.prepare_ms + base.query_ms[k]) / t if base else 1.0) for k, t in total.items()}
+        deviation = np.abs(pred - reference)
+        rows.append(PathRow(label, prepare, query, speedup, float(deviation.max()), float(deviation.mean()), first))
+    return rows

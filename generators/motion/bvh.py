@@ -1,0 +1,139 @@
+"""BVH reader (the CMU "MotionBuilder-friendly" conversion and any other BVH).
+
+Channel orders are read from the file; the rotation of a joint is the product of its
+rotation channels in the order listed (``Zrotation Yrotation Xrotation`` -> Rz Ry Rx), its
+global rotation G_j = G_parent R_j, and it starts at p_parent + G_parent offset_j.
+CRLF or LF line endings, tabs or spaces. The CMU conversion's first frame is a T-pose that
+is not part of the take: ``drop_first`` removes it.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from generators.motion.mocap_clip import METRES_PER_UNIT, MocapClip, MocapFileError, euler_matrices
+
+_AXES = {"Xrotation": "x", "Yrotation": "y", "Zrotation": "z"}
+_POSITIONS = ("Xposition", "Yposition", "Zposition")
+
+
+class _Tokens:
+    def __init__(self, words: list[str], path: Path) -> None:
+        self.words, self.i, self.path = words, 0, path
+
+    def next(self, expected: str | None = None) -> str:
+        if self.i >= len(self.words):
+            raise MocapFileError(f"{self.path}: ends inside the hierarchy (truncated?)")
+        word = self.words[self.i]
+        self.i += 1
+        if expected is not None and word != expected:
+            raise MocapFileError(f"{self.path}: expected {expected!r}, found {word!r}")
+        return word
+
+    def floats(self, n: int) -> list[float]:
+        try:
+            return [float(self.next()) for _ in range(n)]
+        except ValueError as exc:
+            raise MocapFileError(f"{self.path}: bad number in the hierarchy ({exc})") from None
+
+
+def read_bvh(path: Path, drop_first: bool = False, units: float = METRES_PER_UNIT) -> MocapClip:
+    """Read ``path``; lengths times ``units`` are metres (CMU's default). End sites give the
+    rest direction of their joint and are not segments themselves."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="latin-1")
+    except OSError as exc:
+        raise MocapFileError(f"{path}: cannot be read ({exc.strerror})") from None
+    head, sep, motion = text.partition("MOTION")
+    if not sep:
+        raise MocapFileError(f"{path}: no MOTION section (not a BVH file, or truncated)")
+    tokens = _Tokens(head.split(), path)
+    tokens.next("HIERARCHY")
+    names: list[str] = []
+    parents: list[int] = []
+    offsets: list[list[float]] = []
+    channels: list[list[str]] = []
+    first_child: dict[int, list[float]] = {}
+
+    def joint(parent: int) -> None:
+        index = len(names)
+        names.append(tokens.next())
+        parents.append(parent)
+        tokens.next("{")
+        tokens.next("OFFSET")
+        offsets.append(tokens.floats(3))
+        tokens.next("CHANNELS")
+        try:
+            count = int(tokens.next())
+        except ValueError:
+            raise MocapFileError(f"{path}: bad channel count for joint {names[-1]}") from None
+        chans = [tokens.next() for _ in range(count)]
+        unknown = [c for c in chans if c not in _AXES and c not in _POSITIONS]
+        if unknown:
+            raise MocapFileError(f"{path}: joint {names[-1]} has unknown channels {unknown}")
+        channels.append(chans)
+        while True:
+            word = tokens.next()
+            if word == "}":
+                return
+            if word == "JOINT":
+                child = len(names)
+                joint(index)
+                first_child.setdefault(index, offsets[child])
+            elif word == "End":
+                tokens.next("Site")
+                tokens.next("{")
+                tokens.next("OFFSET")
+                first_child.setdefault(index, tokens.floats(3))
+                tokens.next("}")
+            else:
+                raise MocapFileError(f"{path}: unexpected {word!r} in joint {names[index]}")
+
+    tokens.next("ROOT")
+    joint(-1)
+    lines = motion.split()
+    try:
+        if lines[0] != "Frames:" or lines[2:4] != ["Frame", "Time:"]:
+            raise ValueError("header")
+        frames, frame_time = int(lines[1]), float(lines[4])
+        values = np.array(lines[5:], dtype=np.float64)
+    except (IndexError, ValueError):
+        raise MocapFileError(f"{path}: bad MOTION header or values") from None
+    width = sum(len(c) for c in channels)
+    if frames < 1 or values.size != frames * width:
+        raise MocapFileError(f"{path}: {values.size} motion values, expected {frames} frames x {width} channels "
+                             "(truncated?)")
+    values = values.reshape(frames, width)
+    if drop_first:
+        values = values[1:]
+    if len(values) == 0 or frame_time <= 0:
+        raise MocapFileError(f"{path}: no frames of motion (or a frame time of {frame_time})")
+    offsets_m = np.array(offsets) * units
+    rest = np.zeros((len(names), 3))
+    for j, off in first_child.items():
+        norm = np.linalg.norm(off)
+        rest[j] = np.asarray(off) / norm if norm > 0 else 0.0
+    rotations = np.empty((len(values), len(names), 3, 3))
+    positions = np.empty((len(values), len(names), 3))
+    column = 0
+    for j, chans in enumerate(channels):
+        block = values[:, column:column + len(chans)]
+        column += len(chans)
+        rot_cols = [k for k, c in enumerate(chans) if c in _AXES]
+        local = euler_matrices(block[:, rot_cols], "".join(_AXES[chans[k]] for k in rot_cols))
+        translation = np.zeros((len(values), 3))
+        for k, c in enumerate(chans):
+            if c in _POSITIONS:
+                translation[:, _POSITIONS.index(c)] = block[:, k] * units
+        p = parents[j]
+        if p < 0:
+            rotations[:, j] = local
+            positions[:, j] = offsets_m[j] + translation
+        else:
+            rotations[:, j] = rotations[:, p] @ local
+            positions[:, j] = positions[:, p] + rotations[:, p] @ offsets_m[j] + translation
+    return MocapClip(names=tuple(names), parents=np.array(parents), rest_directions=rest, rotations=rotations,
+                     positions=positions, fps=1.0 / frame_time)

@@ -1,0 +1,96 @@
+"""``python cli.py leaderboard``: verify every record under a results folder, render the verified ones."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from generators.errors import UserError
+from generators.writer import atomic_write
+from leaderboard.render import groups, markdown, page, plots
+from leaderboard.verify import read_record, verify_record
+
+SITE_FILES = ("index.html", "LEADERBOARD.md")
+
+
+@dataclass
+class Built:
+    """What was rendered and what was not (with the reason)."""
+
+    rendered: list[Path] = field(default_factory=list)
+    skipped: list[tuple[Path, str]] = field(default_factory=list)
+    markdown: Path | None = None
+    page: Path | None = None
+
+
+def record_files(results: Path) -> list[Path]:
+    """The result records under ``results`` (JSON files with a ``record_version``; benchmark
+    outputs and other JSON are not records)."""
+    if not Path(results).is_dir():
+        raise UserError(f"--results {results} is not a directory of result records")
+    out = []
+    for p in sorted(Path(results).rglob("*.json")):
+        try:
+            head = json.loads(p.read_text())
+        except (OSError, json.JSONDecodeError):
+            out.append(p)                       # unreadable: verify_record reports it
+            continue
+        if isinstance(head, dict) and "record_version" in head:
+            out.append(p)
+    return out
+
+
+def datasets_by_hash(data_dirs: list[Path]) -> dict[str, Path]:
+    found = {}
+    for d in data_dirs:
+        card = Path(d) / "dataset.json"
+        if not card.exists():
+            raise UserError(f"--data {d} is not a dataset directory (no dataset.json); give DIR/<dataset>/<version>")
+        found[json.loads(card.read_text())["content_hash"]] = Path(d)
+    return found
+
+
+def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_path: Path | None = None,
+                      log=lambda _: None) -> Built:
+    """Verify each record against its dataset (matched by content hash among ``data_dirs``),
+    write ``out/index.html`` with its plots and ``markdown_path`` (default ``out/LEADERBOARD.md``)."""
+    out = Path(out)
+    if out.exists() and any(not (p.is_file() and (p.suffix == ".png" or p.name in SITE_FILES)) for p in out.iterdir()):
+        raise UserError(f"--out {out} holds files other than a rendered leaderboard; give an empty or new folder")
+    by_hash = datasets_by_hash(data_dirs)
+    built, verified = Built(), []
+    for path in record_files(results):
+        record, problems = read_record(path)
+        if problems:
+            built.skipped.append((path, "; ".join(problems[:3])))
+            continue
+        d = record["dataset"]
+        if d["content_hash"] not in by_hash:
+            built.skipped.append((path, f"its dataset {d['name']} {d['version']} ({d['content_hash'][:12]}) was not "
+                                        "given with --data"))
+            continue
+        checked = verify_record(path, by_hash[d["content_hash"]])
+        if checked.ok:
+            verified.append(checked.record)
+            built.rendered.append(path)
+        else:
+            built.skipped.append((path, "; ".join(checked.problems[:3])))
+    for p, why in built.skipped:
+        log(f"skipped {p}: {why}")
+    staging = out.with_name(out.name + ".tmp")        # the page and its plots replace the old ones at once
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    all_groups = groups(verified)
+    plot_files = {g.slug: plots(g, staging) for g in all_groups}
+    text = markdown(all_groups, built.skipped).encode()
+    atomic_write(staging / "LEADERBOARD.md", text)
+    atomic_write(staging / "index.html", page(all_groups, plot_files, built.skipped).encode())
+    shutil.rmtree(out, ignore_errors=True)
+    staging.rename(out)
+    built.page, built.markdown = out / "index.html", out / "LEADERBOARD.md"
+    if markdown_path:
+        built.markdown = Path(markdown_path)
+        atomic_write(built.markdown, text)
+    return built

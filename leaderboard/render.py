@@ -1,0 +1,206 @@
+"""The leaderboard: ``LEADERBOARD.md`` and a static, offline HTML page with plots, from verified records.
+
+Records are grouped by dataset (name, version, content hash) and, because speed depends on
+the machine, by hardware (CPU or GPU and device): speed figures from two machines never share
+a column. Within a group, one table per track (sensor, oracle), sorted by MAE.
+"""
+
+from __future__ import annotations
+
+import html
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from benchmark.metrics import BANDS
+
+TRACKS = ("sensor", "oracle")
+COLUMNS = ("method", "MAE m", "RMSE m", "P95 m", "sign %", "missed contact %", "unsafe p99 m", "query ms 1K",
+           "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "hardware")
+
+
+@dataclass(frozen=True)
+class Group:
+    """The records of one dataset measured on one machine."""
+
+    dataset: str          # "synthetic 1.1.0 test (20a0b218636b), 100 x 1000"
+    hardware: str
+    records: list[dict]
+    slug: str             # file-name stem of its plots: "<dataset>-<version>-<hash8>-<k>"
+
+
+def hardware(record: dict) -> str:
+    """Where a record's timing was measured, e.g. ``cpu: Intel Xeon ... (2 threads)``."""
+    env, device = record["environment"], record["method"]["device"]
+    if device == "cuda":
+        return f"cuda: {env.get('gpu')}"
+    return f"cpu: {env.get('cpu')} ({env.get('torch_threads')} threads)"
+
+
+def dataset_label(record: dict) -> str:
+    d = record["dataset"]
+    return f"{d['name']} {d['version']} {d['split']} ({d['content_hash'][:12]}), {d['frames']} x {d['queries_per_frame']}"
+
+
+def groups(records: list[dict]) -> list[Group]:
+    keyed: dict[tuple[str, str], list[dict]] = {}
+    for r in records:
+        keyed.setdefault((dataset_label(r), hardware(r)), []).append(r)
+    out = []
+    for k, ((d, h), rs) in enumerate(sorted(keyed.items())):
+        ds = rs[0]["dataset"]
+        out.append(Group(d, h, sorted(rs, key=lambda r: r["metrics"]["overall"]["mae"]),
+                         f"{ds['name']}-{ds['version']}-{ds['content_hash'][:8]}-{k}"))
+    return out
+
+
+def _num(value, fmt: str, scale: float = 1.0) -> str:
+    return "-" if value is None else format(value * scale, fmt)
+
+
+def row(record: dict) -> list[str]:
+    """The table cells of one record, in :data:`COLUMNS` order."""
+    m, s = record["metrics"]["overall"], record["metrics"]["safety"]
+    t = record["timing"] or {}
+    q = t.get("query", {})
+    speed = (record.get("speedup") or {}).get("prepare_plus_query", {})
+    return [record["method"]["name"], _num(m["mae"], ".4f"), _num(m["rmse"], ".4f"), _num(m["p95"], ".4f"),
+            _num(m["sign_accuracy"], ".2f", 100), _num(s["missed_contact_rate"], ".2f", 100),
+            _num(s["overestimate_p99"], ".4f"), _num(q.get("1000", {}).get("median_ms"), ".2f"),
+            _num(q.get("20000", {}).get("median_ms"), ".1f"), _num(t.get("prepare", {}).get("median_ms"), ".2f"),
+            _num(speed.get("1000"), ".0f"), hardware(record)]
+
+
+def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]]) -> str:
+    lines = ["# HumanSDF Bench leaderboard", "",
+             "Rendered by `python cli.py leaderboard` from the verified records in `leaderboard/results/` "
+             "(metrics recomputed from each record's predictions and its dataset). "
+             "`x trimesh`: trimesh-gt's prepare + query time over the method's, same run. "
+             "`unsafe p99`: 99th percentile of the clearance overestimate within 25 cm of the body.", ""]
+    for g in all_groups:
+        for track in TRACKS:
+            rs = [r for r in g.records if r["method"]["track"] == track]
+            if not rs:
+                continue
+            lines += [f"## {g.dataset}: {track} track", "", f"Hardware: {g.hardware}", "",
+                      "| " + " | ".join(COLUMNS[:-1]) + " |", "|" + "---|" * (len(COLUMNS) - 1)]
+            lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(row(r)[:-1])) + " |" for r in rs]
+            lines.append("")
+    if skipped:
+        lines += ["## Not rendered", ""] + [f"- `{p.name}`: {why}" for p, why in skipped] + [""]
+    return "\n".join(lines)
+
+
+def plots(g: Group, out: Path) -> dict[str, str]:
+    """Pareto (MAE vs query time at 1K), MAE per distance band, query time vs query count:
+    PNG files in ``out``; returns {title: file name}."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = {}
+    timed = [r for r in g.records if r["timing"] and r["timing"]["query"]]
+    sizes = {s for r in timed for s in r["timing"]["query"]}
+    size = "1000" if "1000" in sizes else min(sizes, key=int, default=None)
+    timed = [r for r in timed if size in r["timing"]["query"]]
+    if timed:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        pts = sorted((r["timing"]["query"][size]["median_ms"], r["metrics"]["overall"]["mae"], r["method"]["name"],
+                      r["method"]["track"]) for r in timed)
+        for x, y, name, track in pts:
+            ax.scatter(x, y, c="tab:blue" if track == "sensor" else "tab:orange", s=25)
+            ax.annotate(name, (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+        frontier, best = [], np.inf
+        for x, y, _, _ in pts:
+            if y < best:
+                frontier.append((x, y))
+                best = y
+        ax.step(*zip(*frontier), where="post", c="0.5", lw=0.8, label="Pareto front")
+        ax.set_xscale("log")
+        ax.set_yscale("symlog", linthresh=1e-3)
+        ax.set_xlabel(f"query time for {int(size):,} points (ms, log)")
+        ax.set_ylabel("MAE (m)")
+        ax.scatter([], [], c="tab:blue", label="sensor track")
+        ax.scatter([], [], c="tab:orange", label="oracle track")
+        ax.legend(fontsize=7)
+        ax.set_title("error vs. query time", fontsize=9)
+        files["Error vs. query time"] = _save(fig, out / f"{g.slug}-pareto.png")
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    width = 0.8 / max(1, len(g.records))
+    for k, r in enumerate(g.records):
+        values = [r["metrics"]["per_band"][b]["mae"] or 0.0 for b, _, _ in BANDS]
+        ax.bar(np.arange(len(BANDS)) + k * width, values, width, label=r["method"]["name"])
+    ax.set_xticks(np.arange(len(BANDS)) + 0.4 - width / 2, ["|d| < 1 cm", "1-5 cm", "5-25 cm", ">= 25 cm"])
+    ax.set_yscale("log")
+    ax.set_ylabel("MAE (m, log)")
+    ax.legend(fontsize=5, ncol=3)
+    ax.set_title("error by distance band", fontsize=9)
+    files["Error by distance band"] = _save(fig, out / f"{g.slug}-bands.png")
+    if timed:
+        fig, ax = plt.subplots(figsize=(7, 4.5))
+        for r in timed:
+            sizes = sorted(int(s) for s in r["timing"]["query"])
+            ax.plot(sizes, [r["timing"]["query"][str(s)]["median_ms"] for s in sizes], marker="o", ms=3,
+                    label=r["method"]["name"])
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("query points")
+        ax.set_ylabel("query time (ms, log)")
+        ax.legend(fontsize=5, ncol=3)
+        ax.set_title("query time vs. query count", fontsize=9)
+        files["Query time vs. query count"] = _save(fig, out / f"{g.slug}-timing.png")
+    return files
+
+
+def _save(fig, path: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path.name
+
+
+SORT_SCRIPT = """<script>
+document.querySelectorAll("table.board th").forEach(function (th, col) {
+  th.onclick = function () {
+    var body = th.closest("table").tBodies[0], rows = Array.from(body.rows), up = th.dataset.up !== "1";
+    var key = function (r) { var t = r.cells[th.cellIndex].textContent, n = parseFloat(t); return isNaN(n) ? t : n; };
+    rows.sort(function (a, b) { var x = key(a), y = key(b); return (x > y ? 1 : x < y ? -1 : 0) * (up ? 1 : -1); });
+    th.dataset.up = up ? "1" : "0"; rows.forEach(function (r) { body.appendChild(r); });
+  };
+});
+window.addEventListener("load", function () {
+  var imgs = Array.from(document.images);
+  document.body.dataset.imagesLoaded = imgs.filter(function (i) { return i.complete && i.naturalWidth > 0; }).length;
+  document.body.dataset.imagesTotal = imgs.length;
+});
+</script>"""
+
+
+def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped: list[tuple[Path, str]]) -> str:
+    e = html.escape
+    parts = ["<!doctype html><html lang=en><head><meta charset=utf-8><title>HumanSDF Bench leaderboard</title>",
+             "<style>body{font:14px sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}"
+             "td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}td:first-child,th:first-child{text-align:left}"
+             "th{cursor:pointer;background:#f3f3f3}img{max-width:48%;margin:0.5%}</style></head><body>",
+             "<h1>HumanSDF Bench leaderboard</h1><p>Verified records only: every metric recomputed from the stored "
+             "predictions and the dataset. Click a column to sort.</p>"]
+    for g in all_groups:
+        parts.append(f"<h2>{e(g.dataset)}</h2><p>Hardware: {e(g.hardware)}</p>")
+        for track in TRACKS:
+            rs = [r for r in g.records if r["method"]["track"] == track]
+            if not rs:
+                continue
+            parts.append(f"<h3>{track} track</h3><table class=board><thead><tr>"
+                         + "".join(f"<th>{e(c)}</th>" for c in COLUMNS[:-1]) + "</tr></thead><tbody>")
+            parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row(r)[:-1]) + "</tr>" for r in rs]
+            parts.append("</tbody></table>")
+        parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
+    if skipped:
+        parts.append("<h2>Not rendered</h2><ul>" + "".join(f"<li>{e(p.name)}: {e(why)}</li>" for p, why in skipped)
+                     + "</ul>")
+    parts.append(SORT_SCRIPT + "</body></html>")
+    return "\n".join(parts)

@@ -1,0 +1,110 @@
+"""Leaderboard: verify recomputes every metric, a bad record is skipped, the page renders offline."""
+
+from __future__ import annotations
+
+import json
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from benchmark.evaluate import EvalConfig, evaluate_methods
+from benchmark.frames import load_eval_set
+from benchmark.records import write_result
+
+METHODS = ["aabb", "capsules19", "nearest-point"]
+
+
+@pytest.fixture(scope="module")
+def results(small_dataset, tmp_path_factory):
+    """Real records of three baselines on the small dataset, as `evaluate` writes them."""
+    out = tmp_path_factory.mktemp("results")
+    data = load_eval_set(small_dataset, frames=3, queries=200)
+    for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=1, runs=2)):
+        write_result(out / f"{r.name}.json", r.record, r.predictions, data)
+    return out
+
+
+def _copy(results, tmp_path):
+    shutil.copytree(results, tmp_path / "results")
+    return tmp_path / "results"
+
+
+def test_verify_recomputes_and_catches_edits_and_swaps(results, small_dataset, tmp_path):
+    from leaderboard.verify import verify_record
+
+    for name in METHODS:
+        checked = verify_record(results / f"{name}.json", small_dataset)
+        assert checked.ok, checked.problems
+    edited = _copy(results, tmp_path)
+    record = json.loads((edited / "aabb.json").read_text())
+    record["metrics"]["overall"]["mae"] *= 0.5
+    (edited / "aabb.json").write_text(json.dumps(record))
+    assert any("metrics.overall.mae" in p for p in verify_record(edited / "aabb.json", small_dataset).problems)
+    shutil.copy(edited / "capsules19.npz", edited / "nearest-point.npz")         # someone else's predictions
+    assert any("sha256" in p for p in verify_record(edited / "nearest-point.json", small_dataset).problems)
+    other = tmp_path / "other"
+    shutil.copytree(small_dataset, other)
+    card = json.loads((other / "dataset.json").read_text())
+    card["content_hash"] = "0" * 64
+    (other / "dataset.json").write_text(json.dumps(card))
+    assert any("content_hash" in p for p in verify_record(results / "capsules19.json", other).problems)
+
+
+def test_leaderboard_renders_verified_records_and_skips_a_bad_one(results, small_dataset, tmp_path):
+    from leaderboard.build import build_leaderboard
+
+    folder = _copy(results, tmp_path)
+    record = json.loads((folder / "capsules19.json").read_text())
+    del record["metrics"]
+    (folder / "broken.json").write_text(json.dumps(record))
+    (folder / "bench-output.json").write_text(json.dumps({"bench": "gt", "rows": []}))   # not a record: ignored
+    built = build_leaderboard(folder, [small_dataset], tmp_path / "site", tmp_path / "LEADERBOARD.md")
+    assert sorted(p.stem for p in built.rendered) == sorted(METHODS)
+    assert [p.name for p, _ in built.skipped] == ["broken.json"] and "schema" in built.skipped[0][1]
+    text = (tmp_path / "LEADERBOARD.md").read_text()
+    assert "sensor track" in text and all(f"`{m}`" in text for m in METHODS) and "broken.json" in text
+    pngs = sorted(p.name for p in (tmp_path / "site").glob("*.png"))
+    assert len(pngs) == 3 and all(p.stat().st_size > 5000 for p in (tmp_path / "site").glob("*.png"))
+
+
+def test_page_loads_offline_in_headless_chromium(results, small_dataset, tmp_path):
+    from leaderboard.build import build_leaderboard
+
+    browser = shutil.which("chromium") or shutil.which("chromium-browser")
+    if browser is None:
+        pytest.skip("chromium is not installed (.ci/run installs Debian's chromium)")
+    built = build_leaderboard(results, [small_dataset], tmp_path / "site")
+    run = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000",
+                          "--dump-dom", built.page.resolve().as_uri()], capture_output=True, text=True, timeout=120)
+    dom = run.stdout
+    assert dom.count("<table") == 1 and all(m in dom for m in METHODS)
+    loaded = re.search(r'data-images-loaded="(\d+)" data-images-total="(\d+)"', dom)
+    assert loaded and loaded.group(1) == loaded.group(2) == "3", dom[:300]
+    assert "ERR_FILE_NOT_FOUND" not in run.stderr
+
+
+def test_the_readme_example_method_registers_and_runs(small_dataset, tmp_path, monkeypatch):
+    """The package of README's "Add your method", installed as a dist-info on sys.path."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## Add your method", 1)[1]
+    toml, code = re.findall(r"```toml\n(.*?)```", section, re.S)[0], re.findall(r"```python\n(.*?)```", section, re.S)[0]
+    entry = re.search(r'\[project.entry-points."humansdf.methods"\]\n(.*?)\n', toml).group(1)
+    (tmp_path / "my_sdf").mkdir()
+    (tmp_path / "my_sdf" / "__init__.py").write_text(code)
+    info = tmp_path / "my_sdf-0.1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: my-sdf\nVersion: 0.1.0\n")
+    (info / "entry_points.txt").write_text(f"[humansdf.methods]\n{entry.replace(chr(34), '')}\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    data = load_eval_set(small_dataset, frames=2, queries=200)
+    result = evaluate_methods(["sphere-tree"], data, EvalConfig(timing=False))[0]
+    assert result.ok and result.record["method"]["track"] == "sensor"
+    assert result.record["metrics"]["overall"]["mae"] < 0.1
+    sys.modules.pop("my_sdf", None)
