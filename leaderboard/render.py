@@ -131,7 +131,7 @@ def plots(g: Group, out: Path) -> dict[str, str]:
     width = 0.8 / max(1, len(g.records))
     for k, r in enumerate(g.records):
         values = [r["metrics"]["per_band"][b]["mae"] or 0.0 for b, _, _ in BANDS]
-        ax.bar(np.arange(len(BANDS)) + k * width, values, width, label=r["method"]["name"])
+        ax.bar(np.arange(len(BANDS)) + k * width, values, width, label=r["method"]["name"], color=plt.cm.tab20(k % 20))
     ax.set_xticks(np.arange(len(BANDS)) + 0.4 - width / 2, ["|d| < 1 cm", "1-5 cm", "5-25 cm", ">= 25 cm"])
     ax.set_yscale("log")
     ax.set_ylabel("MAE (m, log)")
@@ -140,10 +140,10 @@ def plots(g: Group, out: Path) -> dict[str, str]:
     files["Error by distance band"] = _save(fig, out / f"{g.slug}-bands.png")
     if timed:
         fig, ax = plt.subplots(figsize=(7, 4.5))
-        for r in timed:
+        for k, r in enumerate(timed):
             sizes = sorted(int(s) for s in r["timing"]["query"])
             ax.plot(sizes, [r["timing"]["query"][str(s)]["median_ms"] for s in sizes], marker="o", ms=3,
-                    label=r["method"]["name"])
+                    label=r["method"]["name"], color=plt.cm.tab20(k % 20))
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("query points")
