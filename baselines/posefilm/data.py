@@ -11,11 +11,10 @@ winding-number octree (23 MB) is not.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections import OrderedDict
 from pathlib import Path
-
-import dataclasses
 
 import numpy as np
 import torch
@@ -73,7 +72,8 @@ class ShardSamples(torch.utils.data.Dataset):
             return self._cache[name]
         with np.load(self.root / "shards" / f"{name}.npz") as z:
             arrays = {k: z[k] for k in ARRAYS}
-        arrays["clouds"] = [None] * len(arrays["sdf"])
+        if self.neighbours:                         # per row: (point cloud, winding numbers), built on first use
+            arrays["clouds"] = [None] * len(arrays["sdf"])
         self._cache[name] = arrays
         if len(self._cache) > self.cache_shards:
             self._cache.popitem(last=False)
