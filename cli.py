@@ -97,12 +97,12 @@ def _write_bench(out: str | None, payload: dict) -> None:
 
 
 def cmd_show_motion(args) -> int:
+    import numpy as np
+
     from generators.bodies import load_body_model
     from generators.motion.asf_amc import read_amc, read_asf
     from generators.motion.bvh import read_bvh
     from generators.motion.mocap import clip_ids, source_joint_positions, to_motion
-    import numpy as np
-
     from generators.render import render_retarget
     from generators.shard_builder import place_on_floor
 
@@ -140,10 +140,10 @@ def cmd_bench(args) -> int:
         _write_bench(args.out, {"bench": "gt", "rows": rows_as_dicts(rows)})
         return 0
     if args.name == "posefilm":
-        from baselines.posefilm.method import SHIPPED
-        from benchmark.frames import load_eval_set
         from dataclasses import asdict
 
+        from baselines.posefilm.method import SHIPPED
+        from benchmark.frames import load_eval_set
         from benchmark.posefilm_bench import rows_as_dicts, run_path_bench, run_stage_bench
         from benchmark.records import environment
 

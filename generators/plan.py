@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 from dataclasses import asdict, dataclass, field
+from functools import lru_cache
 
 import numpy as np
 
@@ -108,11 +109,17 @@ def rng_for(seed: int, *keys: str | int) -> np.random.Generator:
     return np.random.default_rng(words)
 
 
-def _files(config: GenerateConfig) -> list:
-    """The motion files of an AMASS or mocap dataset, sorted by path."""
-    if config.dataset in AMASS_DATASETS:
-        return amass_files(config.dataset, config.amass_dir)
-    return clip_files(config.dataset, config.mocap_dir)
+def _files(config: GenerateConfig) -> tuple:
+    """The motion files of an AMASS or mocap dataset, sorted by path (listed once per process)."""
+    return _listing(config.dataset, config.amass_dir if config.dataset in AMASS_DATASETS else config.mocap_dir)
+
+
+@lru_cache(maxsize=8)
+def _listing(dataset: str, directory: str) -> tuple:
+    """One walk of ``directory``: loading sequence i must not walk a 2,000-file tree again."""
+    if dataset in AMASS_DATASETS:
+        return tuple(amass_files(dataset, directory))
+    return tuple(clip_files(dataset, directory))
 
 
 def sequence_count(config: GenerateConfig) -> int:
