@@ -1,8 +1,22 @@
 """Dataset generation: motion -> body model -> samplers -> exact ground truth -> shards.
 
-``PROTOCOL_VERSION`` is the semver of the sample protocol: any change that alters the
-bytes of a generated sample bumps it (the dataset directory is named after it).
+The sample protocol is versioned per dataset (semver): a change that alters the bytes of a
+dataset's samples bumps that dataset's version, and the dataset directory is named after it.
+:data:`PROTOCOL_HISTORY` lists the changes, each with the datasets it altered (None: all), so
+that a change to one motion source leaves the other datasets, and the checkpoints and results
+made on them, where they were.
 """
 
-PROTOCOL_VERSION = "1.1.0"
-GENERATOR_VERSION = "0.2.0"
+PROTOCOL_HISTORY: tuple[tuple[str, frozenset[str] | None, str], ...] = (
+    ("1.0.0", None, "first protocol"),
+    ("1.1.0", None, "the frames of a sequence are distinct"),
+    ("1.2.0", frozenset({"cmu-mocap", "hdm05-mocap", "cmu", "grab", "humaneva", "hdm05"}),
+     "raw mocap: spine and neck chords follow the performer's; root displacement scaled to the body "
+     "(raw mocap and AMASS on Anny)"),
+)
+GENERATOR_VERSION = "0.3.0"
+
+
+def protocol_version(dataset: str) -> str:
+    """The protocol version of ``dataset``'s samples: the last change in :data:`PROTOCOL_HISTORY` that altered them."""
+    return [version for version, datasets, _ in PROTOCOL_HISTORY if datasets is None or dataset in datasets][-1]

@@ -37,7 +37,8 @@ def pose_samples(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec
     poses = np.stack([motions[s.sequence_index].poses[s.frame_index] for s in specs])
     trans = np.stack([motions[s.sequence_index].trans[s.frame_index] for s in specs])
     shapes = np.array([s.shape for s in specs])
-    batch = body.pose(poses, trans, shapes)
+    heights = np.array([motions[s.sequence_index].pelvis_height or np.nan for s in specs], dtype=float)
+    batch = body.pose(poses, trans, shapes, heights)
     return place_on_floor(batch.vertices, batch.keypoints)
 
 

@@ -171,12 +171,30 @@ def _anny_limb_errors(anny_body, clip, label):
 
 @needs_shared
 def test_retargeted_limbs_point_where_the_performer_s_do(anny_body, cmu_clips):
-    """Every frame of the CMU BVH take and the HDM05 take: upper arms, forearms, thighs, shins of
-    the posed Anny body within 1 degree of the source skeleton's."""
+    """Every frame of the CMU take (BVH and ASF/AMC) and the HDM05 take: upper arms, forearms,
+    thighs, shins and the neck of the posed Anny body within 1 degree of the source skeleton's;
+    the spine (pelvis to neck, three segments of other proportions: 4.9 deg at worst on the BVH,
+    whose conversion drops the thorax's length) within 5.5 degrees."""
     hdm = read_amc(SHARED / "hdm05" / "HDM_dg_06-03_03_120.amc", read_asf(SHARED / "hdm05" / "HDM_dg.asf"))
-    for clip, label in ((cmu_clips[0], "01_01"), (hdm, "HDM_dg_06-03_03_120")):
+    for clip, label in ((cmu_clips[0], "01_01.bvh"), (cmu_clips[1], "01_01.amc"), (hdm, "HDM_dg_06-03_03_120")):
         errors = _anny_limb_errors(anny_body, clip, label)
-        assert max(errors.values()) < 1.0, (label, errors)
+        assert errors["spine"] < 5.5 and max(e for k, e in errors.items() if k != "spine") < 1.0, (label, errors)
+
+
+def test_root_displacement_scales_to_the_body(anny_body):
+    """A body scales the performer's root displacement by its own rest pelvis height over the
+    performer's; with no known height (NaN) the displacement is taken as recorded."""
+    upright = np.zeros((1, 52, 3))
+    upright[0, 0, 0] = np.pi / 2
+    poses, shapes = np.repeat(upright, 2, axis=0), np.full((2, len(anny_body.shape_labels)), 0.5)
+    step = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    rest = anny_body.pose(upright, np.zeros((1, 3)), shapes[:1])
+    own = rest.keypoints[0, 0, 2] - rest.vertices[0, :, 2].min()        # pelvis above the soles, standing
+    assert 0.8 < own < 1.1
+    for height in (0.8, 1.2, np.nan):
+        pelvis = anny_body.pose(poses, step, shapes, np.full(2, height)).keypoints[:, 0]
+        expected = 1.0 if np.isnan(height) else own / height
+        assert abs((pelvis[1, 0] - pelvis[0, 0]) - expected) < 0.02 * expected
 
 
 @needs_shared
@@ -197,6 +215,7 @@ def test_mocap_datasets_generate_and_validate(tmp_path):
     root = generate(config, tmp_path / "out", workers=1, progress=False).path
     assert validate_dataset(root) == []
     card = json.loads((root / "dataset.json").read_text())
+    assert root.name == card["version"] == "1.2.0"          # raw mocap's protocol; synthetic stays at 1.1.0
     assert card["counts"]["test"]["samples"] == 10 and card["motion_source"]["sequences"] == 1
     assert "no frames" in card["motion_source"]["skipped"][0]["reason"]
     assert "CC BY-SA 3.0" in card["motion_source"]["licence"]

@@ -29,7 +29,7 @@ import torch
 
 from generators.bodies.base import BodyBatch, BodyModel
 from generators.bodies.mesh_closing import ClosedMesh, close_pockets
-from generators.motion.skeleton import JOINT_INDEX, KEYPOINT_JOINTS, NUM_JOINTS, SMPLH_JOINTS, global_rotations
+from generators.motion.skeleton import JOINT_INDEX, KEYPOINT_JOINTS, NUM_JOINTS, SMPLH_JOINTS, align_directions, global_rotations
 
 TOPOLOGY = "anny-noeyes-notongue"
 DEFAULT_CACHE = Path(__file__).resolve().parents[2] / ".cache" / "anny"
@@ -81,18 +81,6 @@ def _retarget_table() -> dict[str, tuple[str, str | None, tuple[float, float, fl
 
 
 _C = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # R_x(+90 deg)
-
-
-def _align(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``(B, 3, 3)`` smallest rotations taking directions ``u`` (B, 3) onto ``v`` (B, 3)."""
-    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
-    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
-    w = np.cross(u, v)
-    c = np.einsum("bi,bi->b", u, v)
-    k = np.zeros(u.shape[:1] + (3, 3))
-    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    k = k - k.transpose(0, 2, 1)
-    return np.eye(3) + k + (k @ k) / (1.0 + c)[:, None, None]
 
 
 class AnnyBody(BodyModel):
@@ -170,7 +158,10 @@ class AnnyBody(BodyModel):
         return np.concatenate([shape[None], self._clip(shape[None] + noise)])
 
     # -- pose ----------------------------------------------------------------------------
-    def pose(self, poses: np.ndarray, trans: np.ndarray, shapes: np.ndarray) -> BodyBatch:
+    def pose(self, poses: np.ndarray, trans: np.ndarray, shapes: np.ndarray,
+             pelvis_height: np.ndarray | None = None) -> BodyBatch:
+        """See :meth:`BodyModel.pose`; ``trans`` is scaled by this body's rest pelvis height (root
+        above the lowest rest vertex) over the performer's ``pelvis_height`` where that is known."""
         if poses.shape[1:] != (NUM_JOINTS, 3) or trans.shape != (len(poses), 3) or shapes.shape != (len(poses), len(self.shape_labels)):
             raise ValueError(f"pose(): shapes {poses.shape}, {trans.shape}, {shapes.shape} do not match")
         m = self.model
@@ -181,7 +172,11 @@ class AnnyBody(BodyModel):
             rest = m.get_rest_model(coeffs)
             rest_poses = rest["rest_bone_poses"].cpu().numpy()                    # (B, J, 4, 4)
             deltas = self._world_orientations(poses, rest_poses)                   # (B, J, 3, 3)
-            root = rest_poses[:, 0, :3, 3] + trans
+            scale = np.ones(len(poses))
+            if pelvis_height is not None:
+                own = rest_poses[:, 0, 2, 3] - rest["rest_vertices"][..., 2].min(dim=1).values.cpu().numpy()
+                scale = np.where(np.isfinite(pelvis_height), own / pelvis_height, 1.0)
+            root = rest_poses[:, 0, :3, 3] + trans * scale[:, None]
             pose_params = np.tile(np.eye(4), deltas.shape[:2] + (1, 1))
             pose_params[..., :3, :3] = deltas
             pose_params[:, 0, :3, 3] = root
@@ -202,7 +197,7 @@ class AnnyBody(BodyModel):
         aligned = np.zeros(bones, dtype=bool)
         for bone, end, direction in self._chords:
             target = np.broadcast_to(_C @ direction, (batch, 3))
-            corrections[:, bone] = _align(heads[:, end] - heads[:, bone], target)
+            corrections[:, bone] = align_directions(heads[:, end] - heads[:, bone], target)
             aligned[bone] = True
         g = global_rotations(poses) @ _C.T                                        # (B, 52, 3, 3)
         delta = np.empty_like(rest_rot)

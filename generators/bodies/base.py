@@ -53,11 +53,15 @@ class BodyModel(ABC):
         """``(count, S)``: the subject's own shape first, then ``count - 1`` perturbations."""
 
     @abstractmethod
-    def pose(self, poses: np.ndarray, trans: np.ndarray, shapes: np.ndarray) -> BodyBatch:
+    def pose(self, poses: np.ndarray, trans: np.ndarray, shapes: np.ndarray,
+             pelvis_height: np.ndarray | None = None) -> BodyBatch:
         """Pose a batch.
 
         Args:
             poses: ``(B, 52, 3)`` SMPL-H axis-angle (radians).
             trans: ``(B, 3)`` metres, world.
             shapes: ``(B, S)``.
+            pelvis_height: ``(B,)`` metres, the performer's standing pelvis height above the floor
+                (NaN: unknown); a body that does not take the performer's own shape scales
+                ``trans`` by its pelvis height over this one.
         """

@@ -151,7 +151,9 @@ class SMPLHBody(BodyModel):
         variants = np.concatenate([shape[None, 1:], np.clip(shape[None, 1:] + noise, -3, 3)])
         return np.concatenate([np.full((count, 1), shape[0]), variants], axis=1)
 
-    def pose(self, poses: np.ndarray, trans: np.ndarray, shapes: np.ndarray) -> BodyBatch:
+    def pose(self, poses: np.ndarray, trans: np.ndarray, shapes: np.ndarray,
+             pelvis_height: np.ndarray | None = None) -> BodyBatch:
+        """``pelvis_height`` is not used: the body takes the performer's own shape and ``trans``."""
         if poses.shape[1:] != (NUM_JOINTS, 3) or trans.shape != (len(poses), 3) or shapes.shape != (len(poses), 1 + BETAS):
             raise ValueError(f"pose(): shapes {poses.shape}, {trans.shape}, {shapes.shape} do not match")
         vertices = np.empty((len(poses), len(self.models[next(iter(self.models))].v_template), 3))

@@ -9,6 +9,11 @@ Quirks of the real files: ``gender`` stored as str or bytes, ``mocap_framerate``
 120.00004577636719, extra keys (``dmpls``, ``marker_data``, ``markers``, ``labels``),
 per-subject ``shape.npz`` files that hold betas only (not motions: ignored), and clips
 shorter than the frames asked (all their frames are taken).
+
+The performer's standing pelvis height (which a body of another size scales ``trans`` by) is
+estimated from the motion alone, with no body model: the 95th percentile over the clip of the
+pelvis height ``trans_z + J0_z`` above AMASS's floor z = 0, J0 being SMPL-H's neutral rest
+pelvis. It is low for a clip in which the performer never stands up.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from generators.motion.base import MotionSequence
 from generators.motion.mocap_clip import MocapFileError
 from generators.motion.skeleton import NUM_JOINTS
 
+SMPLH_NEUTRAL_J0_Z = 0.028   # metres: world z of SMPL-H's neutral rest pelvis offset (DESIGN.md 4b)
 SUBSETS = {"cmu": "CMU", "grab": "GRAB", "humaneva": "HumanEva", "hdm05": "HDM05"}
 LICENCE = ("AMASS (non-commercial research licence, amass.is.tue.mpg.de; cite Mahmood et al., ICCV 2019) "
            "and the licence of its {subset} subset; no AMASS file is redistributed")
@@ -81,6 +87,7 @@ def read_amass(path: Path, dataset: str, root: Path) -> MotionSequence:
         return MotionSequence(sequence_id=f"{dataset}-{'-'.join(relative.parts)}", subject_id=f"{dataset}-{subject}",
                               source=f"amass-{dataset}", label=label, fps=round(fps, 3),
                               poses=poses[:, :3 * NUM_JOINTS].reshape(len(poses), NUM_JOINTS, 3), trans=trans,
-                              gender=gender.strip().lower(), betas=betas)
+                              gender=gender.strip().lower(), betas=betas,
+                              pelvis_height=float(np.percentile(trans[:, 2], 95)) + SMPLH_NEUTRAL_J0_Z)
     except ValueError as exc:
         raise MocapFileError(f"{path}: {exc}") from None

@@ -36,6 +36,9 @@ class MotionSequence:
         trans: ``(T, 3)`` metres, world frame.
         gender: the performer's body-model gender where the source records one (AMASS).
         betas: the performer's SMPL-H shape where the source records one (AMASS, ``(16,)``).
+        pelvis_height: the performer's standing pelvis height above the floor (metres) where the
+            source knows it (raw mocap, AMASS); a body model of another size scales ``trans`` by
+            its own pelvis height over this one. None for motion made for any body (procedural).
     """
 
     sequence_id: str
@@ -47,6 +50,7 @@ class MotionSequence:
     trans: np.ndarray
     gender: str | None = None
     betas: np.ndarray | None = None
+    pelvis_height: float | None = None
 
     def __post_init__(self) -> None:
         if self.poses.ndim != 3 or self.poses.shape[1:] != (NUM_JOINTS, 3):

@@ -55,3 +55,16 @@ def global_rotations(poses: np.ndarray) -> np.ndarray:
     for j, parent in enumerate(SMPLH_PARENTS):
         out[:, j] = local[:, j] if parent < 0 else out[:, parent] @ local[:, j]
     return out
+
+
+def align_directions(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``(B, 3, 3)`` smallest rotations taking directions ``u`` ``(B, 3)`` onto ``v`` ``(B, 3)``
+    (any length; not for opposite directions)."""
+    u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    w = np.cross(u, v)
+    c = np.einsum("bi,bi->b", u, v)
+    k = np.zeros(u.shape[:1] + (3, 3))
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    k = k - k.transpose(0, 2, 1)
+    return np.eye(3) + k + (k @ k) / (1.0 + c)[:, None, None]
