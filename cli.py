@@ -243,6 +243,37 @@ def cmd_evaluate(args) -> int:
     return 0 if all(r.ok for r in results) else 1
 
 
+def cmd_plan(args) -> int:
+    from benchmark.planning.execute import PlanningConfig
+    from benchmark.planning.run import DEFAULT_METHODS, planning_table, run_planning, write_record
+
+    names = list(DEFAULT_METHODS) if args.method == "all" else [n for n in args.method.split(",") if n]
+    if not names:
+        raise UserError("--method is empty; give a name, a comma list or 'all'")
+    if args.scenes < 1:
+        raise UserError(f"--scenes {args.scenes}: give at least 1")
+    config = PlanningConfig(planner=args.planner, margin=args.margin)
+    drawn = {}
+
+    def keep(scene, method, outcome):
+        if args.render and scene.index == args.render_scene:
+            drawn[method] = (scene, outcome)
+
+    log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    record = run_planning(names, args.scenes, args.seed, config, _params(args.param or [], names), log, keep)
+    write_record(Path(args.out), record)
+    print(planning_table(record))
+    print(f"wrote {args.out}")
+    if args.render:
+        from benchmark.planning.render import render_runs
+
+        if not drawn:
+            raise UserError(f"--render-scene {args.render_scene} is not among the {args.scenes} scenes run")
+        scene = next(iter(drawn.values()))[0]
+        print(f"picture: {render_runs(scene, {m: o for m, (_, o) in drawn.items()}, Path(args.render))}")
+    return 0
+
+
 def cmd_verify(args) -> int:
     from leaderboard.verify import verify_record
 
@@ -363,6 +394,21 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     b.add_argument("--out", help="write the rows as JSON here")
     b.set_defaults(func=cmd_bench)
+    pl = sub.add_parser("plan", help="IRB120 motion planning around a moving person through SDF methods (OMPL)")
+    pl.add_argument("--method", default="all",
+                    help="a method name, a comma list, or 'all' (exact-gt, posefilm, capsules19, nearest-point, aabb)")
+    pl.add_argument("--scenes", type=int, default=50, help="seeded scenes (default 50)")
+    pl.add_argument("--seed", type=int, default=0, help="scene family (default 0)")
+    pl.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "rrt"))
+    pl.add_argument("--margin", type=float, default=0.03, help="safety margin in metres (default 0.03)")
+    pl.add_argument("--param", action="append", metavar="KEY=VALUE",
+                    help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
+    pl.add_argument("--out", required=True, help="RESULT.json (schemas/planning_result.schema.json)")
+    pl.add_argument("--render", help="PNG: the executed paths of one scene, a strip per method")
+    pl.add_argument("--render-scene", type=int, default=0, help="the scene --render draws (default 0)")
+    pl.add_argument("--quiet", action="store_true", help="no progress lines")
+    pl.set_defaults(func=cmd_plan)
+
     r = sub.add_parser("verify", help="recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)")
     r.add_argument("records", nargs="+", help="result record JSON files")
     r.add_argument("--data", required=True, help="the dataset directory DIR/<dataset>/<version> they were measured on")

@@ -59,6 +59,14 @@ class Observation:
     surface_points: np.ndarray | None = None
     mesh: Mesh | None = None
 
+    @classmethod
+    def for_inputs(cls, inputs: frozenset[str], keypoints: np.ndarray | None = None,
+                   surface_points: np.ndarray | None = None, mesh: Mesh | None = None) -> "Observation":
+        """What a method that declares ``inputs`` may see of a frame: the others are ``None``."""
+        return cls(keypoints=keypoints if "keypoints" in inputs else None,
+                   surface_points=surface_points if "surface_points" in inputs else None,
+                   mesh=mesh if "mesh" in inputs else None)
+
 
 class SDFMethod(ABC):
     """A signed distance function of the human body: metres, positive outside.

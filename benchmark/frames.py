@@ -44,9 +44,7 @@ class EvalSet:
                 raise UserError(f"split {self.dataset['split']!r} stores no meshes, which oracle methods need "
                                 "(evaluate on val/test, or generate with --train-vertices)")
             mesh = Mesh(self.vertices[i], self.faces)
-        return Observation(keypoints=self.keypoints[i] if "keypoints" in inputs else None,
-                           surface_points=self.surface_points[i] if "surface_points" in inputs else None,
-                           mesh=mesh)
+        return Observation.for_inputs(inputs, self.keypoints[i], self.surface_points[i], mesh)
 
     def timing_points(self, count: int, seed: int) -> np.ndarray:
         """``(count, 3)`` float32 points for timing: frame 0's queries drawn with replacement."""

@@ -73,8 +73,8 @@ def render_samples(root: Path, sample_ids: list[str], out: Path) -> Path:
         fig.colorbar(sc, ax=q_ax, shrink=0.6, label="SDF (m), + outside")
         q_ax.set_title(f"{int(near.sum())} of {len(q)} queries with |SDF| < 0.25 m", fontsize=7)
         for ax in (body_ax, q_ax):
-            _frame_axes(ax, centre)
-    return _save(fig, out)
+            frame_axes(ax, centre)
+    return save_figure(fig, out)
 
 
 def render_retarget(source_joints: np.ndarray, vertices: np.ndarray, keypoints: np.ndarray, frames: list[int],
@@ -100,12 +100,12 @@ def render_retarget(source_joints: np.ndarray, vertices: np.ndarray, keypoints: 
                 if parent >= 0:
                     seg = joints[[parent, j]]
                     ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], c="crimson", lw=1.5)
-            _frame_axes(ax, joints[0])
+            frame_axes(ax, joints[0])
             ax.set_title(f"{title} frame {frame}: {name}", fontsize=7)
-    return _save(fig, out)
+    return save_figure(fig, out)
 
 
-def _frame_axes(ax, centre: np.ndarray) -> None:
+def frame_axes(ax, centre: np.ndarray) -> None:
     """A 2 m cube around ``centre``, equal aspect, the shared viewpoint."""
     for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre):
         setter(c - 1.0, c + 1.0)
@@ -114,7 +114,7 @@ def _frame_axes(ax, centre: np.ndarray) -> None:
     ax.tick_params(labelsize=5)
 
 
-def _save(fig, out: Path) -> Path:
+def save_figure(fig, out: Path) -> Path:
     import matplotlib.pyplot as plt
 
     out = Path(out)

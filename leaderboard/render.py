@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.metrics import BANDS
+from generators.render import save_figure
 
 TRACKS = ("sensor", "oracle")
 COLUMNS = ("method", "MAE m", "RMSE m", "P95 m", "sign %", "missed contact %", "unsafe p99 m", "query ms 1K",
@@ -155,12 +156,7 @@ def plots(g: Group, out: Path) -> dict[str, str]:
 
 
 def _save(fig, path: Path) -> str:
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path.name
+    return save_figure(fig, path).name
 
 
 SORT_SCRIPT = """<script>

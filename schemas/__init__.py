@@ -1,4 +1,4 @@
-"""JSON Schemas of the dataset card, the manifest columns and the shard arrays."""
+"""JSON Schemas of the dataset card, the manifest columns, the shard arrays and the result records."""
 
 import json
 from functools import lru_cache

@@ -1,0 +1,141 @@
+"""``python cli.py plan``: methods side by side on the same seeded scenes, one record.
+
+The record (``schemas/planning_result.schema.json``) holds the protocol, the environment, a
+summary per method and every scene's outcome per method. Scenes whose start or goal the
+ground truth finds in collision have no safe solution; they are listed and left out of the
+rates.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from baselines.mesh_gt import ExactGT
+from baselines.registry import make_method
+from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
+from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
+from benchmark.planning.robot import SphereModel
+from benchmark.planning.scene import CONTROL_HZ, PERSON_MOTION, make_scene
+from benchmark.records import environment, method_block
+from generators.bodies import load_body_model
+from generators.writer import write_json
+from schemas import load_schema
+
+DEFAULT_METHODS = ("exact-gt", "posefilm", "capsules19", "nearest-point", "aabb")
+UNSOLVABLE = ("start_in_collision", "goal_in_collision")
+RECORD_VERSION = "1.0.0"
+
+
+def summarise(outcomes: list[SceneOutcome]) -> dict:
+    """Rates and means over the scenes that have a safe solution."""
+    solvable = [o for o in outcomes if o.status not in UNSOLVABLE]
+    reached = [o for o in solvable if o.status == "reached"]
+    replans = [t for o in solvable for t in o.replan_s]
+    clearances = [o.min_true_clearance for o in solvable if np.isfinite(o.min_true_clearance)]
+
+    def mean(values) -> float | None:
+        return float(np.mean(values)) if len(values) else None
+
+    return {
+        "scenes": len(solvable),
+        "success_rate": len([o for o in solvable if o.success]) / len(solvable) if solvable else None,
+        "reached": len(reached),
+        "collision_scenes": sum(o.collision_steps > 0 for o in solvable),
+        "collision_steps": sum(o.collision_steps for o in solvable),
+        "statuses": {s: sum(o.status == s for o in solvable) for s in sorted({o.status for o in solvable})},
+        "min_true_clearance_m": min(clearances) if clearances else None,
+        "median_min_true_clearance_m": float(np.median(clearances)) if clearances else None,
+        "path_length_rad": mean([o.path_length_rad for o in reached]),
+        "flange_path_m": mean([o.flange_path_m for o in reached]),
+        "time_to_goal_s": mean([o.steps / CONTROL_HZ for o in reached]),
+        "plan_s": mean([o.plan_s for o in solvable]),
+        "replans": sum(o.replans for o in solvable),
+        "failed_replans": sum(o.failed_replans for o in solvable),
+        "replan_s": mean(replans),
+        "replan_max_s": max(replans) if replans else None,
+        "sdf_points": sum(o.usage.get("sdf_points", 0) for o in solvable),
+        "sdf_query_s": sum(o.usage.get("sdf_query_s", 0.0) for o in solvable),
+        "sdf_prepare_s": sum(o.usage.get("sdf_prepare_s", 0.0) for o in solvable),
+    }
+
+
+def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfig = PlanningConfig(),
+                 params: dict | None = None, log: Callable[[str], None] | None = None,
+                 keep: Callable[[object, str, SceneOutcome], None] | None = None) -> dict:
+    """Every method on scenes ``0..scenes-1`` of the family ``seed``; the record. ``keep(scene,
+    method, outcome)`` sees each outcome (to draw one)."""
+    methods = [make_method(n, (params or {}).get(n)) for n in names]
+    body = load_body_model("anny")
+    spheres = SphereModel.covering()
+    per_scene, outcomes = [], {m.name: [] for m in methods}
+    t0 = time.perf_counter()
+    for index in range(scenes):
+        scene = make_scene(body, seed, index)
+        truth = FieldClearance(ExactGT(), scene.person, spheres, scene.base)
+        row = {"index": index, "sequence_id": scene.person.sequence_id, "start": scene.start.tolist(),
+               "goal": scene.goal.tolist(), "person_delay_s": scene.person.delay, "results": {}}
+        for method in methods:
+            outcome = run_scene(scene, method, config, spheres, truth)
+            outcomes[method.name].append(outcome)
+            row["results"][method.name] = outcome.to_dict()
+            if keep:
+                keep(scene, method.name, outcome)
+        per_scene.append(row)
+        if log:
+            log(f"scene {index + 1}/{scenes} ({time.perf_counter() - t0:.0f} s): " + ", ".join(
+                f"{n} {r['status']}{'' if r['success'] else ' (unsafe)' if r['collision_steps'] else ''}"
+                for n, r in row["results"].items()))
+    record = {
+        "record_version": RECORD_VERSION,
+        "kind": "planning",
+        "protocol": {**config.to_dict(), "scenes": scenes, "seed": seed, "robot": "ABB IRB120",
+                     "robot_spheres": len(spheres.radius), "bench_height_m": BENCH_HEIGHT,
+                     "person": f"procedural {PERSON_MOTION} on Anny", "body_model": body.version},
+        "methods": {m.name: {"method": method_block(m), "summary": summarise(outcomes[m.name])} for m in methods},
+        "scenes": per_scene,
+        "seconds": time.perf_counter() - t0,
+        "environment": environment(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    return json.loads(json.dumps(record))
+
+
+def validation_errors(record: dict) -> list[str]:
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema("planning_result"))
+    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+
+
+def write_record(path: Path, record: dict) -> None:
+    errors = validation_errors(record)
+    if errors:
+        raise ValueError(f"planning record breaks schemas/planning_result.schema.json: {errors[0]}")
+    write_json(Path(path), record)
+
+
+def planning_table(record: dict) -> str:
+    """A markdown table of the summaries, one row per method."""
+    head = ("| method | success | collisions (scenes / steps) | min clearance (m) | median min clearance (m) "
+            "| path (rad) | flange path (m) | time to goal (s) | plan (s) | replans (failed) | replan mean / max (s) "
+            "| SDF points | SDF query (s) |")
+    rows = [head, "|" + "---|" * (head.count("|") - 1)]
+
+    def f(value, digits=3):
+        return "-" if value is None else f"{value:.{digits}f}"
+
+    for name, entry in record["methods"].items():
+        s = entry["summary"]
+        rate = None if s["success_rate"] is None else 100 * s["success_rate"]
+        rows.append(f"| {name} | {f(rate, 0)}% "
+                    f"| {s['collision_scenes']} / {s['collision_steps']} | {f(s['min_true_clearance_m'])} "
+                    f"| {f(s['median_min_true_clearance_m'])} | {f(s['path_length_rad'], 2)} | {f(s['flange_path_m'], 2)} "
+                    f"| {f(s['time_to_goal_s'], 1)} | {f(s['plan_s'], 2)} | {s['replans']} ({s['failed_replans']}) "
+                    f"| {f(s['replan_s'], 2)} / {f(s['replan_max_s'], 2)} | {s['sdf_points']:,} | {f(s['sdf_query_s'], 1)} |")
+    return "\n".join(rows)

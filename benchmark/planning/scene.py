@@ -1,0 +1,141 @@
+"""Planning scenes: an IRB120 on a workbench, a person in front of it whose motion comes from a
+motion source, and start and goal configurations on either side of the person.
+
+World frame: z up, metres, the floor at z = 0; the robot's base stands on the bench top at
+(0, 0, ``BENCH_HEIGHT``) facing +x. The person stands at distance ``d`` along +x (pelvis,
+horizontally), facing the robot. Everything a scene holds is drawn from ``(seed, index)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from baselines.base import Mesh, Observation
+from baselines.mesh_gt import ExactGT
+from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
+from benchmark.planning.robot import JOINT_LIMITS, SphereModel
+from generators.bodies.base import BodyModel
+from generators.motion.procedural import make_sequence
+from generators.motion.skeleton import JOINT_INDEX
+from generators.sampling import SurfaceSampler
+from generators.shard_builder import place_on_floor
+
+CONTROL_HZ = 30.0
+SURFACE_POINTS = 2048
+# The paper's person raises an arm forward into the robot's path. The procedural library's
+# ``raise_arm`` lifts it overhead, out of the way of an arm working at chest height; its
+# ``reach_forward`` is the forward raise.
+PERSON_MOTION = "reach_forward"
+
+
+@dataclass(frozen=True)
+class PersonTrack:
+    """The observed person: ``F`` frames shown ``frame_period`` seconds each after ``delay``
+    seconds of frame 0, the last frame held after. ``vertices (F, V, 3)``, ``keypoints
+    (F, 32, 3)``, ``surface_points (F, 2048, 3)`` float32 metres, world; ``faces (Fc, 3)``."""
+
+    sequence_id: str
+    vertices: np.ndarray
+    keypoints: np.ndarray
+    surface_points: np.ndarray
+    faces: np.ndarray
+    frame_period: float
+    delay: float
+
+    @property
+    def num_frames(self) -> int:
+        return len(self.vertices)
+
+    def frame_at(self, step: int) -> int:
+        """The frame shown at control step ``step`` (zero-order hold)."""
+        t = step / CONTROL_HZ - self.delay
+        return int(np.clip(np.floor(t / self.frame_period), 0, self.num_frames - 1)) if t > 0 else 0
+
+    def observation(self, frame: int, inputs: frozenset[str]) -> Observation:
+        return Observation.for_inputs(inputs, keypoints=self.keypoints[frame],
+                                      surface_points=self.surface_points[frame],
+                                      mesh=Mesh(self.vertices[frame], self.faces))
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One planning problem. ``base (4, 4)`` world from robot base; ``start``, ``goal`` ``(6,)`` rad."""
+
+    index: int
+    seed: int
+    base: np.ndarray
+    start: np.ndarray
+    goal: np.ndarray
+    person: PersonTrack
+
+
+def robot_base() -> np.ndarray:
+    base = np.eye(4)
+    base[2, 3] = BENCH_HEIGHT
+    return base
+
+
+def _facing(keypoints: np.ndarray) -> np.ndarray:
+    """Horizontal unit forward direction of a body from its hips (left - right, crossed with up)."""
+    across = keypoints[JOINT_INDEX["left_hip"]] - keypoints[JOINT_INDEX["right_hip"]]
+    forward = np.cross(across, [0.0, 0.0, 1.0])
+    forward[2] = 0.0
+    return forward / np.linalg.norm(forward)
+
+
+def _rigid(vertices_or_points: np.ndarray, rotation: np.ndarray, shift: np.ndarray) -> np.ndarray:
+    return (vertices_or_points @ rotation.T + shift).astype(np.float32)
+
+
+def procedural_person(body: BodyModel, rng: np.random.Generator, label: str = "raise_arm",
+                      frames: int = 10, seconds: float = 2.0, distance: float = 0.7, lateral: float = 0.0,
+                      yaw: float = 0.0, delay: float = 0.0) -> PersonTrack:
+    """A procedural clip of ``label`` from its start to the frame where a wrist comes nearest
+    the robot (the arm raised into its workspace): ``frames`` frames of it shown over ``seconds`` (the paper's demonstration: 10
+    frames over ~2 s), the person facing the robot (turned by ``yaw`` rad) with the pelvis
+    ``distance`` m in front of the base and ``lateral`` m aside."""
+    motion = make_sequence(label, f"plan-{label}", "plan-subject", rng)
+    shape = body.subject_shape(rng)
+    batch = body.pose(motion.poses, motion.trans, np.tile(shape, (motion.num_frames, 1)))
+    vertices, keypoints = place_on_floor(batch.vertices, batch.keypoints)
+    forward = _facing(keypoints[0])
+    heading = np.pi - np.arctan2(forward[1], forward[0]) + yaw          # forward -> -x, towards the robot
+    c, s = np.cos(heading), np.sin(heading)
+    rotation = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    pelvis = rotation @ keypoints[0, 0]
+    shift = np.array([distance - pelvis[0], lateral - pelvis[1], 0.0])
+    keypoints = _rigid(keypoints, rotation, shift)
+    wrists = keypoints[:, [JOINT_INDEX["left_wrist"], JOINT_INDEX["right_wrist"]], :2]
+    reach = int(np.argmin(np.linalg.norm(wrists, axis=-1).min(axis=1)))    # a wrist nearest the robot's axis
+    chosen = np.round(np.linspace(0, reach, frames)).astype(int)
+    vertices, keypoints = _rigid(vertices[chosen], rotation, shift), keypoints[chosen]
+    surface = np.stack([SurfaceSampler(v, body.faces).sample(SURFACE_POINTS, rng).points for v in vertices])
+    return PersonTrack(sequence_id=motion.sequence_id, vertices=vertices, keypoints=keypoints,
+                       surface_points=surface.astype(np.float32), faces=body.faces,
+                       frame_period=seconds / max(frames - 1, 1), delay=delay)
+
+
+def make_scene(body: BodyModel, seed: int, index: int, clearance: float = 0.03, attempts: int = 20) -> Scene:
+    """Scene ``index`` of the family ``seed``: start and goal swing the arm from one side of
+    the person to the other in front of their chest (J1 +-50..80 deg, the arm near its zero
+    pose), the person 0.65-0.8 m away, up to 0.1 m aside, turned up to 15 deg, raising an arm
+    forward into the robot's path after 1-4 s, while the robot passes (:data:`PERSON_MOTION`).
+    A draw whose start or goal comes within ``clearance`` m of the person in some frame (by the
+    exact ground truth) has no safe solution and is drawn again."""
+    rng = np.random.default_rng([seed, index])
+    spheres = SphereModel.covering()
+    for _ in range(attempts):
+        swing = np.radians(rng.uniform(50, 80))
+        arm = np.radians([rng.uniform(0, 20), rng.uniform(-30, 0), 0.0, rng.uniform(30, 60), 0.0])
+        start, goal = (np.clip(np.concatenate([[side * swing], arm]), JOINT_LIMITS[:, 0], JOINT_LIMITS[:, 1])
+                       for side in (1.0, -1.0))
+        person = procedural_person(body, rng, label=PERSON_MOTION, distance=rng.uniform(0.65, 0.8),
+                                   lateral=rng.uniform(-0.1, 0.1), yaw=np.radians(rng.uniform(-15, 15)),
+                                   delay=rng.uniform(1.0, 4.0))
+        scene = Scene(index=index, seed=seed, base=robot_base(), start=start, goal=goal, person=person)
+        truth = FieldClearance(ExactGT(), person, spheres, scene.base)
+        if all(truth.sphere_clearance(np.stack([start, goal]), f).min() > clearance for f in range(person.num_frames)):
+            return scene
+    raise RuntimeError(f"no solvable scene in {attempts} draws for seed {seed}, index {index}")
