@@ -41,8 +41,9 @@ def cmd_generate(args) -> int:
 
     d = GenerateConfig()
 
-    if args.workers < 1:
-        raise UserError(f"--workers must be at least 1, got {args.workers}")
+    from generators.executors import Executor
+
+    executor = Executor("dask" if args.scheduler else args.executor, args.workers, args.scheduler)
     frames = default_frames(args.dataset)
     if args.frames_per_sequence or args.total_frames:
         frames = {"frames_per_sequence": args.frames_per_sequence or d.frames_per_sequence, "total_frames": args.total_frames}
@@ -53,7 +54,7 @@ def cmd_generate(args) -> int:
                             mocap_dir=args.mocap_dir or _env("HSDF_MOCAP_DIR", args.dataset in MOCAP_DATASETS),
                             amass_dir=args.amass_dir or _env("HSDF_AMASS_DIR", args.dataset in AMASS_DATASETS),
                             smplh_dir=args.smplh_dir or _env("HSDF_SMPLH_DIR", args.body == "smplh"))
-    report = generate(config, Path(args.out), workers=args.workers, progress=not args.quiet)
+    report = generate(config, Path(args.out), progress=not args.quiet, executor=executor)
     rate = report.samples / report.seconds if report.built_shards else float("nan")
     print(f"{report.samples} samples, {report.built_shards} shards built in {report.seconds:.1f} s"
           + (f" ({rate:.2f} samples/s)" if report.built_shards else " (nothing left to build)"), file=sys.stderr)
@@ -169,7 +170,28 @@ def cmd_bench(args) -> int:
                                 "frame": data.sample_ids[0], "stages": rows_as_dicts(rows),
                                 "paths": [asdict(p) for p in paths], "environment": environment()})
         return 0
-    raise UserError(f"unknown benchmark {args.name!r}; available: gt, posefilm")
+    if args.name == "generate":
+        from benchmark.generate_bench import run_generate_bench
+        from benchmark.records import environment
+        from generators.plan import GenerateConfig
+
+        config = GenerateConfig(sequences=args.sequences, frames_per_sequence=args.frames_per_sequence, seed=args.seed)
+        result = run_generate_bench(config, workers=args.workers, dask=not args.no_dask)
+        print(f"{'executor':<34} {'samples':>7} {'wall s':>7} {'samples/s':>9} {'core s/sample':>13}  "
+              + " ".join(f"{k + ' ms':>16}" for k in ("body", "sampling", "ground_truth", "writing")))
+        for r in result["runs"]:
+            ms = r["stage_ms_per_sample"]
+            print(f"{r['executor']:<34} {r['samples']:>7} {r['wall_s']:>7.1f} {r['samples_per_s']:>9.2f} "
+                  f"{r['core_s_per_sample']:>13.3f}  " + " ".join(f"{ms[k]:>16.1f}" for k in ms))
+        gt = result["runs"][0]["gt_order"]
+        print(f"ground truth, {gt['queries']} queries: {gt['given_order_ms']:.1f} ms in the given order, "
+              f"{gt['z_order_ms']:.1f} ms in Z order ({gt['speedup']:.2f}x, identical values)")
+        cmu = result["cmu_protocol"]
+        print(f"full CMU protocol ({cmu['samples']:,} samples): {cmu['core_hours']:.1f} core-hours; "
+              + ", ".join(f"{h:.2f} h on {n} cores" for n, h in cmu["hours_on"].items()))
+        _write_bench(args.out, {"bench": "generate", **result, "environment": environment()})
+        return 0
+    raise UserError(f"unknown benchmark {args.name!r}; available: gt, posefilm, generate")
 
 
 def _params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]]:
@@ -308,6 +330,8 @@ def cmd_train(args) -> int:
     config = TrainConfig.from_file(Path(args.config)) if args.config else TrainConfig()
     record = train(Path(args.data), Path(args.out), config, resume=args.resume, progress=not args.quiet,
                    log=lambda msg: print(msg, file=sys.stderr))
+    if os.environ.get("RANK", "0") != "0":        # under torchrun, rank 0 reports
+        return 0
     best = record["best"] or {}
     print(f"{record['epochs']} epochs, {record['steps']} steps in {record['seconds'] / 60:.1f} min; best epoch "
           f"{best.get('epoch')}: val MAE {best.get('val_mae', float('nan')):.4f} m, sign "
@@ -360,7 +384,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="sequence split ratios (default 0.9/0.05/0.05; grab, humaneva, hdm05, hdm05-mocap: 0/0/1)")
     g.add_argument("--train-vertices", action="store_true", help="store mesh vertices in train shards too")
     g.add_argument("--shard-size", type=int, default=d.shard_size, help="samples per shard (default 50, as the paper)")
-    g.add_argument("--workers", type=int, default=1, help="worker processes")
+    g.add_argument("--workers", type=int, default=1, help="worker processes (local, or the LocalCluster's)")
+    g.add_argument("--executor", default="local", choices=("local", "dask"),
+                   help="local processes, or Dask (a LocalCluster of --workers unless --scheduler is given)")
+    g.add_argument("--scheduler", help="a running Dask scheduler, e.g. tcp://HOST:8786 (implies --executor dask); "
+                                       "its workers must see --out at the same path")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate, on_interrupt="finished shards are kept; rerun the same command to resume")
 
@@ -385,13 +413,18 @@ def build_parser() -> argparse.ArgumentParser:
     m.set_defaults(func=cmd_show_motion)
 
     b = sub.add_parser("bench", help="benchmarks that print side-by-side ratios")
-    b.add_argument("name", help="gt: our ground truth vs trimesh; posefilm: PoseFiLM's time per stage")
+    b.add_argument("name", help="gt: our ground truth vs trimesh; posefilm: PoseFiLM's time per stage; "
+                                "generate: generation throughput per executor and stage")
     b.add_argument("--sizes", default="1000,5000,20000,50000", help="query counts, comma-separated")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--data", help="posefilm: dataset directory DIR/<dataset>/<version>")
     b.add_argument("--checkpoint", help="posefilm: checkpoint path or shipped name (default: the shipped one)")
     b.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="posefilm: autocast precision")
     b.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
+    b.add_argument("--sequences", type=int, default=20, help="generate: procedural sequences (x2 frames x5 shapes)")
+    b.add_argument("--frames-per-sequence", type=int, default=2, help="generate: frames per sequence")
+    b.add_argument("--workers", type=int, default=2, help="generate: workers of the parallel runs")
+    b.add_argument("--no-dask", action="store_true", help="generate: leave out the Dask LocalCluster run")
     b.add_argument("--out", help="write the rows as JSON here")
     b.set_defaults(func=cmd_bench)
     pl = sub.add_parser("plan", help="IRB120 motion planning around a moving person through SDF methods (OMPL)")

@@ -11,10 +11,8 @@ from __future__ import annotations
 
 import errno
 import json
-import multiprocessing
 import sys
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -24,6 +22,7 @@ import numpy as np
 from generators import GENERATOR_VERSION, protocol_version
 from generators.bodies import load_body_model
 from generators.errors import UserError
+from generators.executors import Executor, run_tasks
 from generators.ground_truth import check_closed
 from generators.motion.amass import LICENCE as AMASS_LICENCE
 from generators.motion.amass import SUBSETS as AMASS_SUBSETS
@@ -82,33 +81,14 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, unit="shard", desc="generate", disable=not enabled, file=sys.stderr)
 
 
-def _run_shards(plan: Plan, todo: list[str], shard_dir: Path, workers: int, progress: bool) -> dict:
+def _run_shards(plan: Plan, todo: list[str], shard_dir: Path, executor: Executor, progress: bool) -> dict:
     stages = {"body": 0.0, "sampling": 0.0, "ground_truth": 0.0, "writing": 0.0, "samples": 0}
-    config = plan.config
-
-    def add(times: dict) -> None:
-        for k in stages:
-            stages[k] += times[k]
-
+    tasks = {n: (plan.config, n, plan.shards[n], str(shard_dir / f"{n}.npz")) for n in todo}
     with _progress(len(todo), progress) as bar:
-        if workers <= 1:
-            for name in todo:
-                add(_build_and_write(config, name, plan.shards[name], str(shard_dir / f"{name}.npz"))[1])
-                bar.update()
-            return stages
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            pending = {pool.submit(_build_and_write, config, n, plan.shards[n], str(shard_dir / f"{n}.npz")) for n in todo}
-            try:
-                while pending:
-                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        add(fut.result()[1])
-                        bar.update()
-            except BaseException:
-                for fut in pending:
-                    fut.cancel()
-                raise
+        for _, (_, times) in run_tasks(executor, _build_and_write, tasks):
+            for k in stages:
+                stages[k] += times[k]
+            bar.update()
     return stages
 
 
@@ -145,8 +125,12 @@ def _statistics(shard_dir: Path, names: list[str]) -> dict:
             "stratum_fractions": (strata / max(total, 1)).tolist()}
 
 
-def generate(config: GenerateConfig, out: Path, workers: int = 1, progress: bool = True) -> GenerateReport:
-    """Generate (or finish) the dataset of ``config`` under ``out``; returns where it is."""
+def generate(config: GenerateConfig, out: Path, workers: int = 1, progress: bool = True,
+             executor: Executor | None = None) -> GenerateReport:
+    """Generate (or finish) the dataset of ``config`` under ``out``; returns where it is. Shards
+    are built by ``executor`` (default: ``workers`` local processes), which must see ``out``
+    at the same path; the manifest and the card are written here."""
+    executor = executor or Executor("local", workers)
     start = time.perf_counter()
     root = dataset_dir(out, config)
     try:
@@ -164,7 +148,8 @@ def generate(config: GenerateConfig, out: Path, workers: int = 1, progress: bool
         plan = make_plan(config, body)
         write_npy(root / "faces.npy", body.faces.astype(np.int32))
         todo = [n for n in plan.shards if not (shard_dir / f"{n}.npz").exists()]
-        stages = _run_shards(plan, todo, shard_dir, workers, progress)
+        stages = _run_shards(plan, todo, shard_dir, executor, progress)
+        remove_stale_temporaries(shard_dir)             # left by a task whose worker died mid-write
         shard_hashes = {f"shards/{n}.npz": file_sha256(shard_dir / f"{n}.npz") for n in plan.shards}
         params = _pose_parameters(plan)
         write_parquet(root / "manifest.parquet", _manifest(plan, params))

@@ -60,11 +60,15 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     if out.exists() and any(not (p.is_file() and (p.suffix == ".png" or p.name in SITE_FILES)) for p in out.iterdir()):
         raise UserError(f"--out {out} holds files other than a rendered leaderboard; give an empty or new folder")
     by_hash = datasets_by_hash(data_dirs)
-    built, verified = Built(), []
+    built, verified, planning = Built(), [], []
     for path in record_files(results):
         record, problems = read_record(path)
         if problems:
             built.skipped.append((path, "; ".join(problems[:3])))
+            continue
+        if record.get("kind") == "planning":        # no predictions to recompute: schema-checked, shown as measured
+            planning.append(record)
+            built.rendered.append(path)
             continue
         d = record["dataset"]
         if d["content_hash"] not in by_hash:
@@ -84,9 +88,9 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     staging.mkdir(parents=True)
     all_groups = groups(verified)
     plot_files = {g.slug: plots(g, staging) for g in all_groups}
-    text = markdown(all_groups, built.skipped).encode()
+    text = markdown(all_groups, built.skipped, planning).encode()
     atomic_write(staging / "LEADERBOARD.md", text)
-    atomic_write(staging / "index.html", page(all_groups, plot_files, built.skipped).encode())
+    atomic_write(staging / "index.html", page(all_groups, plot_files, built.skipped, planning).encode())
     shutil.rmtree(out, ignore_errors=True)
     staging.rename(out)
     built.page, built.markdown = out / "index.html", out / "LEADERBOARD.md"

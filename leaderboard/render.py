@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.metrics import BANDS
+from benchmark.planning.run import PLANNING_COLUMNS, planning_rows, planning_table
 from generators.render import save_figure
 
 TRACKS = ("sensor", "oracle")
@@ -33,7 +34,7 @@ class Group:
 
 def hardware(record: dict) -> str:
     """Where a record's timing was measured, e.g. ``cpu: Intel Xeon ... (2 threads)``."""
-    env, device = record["environment"], record["method"]["device"]
+    env, device = record["environment"], record.get("method", {}).get("device", "cpu")
     if device == "cuda":
         return f"cuda: {env.get('gpu')}"
     return f"cpu: {env.get('cpu')} ({env.get('torch_threads')} threads)"
@@ -73,7 +74,21 @@ def row(record: dict) -> list[str]:
             _num(speed.get("1000"), ".0f"), hardware(record)]
 
 
-def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]]) -> str:
+def planning_heading(record: dict) -> str:
+    p = record["protocol"]
+    return (f"Motion planning: {p['robot']}, {p['scenes']} scenes (seed {p['seed']}), {p['person']}, "
+            f"{p['planner']}, margin {p['margin']} m")
+
+
+def planning_note(record: dict) -> str:
+    p = record["protocol"]
+    return (f"Hardware: {hardware(record)}. Reproduce: `python cli.py plan --method {','.join(record['methods'])} "
+            f"--scenes {p['scenes']} --seed {p['seed']} --planner {p['planner']} --margin {p['margin']} --out FILE.json`. "
+            "Success: the goal reached with no executed step penetrating the body (exact ground truth on the true "
+            "mesh); planning records have no predictions to recompute, so they are checked against their schema only.")
+
+
+def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], planning: list[dict] = ()) -> str:
     lines = ["# HumanSDF Bench leaderboard", "",
              "Rendered by `python cli.py leaderboard` from the verified records in `leaderboard/results/` "
              "(metrics recomputed from each record's predictions and its dataset). "
@@ -88,6 +103,8 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]]) -> str:
                       "| " + " | ".join(COLUMNS[:-1]) + " |", "|" + "---|" * (len(COLUMNS) - 1)]
             lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(row(r)[:-1])) + " |" for r in rs]
             lines.append("")
+    for record in planning:
+        lines += [f"## {planning_heading(record)}", "", planning_note(record), "", planning_table(record), ""]
     if skipped:
         lines += ["## Not rendered", ""] + [f"- `{p.name}`: {why}" for p, why in skipped] + [""]
     return "\n".join(lines)
@@ -176,7 +193,8 @@ window.addEventListener("load", function () {
 </script>"""
 
 
-def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped: list[tuple[Path, str]]) -> str:
+def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped: list[tuple[Path, str]],
+         planning: list[dict] = ()) -> str:
     e = html.escape
     parts = ["<!doctype html><html lang=en><head><meta charset=utf-8><title>HumanSDF Bench leaderboard</title>",
              "<style>body{font:14px sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}"
@@ -195,6 +213,11 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
             parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row(r)[:-1]) + "</tr>" for r in rs]
             parts.append("</tbody></table>")
         parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
+    for record in planning:
+        parts.append(f"<h2>{e(planning_heading(record))}</h2><p>{e(planning_note(record))}</p><table class=board><thead><tr>"
+                     + "".join(f"<th>{e(c)}</th>" for c in PLANNING_COLUMNS) + "</tr></thead><tbody>")
+        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in planning_rows(record)]
+        parts.append("</tbody></table>")
     if skipped:
         parts.append("<h2>Not rendered</h2><ul>" + "".join(f"<li>{e(p.name)}: {e(why)}</li>" for p, why in skipped)
                      + "</ul>")

@@ -37,13 +37,17 @@ class Checked:
 
 
 def read_record(path: Path) -> tuple[dict | None, list[str]]:
-    """The record in ``path`` and its schema problems."""
+    """The record in ``path`` and its schema problems (a planning record against its own schema)."""
     try:
         record = json.loads(Path(path).read_text())
     except FileNotFoundError:
         return None, [f"{path} does not exist"]
     except (OSError, json.JSONDecodeError) as exc:
         return None, [f"{path} is not valid JSON ({exc})"]
+    if isinstance(record, dict) and record.get("kind") == "planning":
+        from benchmark.planning.run import validation_errors as planning_errors
+
+        return record, [f"schema: {e}" for e in planning_errors(record)]
     return record, [f"schema: {e}" for e in validation_errors(record)]
 
 

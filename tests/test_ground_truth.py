@@ -88,3 +88,15 @@ def test_open_or_flipped_mesh_is_rejected():
     with pytest.raises(MeshNotClosedError):
         MeshSDF(box.vertices, flipped)
     check_closed(box.faces)
+
+
+def test_z_order_queries_give_the_same_values(anny_body):
+    """Querying in Z order (faster tree walks) changes no value: the bytes of a dataset stay."""
+    from generators.sampling import SurfaceSampler, sample_queries
+
+    pose = np.zeros((1, 52, 3))
+    pose[0, 0, 0] = np.pi / 2
+    vertices = anny_body.pose(pose, np.zeros((1, 3)), np.full((1, len(anny_body.shape_labels)), 0.5)).vertices[0]
+    points, _ = sample_queries(SurfaceSampler(vertices, anny_body.faces), 4096, np.random.default_rng(0))
+    given = MeshSDF(vertices, anny_body.faces, sort_queries=False)(points)
+    assert np.array_equal(MeshSDF(vertices, anny_body.faces)(points), given)

@@ -151,3 +151,11 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     assert png.stat().st_size > 10_000
     assert "| exact-gt |" in capsys.readouterr().out
     assert main(["plan", "--method", "no-such-method", "--scenes", "1", "--out", str(out)]) == 2
+
+    from leaderboard.build import build_leaderboard
+
+    built = build_leaderboard(tmp_path, [], tmp_path / "site")
+    assert built.rendered == [out] and not built.skipped
+    text = built.markdown.read_text()
+    assert "## Motion planning: ABB IRB120, 1 scenes (seed 0)" in text and "| exact-gt | 100% | 0 / 0 |" in text
+    assert "<td>exact-gt</td><td>100%</td>" in built.page.read_text()

@@ -73,6 +73,7 @@ def _tiny(**kw):
 
 def test_one_training_step_lowers_the_loss(small_dataset):
     from baselines.posefilm.data import ShardSamples
+    from baselines.posefilm.distributed import TrainStep
     from baselines.posefilm.train import _batches, _forward, epoch_order
 
     torch.manual_seed(0)
@@ -81,11 +82,11 @@ def test_one_training_step_lowers_the_loss(small_dataset):
     batch = next(_batches(data, epoch_order(data, 0, 0), config.batch_size))
     model = PoseFiLM()
     optimiser = torch.optim.AdamW(model.parameters(), lr=1e-3)
-    (before, _), _ = _forward(model, batch, "cpu", config.loss, False)
+    (before, _), _ = _forward(TrainStep(model), batch, "cpu", config.loss, False)
     optimiser.zero_grad()
     before.backward()
     optimiser.step()
-    (after, _), _ = _forward(model, batch, "cpu", config.loss, False)
+    (after, _), _ = _forward(TrainStep(model), batch, "cpu", config.loss, False)
     assert float(after.detach()) < float(before.detach())
 
 

@@ -33,12 +33,16 @@ class LossWeights:
         return asdict(self)
 
 
-def sign_loss(pred: torch.Tensor, gt: torch.Tensor, band: float, scale: float) -> torch.Tensor:
-    """BCE-with-logits of ``scale * pred`` against 1[gt > 0] over the points with |gt| < ``band``."""
+def sign_loss(pred: torch.Tensor, gt: torch.Tensor, band: float, scale: float,
+              count: float | None = None) -> torch.Tensor:
+    """BCE-with-logits of ``scale * pred`` against 1[gt > 0] over the points with |gt| < ``band``,
+    summed and divided by ``count`` (default: how many there are; data-parallel training passes
+    its share of the global batch's count, so that the ranks' mean is the global batch's loss)."""
     near = gt.abs() < band
     if not near.any():
         return pred.sum() * 0.0
-    return F.binary_cross_entropy_with_logits(scale * pred[near], (gt[near] > 0).to(pred.dtype))
+    total = F.binary_cross_entropy_with_logits(scale * pred[near], (gt[near] > 0).to(pred.dtype), reduction="sum")
+    return total / (float(near.sum()) if count is None else count)
 
 
 def nearest_pairs(a: torch.Tensor, b: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -69,11 +73,11 @@ def chamfer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
 
 
 def training_loss(pred: torch.Tensor, gt: torch.Tensor, aux: torch.Tensor, surface: torch.Tensor, z: torch.Tensor,
-                  w: LossWeights) -> tuple[torch.Tensor, dict[str, float]]:
-    """The weighted sum and its terms (as floats, for the log)."""
+                  w: LossWeights, sign_count: float | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    """The weighted sum and its terms (as floats, for the log); ``sign_count``: see :func:`sign_loss`."""
     terms = {
         "sdf": F.mse_loss(pred, gt) if w.sdf_norm == "l2" else F.l1_loss(pred, gt),
-        "sign": sign_loss(pred, gt, w.sign_band, w.sign_scale),
+        "sign": sign_loss(pred, gt, w.sign_band, w.sign_scale, sign_count),
         "chamfer": chamfer(aux, surface),
         "latent": z.square().sum(dim=1).mean(),
     }

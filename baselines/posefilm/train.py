@@ -21,8 +21,11 @@ from typing import Callable
 
 import numpy as np
 import torch
+from torch.nn.parallel import DistributedDataParallel
 
 from baselines.posefilm.data import ShardSamples
+from baselines.posefilm.distributed import (Ranks, TrainStep, global_batchnorm, local_slice, mean_over_ranks, setup,
+                                           share_of_sum, teardown)
 from baselines.posefilm.local_features import frame_cloud, local_features
 from baselines.posefilm.losses import LossWeights, training_loss
 from baselines.posefilm.model import ModelConfig, PoseFiLM, centre_on_pelvis, parameter_count
@@ -131,14 +134,16 @@ def _batches(data: ShardSamples, order: list[int], batch_size: int):
         yield {k: torch.stack([it[k] for it in items]) for k in items[0]}
 
 
-def _forward(model: PoseFiLM, batch: dict, device: str, weights: LossWeights, amp: bool):
+def _forward(step: torch.nn.Module, batch: dict, device: str, weights: LossWeights, amp: bool,
+             ranks: Ranks = Ranks()):
+    """Loss and predictions of a :class:`TrainStep` (or its DDP wrapper) on a batch (this rank's share of it)."""
     kp, surf, q = centre_on_pelvis(*(batch[k].to(device) for k in ("keypoints", "surface", "queries")))
     local = batch["local"].to(device) if "local" in batch else None
-    with torch.autocast(device_type=device, dtype=torch.bfloat16, enabled=amp):
-        c, z = model.encode(kp, surf)
-        pred = model.decode(c, q, local)
-        aux = model.aux_points(z)
-    return training_loss(pred.float(), batch["sdf"].to(device), aux.float(), surf, z.float(), weights), pred
+    with torch.autocast(device_type=device.split(":")[0], dtype=torch.bfloat16, enabled=amp):
+        pred, aux, z = step(kp, surf, q, local)
+    gt = batch["sdf"].to(device)
+    count = share_of_sum(float((gt.abs() < weights.sign_band).sum()), ranks) if ranks.world > 1 else None
+    return training_loss(pred.float(), gt, aux.float(), surf, z.float(), weights, count), pred
 
 
 def save_checkpoint(path: Path, obj: dict) -> None:
@@ -198,14 +203,14 @@ def validation_batches(val, config: TrainConfig) -> list[dict]:
 
 
 @torch.no_grad()
-def validate(model: PoseFiLM, batches: list[dict], config: TrainConfig) -> dict:
+def validate(model: PoseFiLM, batches: list[dict], config: TrainConfig, device: str | None = None) -> dict:
     """Loss, MAE and sign accuracy on the validation batches (:func:`validation_batches`)."""
     from benchmark.metrics import accuracy
 
     model.eval()
     preds, losses = [], []
     for batch in batches:
-        (loss, _), pred = _forward(model, batch, config.device, config.loss, config.amp)
+        (loss, _), pred = _forward(TrainStep(model), batch, device or config.device, config.loss, config.amp)
         preds.append(pred.float().cpu().numpy())
         losses.append(float(loss) * len(batch["sdf"]))
     model.train()
@@ -224,7 +229,17 @@ def _write_log(run: Path, history: list[dict]) -> None:
 
 def train(data_root: Path, run: Path, config: TrainConfig, resume: bool = False,
           progress: bool = True, log: Callable[[str], None] = lambda _: None) -> dict:
-    """Train on ``data_root``'s train split, validate on its val split; returns the training record."""
+    """Train on ``data_root``'s train split, validate on its val split; returns the training record.
+    Under ``torchrun`` the processes train one model together (:mod:`baselines.posefilm.distributed`)."""
+    ranks = setup(config.device)
+    try:
+        return _train(data_root, run, config, resume, progress and ranks.main, log, ranks)
+    finally:
+        teardown(ranks)
+
+
+def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progress: bool,
+           log: Callable[[str], None], ranks: Ranks) -> dict:
     from tqdm import tqdm
 
     from benchmark.frames import load_eval_set
@@ -242,9 +257,15 @@ def train(data_root: Path, run: Path, config: TrainConfig, resume: bool = False,
                         "generate more (--sequences) or lower batch_size in the config")
     val = validation_batches(load_eval_set(data_root, split="val", frames=config.val_frames, queries=config.val_queries,
                                            seed=config.seed, check=False), config)
-    run.mkdir(parents=True, exist_ok=True)
+    device = ranks.device(config.device)
+    if ranks.main:
+        run.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(config.seed)
-    model = PoseFiLM(config.model).to(config.device)
+    model = PoseFiLM(config.model).to(device)
+    step_module: torch.nn.Module = TrainStep(model)
+    if ranks.world > 1:
+        global_batchnorm(model, device)
+        step_module = DistributedDataParallel(step_module, device_ids=[ranks.local_rank] if device != "cpu" else None)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     dataset = {k: train_set.card[k] for k in ("name", "version", "content_hash")}
     state = {"epoch": 0, "step": 0, "history": [], "best": None, "stale": 0, "seconds": 0.0}
@@ -277,41 +298,47 @@ def train(data_root: Path, run: Path, config: TrainConfig, resume: bool = False,
             lr = learning_rate(state["step"], steps_per_epoch, config)
             for group in optimiser.param_groups:
                 group["lr"] = lr
-            (loss, terms), _ = _forward(model, batch, config.device, config.loss, config.amp)
-            if not torch.isfinite(loss):
-                raise TrainingDiverged(f"loss became {float(loss.detach())} at step {state['step']} (epoch {epoch}); "
-                                       f"{last if last.exists() else 'no checkpoint'} holds the last good state")
+            (loss, terms), _ = _forward(step_module, local_slice(batch, ranks), device, config.loss, config.amp, ranks)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
+            values = mean_over_ranks({"loss": float(loss.detach()), **terms}, ranks)
+            if not math.isfinite(values["loss"]):
+                raise TrainingDiverged(f"loss became {values['loss']} at step {state['step']} (epoch {epoch}); "
+                                       f"{last if last.exists() else 'no checkpoint'} holds the last good state")
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             optimiser.step()
             state["step"] += 1
-            for k, v in {"loss": float(loss.detach()), **terms}.items():
+            for k, v in values.items():
                 sums[k] = sums.get(k, 0.0) + v
         state["epoch"] = epoch + 1
         row = {"epoch": epoch + 1, "step": state["step"], "lr": lr, **{k: v / steps_per_epoch for k, v in sums.items()}}
         if (epoch + 1) % config.val_every == 0 or epoch + 1 == config.epochs:
-            row.update(validate(model, val, config))
+            row.update(validate(model, val, config, device))
             if state["best"] is None or row["val_loss"] < state["best"]["val_loss"]:
                 state["best"] = {k: row[k] for k in ("epoch", "val_loss", "val_mae", "val_sign_accuracy")}
                 state["stale"] = 0
-                save_checkpoint(run / "best.pt", checkpoint(weights_only=True))
+                if ranks.main:
+                    save_checkpoint(run / "best.pt", checkpoint(weights_only=True))
             else:
                 state["stale"] += config.val_every
         state["seconds"] = time.perf_counter() - started
         row["seconds"] = state["seconds"]
         state["history"].append(row)
-        save_checkpoint(last, checkpoint())
-        _write_log(run, state["history"])
+        if ranks.main:
+            save_checkpoint(last, checkpoint())
+            _write_log(run, state["history"])
         bar.update(1)
         bar.set_postfix(loss=f"{row['loss']:.4g}", **({"val_mae": f"{row['val_mae']:.4f}"} if "val_mae" in row else {}))
-        if config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes:
+        out_of_time = config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes
+        if mean_over_ranks({"out": float(out_of_time)}, ranks)["out"] > 0:     # every rank stops at the same epoch
             log(f"stopping after epoch {epoch + 1}: the {config.max_minutes} min budget is spent")
             break
     bar.close()
     record = {"config": config.to_dict(), "dataset": dataset, "parameter_count": parameter_count(model),
               "epochs": state["epoch"], "steps": state["step"], "seconds": state["seconds"], "best": state["best"],
               "stopped_early": state["stale"] >= config.patience, "torch": torch.__version__,
-              "device": config.device, "threads": torch.get_num_threads(), "history": state["history"]}
-    write_json(run / "training.json", record)
+              "device": config.device, "threads": torch.get_num_threads(), "processes": ranks.world,
+              "history": state["history"]}
+    if ranks.main:
+        write_json(run / "training.json", record)
     return record

@@ -120,22 +120,29 @@ def write_record(path: Path, record: dict) -> None:
     write_json(Path(path), record)
 
 
-def planning_table(record: dict) -> str:
-    """A markdown table of the summaries, one row per method."""
-    head = ("| method | success | collisions (scenes / steps) | min clearance (m) | median min clearance (m) "
-            "| path (rad) | flange path (m) | time to goal (s) | plan (s) | replans (failed) | replan mean / max (s) "
-            "| SDF points | SDF query (s) |")
-    rows = [head, "|" + "---|" * (head.count("|") - 1)]
+PLANNING_COLUMNS = ("method", "success", "collisions (scenes / steps)", "min clearance (m)",
+                    "median min clearance (m)", "path (rad)", "flange path (m)", "time to goal (s)", "plan (s)",
+                    "replans (failed)", "replan mean / max (s)", "SDF points", "SDF query (s)")
 
+
+def planning_rows(record: dict) -> list[list[str]]:
+    """One row of :data:`PLANNING_COLUMNS` per method of a planning record."""
     def f(value, digits=3):
         return "-" if value is None else f"{value:.{digits}f}"
 
+    rows = []
     for name, entry in record["methods"].items():
         s = entry["summary"]
         rate = None if s["success_rate"] is None else 100 * s["success_rate"]
-        rows.append(f"| {name} | {f(rate, 0)}% "
-                    f"| {s['collision_scenes']} / {s['collision_steps']} | {f(s['min_true_clearance_m'])} "
-                    f"| {f(s['median_min_true_clearance_m'])} | {f(s['path_length_rad'], 2)} | {f(s['flange_path_m'], 2)} "
-                    f"| {f(s['time_to_goal_s'], 1)} | {f(s['plan_s'], 2)} | {s['replans']} ({s['failed_replans']}) "
-                    f"| {f(s['replan_s'], 2)} / {f(s['replan_max_s'], 2)} | {s['sdf_points']:,} | {f(s['sdf_query_s'], 1)} |")
-    return "\n".join(rows)
+        rows.append([name, f"{f(rate, 0)}%", f"{s['collision_scenes']} / {s['collision_steps']}",
+                     f(s["min_true_clearance_m"]), f(s["median_min_true_clearance_m"]), f(s["path_length_rad"], 2),
+                     f(s["flange_path_m"], 2), f(s["time_to_goal_s"], 1), f(s["plan_s"], 2),
+                     f"{s['replans']} ({s['failed_replans']})", f"{f(s['replan_s'], 2)} / {f(s['replan_max_s'], 2)}",
+                     f"{s['sdf_points']:,}", f(s["sdf_query_s"], 1)])
+    return rows
+
+
+def planning_table(record: dict) -> str:
+    """The summaries as a markdown table, one row per method."""
+    lines = ["| " + " | ".join(PLANNING_COLUMNS) + " |", "|" + "---|" * len(PLANNING_COLUMNS)]
+    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in planning_rows(record)])

@@ -1,0 +1,73 @@
+"""``bench generate``: generation throughput with 1 and 2 local workers and a Dask LocalCluster,
+side by side in one run, the time per sample in each stage, the ground-truth speed-up of
+querying in Z order, and the projected time of the paper's full CMU protocol.
+
+Each run generates the same config into a fresh folder and must give the same content hash.
+Wall time includes starting the workers (loading Anny); the per-stage times are summed over
+workers (CPU seconds), so ``core_s_per_sample`` is what one core spends on a sample.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from generators.executors import Executor
+from generators.ground_truth import MeshSDF
+from generators.pipeline import generate
+from generators.plan import GenerateConfig
+
+CMU_PROTOCOL_SAMPLES = 104_400           # ~10 frames x 5 shapes x 2,088 AMASS CMU sequences (the paper)
+STAGES = ("body", "sampling", "ground_truth", "writing")
+
+
+def _run(config: GenerateConfig, executor: Executor) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        report = generate(config, Path(tmp), progress=False, executor=executor)
+        wall = time.perf_counter() - start
+        card = json.loads((report.path / "dataset.json").read_text())
+        gt = ground_truth_order_speedup(report.path) if executor == Executor() else None
+    per_sample = {k: 1000 * report.stage_seconds[k] / report.samples for k in STAGES}
+    core = sum(report.stage_seconds[k] for k in STAGES) / report.samples
+    return {"executor": executor.describe(), "samples": report.samples, "wall_s": wall,
+            "samples_per_s": report.samples / wall, "stage_ms_per_sample": per_sample,
+            "stage_fraction": {k: v / sum(per_sample.values()) for k, v in per_sample.items()},
+            "core_s_per_sample": core, "content_hash": card["content_hash"], "gt_order": gt}
+
+
+def ground_truth_order_speedup(root: Path, samples: int = 20) -> dict:
+    """The ground-truth stage on stored val/test meshes and queries, queries in the given order
+    (before) and in Z order (after), timed side by side; the results must be equal."""
+    faces = np.load(root / "faces.npy")
+    shard = next(p for p in sorted((root / "shards").glob("*.npz")) if not p.name.startswith("train-"))
+    with np.load(shard) as z:
+        vertices, queries = z["vertices"][:samples], z["query_points"][:samples]
+    times = {"given_order_ms": 0.0, "z_order_ms": 0.0}
+    for v, q in zip(vertices, queries):
+        results = []
+        for key, sort in (("given_order_ms", False), ("z_order_ms", True)):
+            t = time.perf_counter()
+            results.append(MeshSDF(v, faces, check=False, sort_queries=sort)(q))
+            times[key] += 1000 * (time.perf_counter() - t)
+        if not np.array_equal(*results):
+            raise AssertionError("Z-order ground truth differs from the given order")
+    n = len(vertices)
+    return {"samples": n, "queries": int(queries.shape[1]), "given_order_ms": times["given_order_ms"] / n,
+            "z_order_ms": times["z_order_ms"] / n, "speedup": times["given_order_ms"] / times["z_order_ms"]}
+
+
+def run_generate_bench(config: GenerateConfig, workers: int = 2, dask: bool = True) -> dict:
+    """The runs side by side and the projection of the CMU protocol from the one-process run."""
+    executors = [Executor(), Executor("local", workers)] + ([Executor("dask", workers)] if dask else [])
+    runs = [_run(config, e) for e in executors]
+    if len({r["content_hash"] for r in runs}) != 1:
+        raise AssertionError(f"the executors wrote different datasets: {[r['content_hash'][:12] for r in runs]}")
+    core = runs[0]["core_s_per_sample"]
+    return {"config": config.to_dict(), "runs": runs,
+            "cmu_protocol": {"samples": CMU_PROTOCOL_SAMPLES, "core_hours": CMU_PROTOCOL_SAMPLES * core / 3600,
+                             "hours_on": {str(n): CMU_PROTOCOL_SAMPLES * core / 3600 / n for n in (1, 2, 16, 64)}}}
