@@ -77,6 +77,9 @@ def _held(person, frame, shift=(0.0, 0.0, 0.0)):
 
 def test_without_a_person_the_path_is_straight(scene):
     far = dataclasses.replace(scene, person=_held(scene.person, 0, (50.0, 0.0, 0.0)))
+    for planner in ("rrtconnect", "rrt"):
+        path = plan(lambda q: np.ones(len(q), bool), scene.start, scene.goal, planner).path
+        np.testing.assert_allclose(path, np.stack([scene.start, scene.goal]))
     outcome = run_scene(far, ExactGT())
     assert outcome.success and outcome.replans == 0
     np.testing.assert_allclose(outcome.path_length_rad, np.abs(scene.goal - scene.start).sum(), rtol=1e-9)
@@ -159,3 +162,12 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     text = built.markdown.read_text()
     assert "## Motion planning: ABB IRB120, 1 scenes (seed 0)" in text and "| exact-gt | 100% | 0 / 0 |" in text
     assert "<td>exact-gt</td><td>100%</td>" in built.page.read_text()
+
+
+def test_retreat_goes_back_along_the_trail_to_the_latest_clear_configuration():
+    from benchmark.planning.execute import retreat
+
+    trail = [np.full(6, 0.1 * k) for k in range(10)]                 # the current configuration last
+    assert retreat(trail, lambda q: q[:, 0] < 0.45, depth=20) == 5     # back to 0.4: five steps
+    assert retreat(trail, lambda q: q[:, 0] < 0.45, depth=3) is None   # not within reach
+    assert retreat(trail[:1], lambda q: np.ones(len(q), bool), depth=3) is None

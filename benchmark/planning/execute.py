@@ -6,10 +6,10 @@ configurations of the path against the person frames shown at those steps (the s
 motion is the script of what the person will do, as in the paper's demonstration); a
 predicted clearance at or under ``margin`` triggers a replan from ``path[i]``, valid against
 the frames shown now and at the end of the look-ahead. A replan that finds nothing sends the
-robot back along the way it came, to the latest configuration (within 9 look-aheads of moves) clear
-in those frames, to plan again from there; where there is none it evades: it moves, without
-replanning on the way, to the configuration within one look-ahead of joint steps that the
-field finds furthest from the person. Simulated time does not advance while
+robot back along the way it came (as far back as it has come, retreats undoing their steps), to
+the latest configuration within 9 look-aheads that is clear in those frames, to plan again from
+there; where there is none it evades, to the configuration within one look-ahead of joint steps
+that the field finds furthest from the person. Neither move is replanned on the way. Simulated time does not advance while
 planning; the wall time spent is reported. The robot's joint steps are at most ``max_step``
 rad; it has reached the goal when it stands on the path's last configuration.
 """
@@ -102,13 +102,14 @@ def body_clearance(truth: FieldClearance, q: np.ndarray, frame: int) -> float:
     return float(truth.sphere_clearance(q[None], frame).min())
 
 
-def retreat(executed: np.ndarray, valid, depth: int) -> np.ndarray | None:
-    """The way back along the executed configurations ``(K, 6)`` to the latest one within
-    ``depth`` moves that ``valid`` accepts (current configuration first), or None."""
-    moved = np.concatenate([[True], np.abs(np.diff(executed, axis=0)).max(axis=1) > 0])
-    recent = executed[moved][::-1][:depth + 1]
-    ok = np.flatnonzero(valid(recent[1:]))
-    return None if len(ok) == 0 else recent[:ok[0] + 2]
+def retreat(trail: list[np.ndarray], valid, depth: int) -> int | None:
+    """How many steps back along ``trail`` (the configurations that led here, the current one
+    last) the latest one that ``valid`` accepts lies, looking at most ``depth`` back; None if none."""
+    back = np.array(trail[::-1][1:depth + 1])
+    if len(back) == 0:
+        return None
+    ok = np.flatnonzero(valid(back))
+    return None if len(ok) == 0 else int(ok[0]) + 1
 
 
 def evade(q: np.ndarray, clearance, radius: float, rng: np.random.Generator, count: int = 64) -> np.ndarray:
@@ -132,9 +133,9 @@ def _execute(scene: Scene, field_: FieldClearance, truth: FieldClearance, config
     if result.path is None:
         outcome.status = "no_initial_plan"
         return
-    path, i, evading_until = densify(result.path, config.max_step), 0, -1
+    path, i, busy_until = densify(result.path, config.max_step), 0, -1
     rng = np.random.default_rng([scene.seed, scene.index])
-    executed = [scene.start]
+    executed, trail, retreating = [scene.start], [scene.start], False
     for step in range(int(config.max_seconds * CONTROL_HZ)):
         at_end = i == len(path) - 1
         if at_end and np.allclose(path[i], scene.goal):
@@ -142,24 +143,30 @@ def _execute(scene: Scene, field_: FieldClearance, truth: FieldClearance, config
             break
         ahead = path[i + 1:i + 1 + h]
         frames = np.array([person.frame_at(step + 1 + j) for j in range(len(ahead))])
-        if step >= evading_until and (at_end or (field_.clearance_along(ahead, frames) <= config.margin).any()):
+        if step >= busy_until and (at_end or (field_.clearance_along(ahead, frames) <= config.margin).any()):
             window = [person.frame_at(step), person.frame_at(step + h)]
             t = time.perf_counter()
             result = plan(planner_for(window), path[i], scene.goal, config.planner, config.replan_time, config.resolution)
             outcome.replans += 1
             outcome.replan_s.append(time.perf_counter() - t)
+            retreating = False
             if result.path is not None:
                 path, i = densify(result.path, config.max_step), 0
             else:
                 outcome.failed_replans += 1
                 clear = lambda q: field_.clearance(q, window)      # noqa: E731
-                back = retreat(np.array(executed), lambda q: clear(q) > config.margin, 9 * h)
-                if back is None:
-                    back = densify(np.stack([path[i], evade(path[i], clear, h * config.max_step, rng)]), config.max_step)
-                    evading_until = step + len(back)             # no replanning until the move is done
-                path, i = back, 0
+                steps_back = retreat(trail, lambda q: clear(q) > config.margin, 9 * h)
+                if steps_back is not None:
+                    path, retreating = np.array(trail[::-1][:steps_back + 1]), True
+                else:
+                    path = densify(np.stack([path[i], evade(path[i], clear, h * config.max_step, rng)]), config.max_step)
+                i, busy_until = 0, step + len(path) - 1        # no replanning until the move is done
         if i < len(path) - 1:
             i += 1
+            if retreating:
+                trail.pop()
+            else:
+                trail.append(path[i])
         executed.append(path[i])
         clearance = body_clearance(truth, path[i], person.frame_at(step + 1))
         outcome.min_true_clearance = min(outcome.min_true_clearance, float(clearance))
