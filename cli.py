@@ -282,7 +282,12 @@ def cmd_plan(args) -> int:
             drawn[method] = (scene, outcome)
 
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    record = run_planning(names, args.scenes, args.seed, config, _params(args.param or [], names), log, keep)
+    people = None
+    if args.data:
+        from benchmark.planning.scene import DatasetPeople
+
+        people = DatasetPeople(Path(args.data), args.split)
+    record = run_planning(names, args.scenes, args.seed, config, _params(args.param or [], names), log, keep, people)
     write_record(Path(args.out), record)
     print(planning_table(record))
     print(f"wrote {args.out}")
@@ -432,6 +437,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a method name, a comma list, or 'all' (exact-gt, posefilm, capsules19, nearest-point, aabb)")
     pl.add_argument("--scenes", type=int, default=50, help="seeded scenes (default 50)")
     pl.add_argument("--seed", type=int, default=0, help="scene family (default 0)")
+    pl.add_argument("--data", help="take the person from this dataset's sequences (DIR/<dataset>/<version>); "
+                                   "default: the procedural forward arm raise")
+    pl.add_argument("--split", default="test", help="with --data: the split (one that stores meshes; default test)")
     pl.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "rrt"))
     pl.add_argument("--margin", type=float, default=0.03, help="safety margin in metres (default 0.03)")
     pl.add_argument("--param", action="append", metavar="KEY=VALUE",

@@ -171,3 +171,17 @@ def test_retreat_goes_back_along_the_trail_to_the_latest_clear_configuration():
     assert retreat(trail, lambda q: q[:, 0] < 0.45, depth=20) == 5     # back to 0.4: five steps
     assert retreat(trail, lambda q: q[:, 0] < 0.45, depth=3) is None   # not within reach
     assert retreat(trail[:1], lambda q: np.ones(len(q), bool), depth=3) is None
+
+
+def test_the_person_can_come_from_a_dataset_sequence(small_dataset, tmp_path):
+    from cli import main
+
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--out", str(out),
+                 "--quiet"]) == 0
+    record = json.loads(out.read_text())
+    assert record["protocol"]["person"].startswith("dataset synthetic 1.1.0 test")
+    scene = record["scenes"][0]
+    assert scene["sequence_id"].startswith("proc-") and scene["results"]["exact-gt"]["success"]
+    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--split", "train",
+                 "--out", str(out), "--quiet"]) == 2            # the train split stores no meshes

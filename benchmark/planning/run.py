@@ -21,7 +21,7 @@ from baselines.registry import make_method
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
 from benchmark.planning.robot import SphereModel
-from benchmark.planning.scene import CONTROL_HZ, PERSON_MOTION, make_scene
+from benchmark.planning.scene import CONTROL_HZ, PERSON_MOTION, DatasetPeople, make_scene
 from benchmark.records import environment, method_block
 from generators.bodies import load_body_model
 from generators.writer import write_json
@@ -67,16 +67,23 @@ def summarise(outcomes: list[SceneOutcome]) -> dict:
 
 def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfig = PlanningConfig(),
                  params: dict | None = None, log: Callable[[str], None] | None = None,
-                 keep: Callable[[object, str, SceneOutcome], None] | None = None) -> dict:
-    """Every method on scenes ``0..scenes-1`` of the family ``seed``; the record. ``keep(scene,
-    method, outcome)`` sees each outcome (to draw one)."""
+                 keep: Callable[[object, str, SceneOutcome], None] | None = None,
+                 people: DatasetPeople | None = None) -> dict:
+    """Every method on scenes ``0..scenes-1`` of the family ``seed`` (people from a dataset's
+    sequences, or the procedural motion); the record. ``keep(scene, method, outcome)`` sees each
+    outcome (to draw one)."""
     methods = [make_method(n, (params or {}).get(n)) for n in names]
     body = load_body_model("anny")
+    if people:
+        card = json.loads((people.root / "dataset.json").read_text())
+        person = f"dataset {card['name']} {card['version']} {people.split} ({card['content_hash'][:12]})"
+    else:
+        person = f"procedural {PERSON_MOTION} on Anny"
     spheres = SphereModel.covering()
     per_scene, outcomes = [], {m.name: [] for m in methods}
     t0 = time.perf_counter()
     for index in range(scenes):
-        scene = make_scene(body, seed, index)
+        scene = make_scene(body, seed, index, people)
         truth = FieldClearance(ExactGT(), scene.person, spheres, scene.base)
         row = {"index": index, "sequence_id": scene.person.sequence_id, "start": scene.start.tolist(),
                "goal": scene.goal.tolist(), "person_delay_s": scene.person.delay, "results": {}}
@@ -96,7 +103,7 @@ def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfi
         "kind": "planning",
         "protocol": {**config.to_dict(), "scenes": scenes, "seed": seed, "robot": "ABB IRB120",
                      "robot_spheres": len(spheres.radius), "bench_height_m": BENCH_HEIGHT,
-                     "person": f"procedural {PERSON_MOTION} on Anny", "body_model": body.version},
+                     "person": person, "body_model": body.version},
         "methods": {m.name: {"method": method_block(m), "summary": summarise(outcomes[m.name])} for m in methods},
         "scenes": per_scene,
         "seconds": time.perf_counter() - t0,
