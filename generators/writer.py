@@ -53,26 +53,30 @@ def write_npz(path: Path, arrays: dict[str, np.ndarray]) -> str:
     return hashlib.sha256(data).hexdigest()
 
 
-def write_npy(path: Path, array: np.ndarray) -> str:
-    """Write one array as ``.npy`` atomically; returns its sha256."""
+def npy_bytes(array: np.ndarray) -> bytes:
+    """One array as the bytes of a ``.npy`` file."""
     member = io.BytesIO()
     np.lib.format.write_array(member, np.ascontiguousarray(array), allow_pickle=False)
-    atomic_write(path, member.getvalue())
-    return hashlib.sha256(member.getvalue()).hexdigest()
+    return member.getvalue()
+
+
+def json_bytes(obj: dict) -> bytes:
+    """Pretty JSON, keys sorted."""
+    return (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode()
 
 
 def write_json(path: Path, obj: dict) -> None:
     """Pretty JSON, keys sorted, written atomically."""
-    atomic_write(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+    atomic_write(path, json_bytes(obj))
 
 
-def write_parquet(path: Path, table) -> None:
-    """A pyarrow Table as Parquet, written atomically."""
+def parquet_bytes(table) -> bytes:
+    """A pyarrow Table as the bytes of a Parquet file."""
     import pyarrow.parquet as pq
 
     sink = io.BytesIO()
     pq.write_table(table, sink)
-    atomic_write(path, sink.getvalue())
+    return sink.getvalue()
 
 
 def file_sha256(path: Path) -> str:
@@ -86,10 +90,3 @@ def file_sha256(path: Path) -> str:
 def content_hash(shard_hashes: dict[str, str]) -> str:
     """sha256 over the sorted shard hashes (one per line): the dataset's identity."""
     return hashlib.sha256("\n".join(sorted(shard_hashes.values())).encode()).hexdigest()
-
-
-def remove_stale_temporaries(directory: Path) -> None:
-    """Delete ``*.tmp-*`` files an interrupted run left behind."""
-    if directory.exists():
-        for tmp in directory.glob("*.tmp-*"):
-            tmp.unlink()

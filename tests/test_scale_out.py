@@ -31,11 +31,32 @@ def local_run(tmp_path_factory):
 
 
 def test_a_local_dask_cluster_writes_the_bytes_of_one_process(local_run, tmp_path):
-    root = generate(CONFIG, tmp_path, progress=False, executor=Executor("dask", workers=2)).path
+    root = generate(CONFIG, f"file://{tmp_path}", progress=False, executor=Executor("dask", workers=2)).path
     assert validate_dataset(root) == []
     assert _hash(root) == _hash(local_run)
     for shard in (local_run / "shards").iterdir():
         assert (root / "shards" / shard.name).read_bytes() == shard.read_bytes()
+
+
+def test_generation_writes_to_an_fsspec_url_whole_files_only(local_run, tmp_path):
+    """An fsspec URL (the in-memory file system: an object store's semantics) gets the bytes a
+    local folder gets; a rerun resumes, and a temporary left by an interrupted writer goes."""
+    import fsspec
+
+    fs, url = fsspec.filesystem("memory"), f"memory://{tmp_path.name}/data"
+    report = generate(CONFIG, url, progress=False)
+    assert report.path == f"{url}/synthetic/1.1.0" and report.built_shards == len(list((local_run / "shards").iterdir()))
+    remote = f"/{tmp_path.name}/data/synthetic/1.1.0"
+    for shard in (local_run / "shards").iterdir():
+        assert fs.cat_file(f"{remote}/shards/{shard.name}") == shard.read_bytes()
+    assert json.loads(fs.cat_file(f"{remote}/dataset.json"))["content_hash"] == _hash(local_run)
+    fs.rm(f"{remote}/dataset.json")
+    fs.rm(f"{remote}/shards/{shard.name}")
+    fs.pipe_file(f"{remote}/shards/{shard.name}.tmp-999", b"half a shard")
+    again = generate(CONFIG, url, progress=False)
+    assert again.built_shards == 1 and fs.cat_file(f"{remote}/shards/{shard.name}") == shard.read_bytes()
+    assert not [p for p in fs.ls(f"{remote}/shards", detail=False) if ".tmp-" in p]
+    fs.rm(f"/{tmp_path.name}", recursive=True)
 
 
 def test_a_worker_killed_mid_task_still_yields_the_complete_dataset(local_run, tmp_path):
