@@ -445,7 +445,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--param", action="append", metavar="KEY=VALUE",
                     help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
     pl.add_argument("--out", required=True, help="RESULT.json (schemas/planning_result.schema.json)")
-    pl.add_argument("--render", help="PNG: the executed paths of one scene, a strip per method")
+    pl.add_argument("--render", help="the executed paths of one scene: FILE.png (a strip per method) or FILE.gif "
+                                     "(an animation)")
     pl.add_argument("--render-scene", type=int, default=0, help="the scene --render draws (default 0)")
     pl.add_argument("--quiet", action="store_true", help="no progress lines")
     pl.set_defaults(func=cmd_plan)

@@ -163,6 +163,15 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     assert "## Motion planning: ABB IRB120, 1 scenes (seed 0)" in text and "| exact-gt | 100% | 0 / 0 |" in text
     assert "<td>exact-gt</td><td>100%</td>" in built.page.read_text()
 
+    gif = tmp_path / "plan.gif"
+    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--out", str(tmp_path / "gif" / "one.json"),
+                 "--render", str(gif), "--quiet"]) == 0
+    from PIL import Image
+
+    with Image.open(gif) as animation:
+        assert animation.n_frames > 10
+
+
 
 def test_retreat_goes_back_along_the_trail_to_the_latest_clear_configuration():
     from benchmark.planning.execute import retreat

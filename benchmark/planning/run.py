@@ -124,6 +124,7 @@ def write_record(path: Path, record: dict) -> None:
     errors = validation_errors(record)
     if errors:
         raise ValueError(f"planning record breaks schemas/planning_result.schema.json: {errors[0]}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
     write_json(Path(path), record)
 
 
