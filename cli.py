@@ -49,7 +49,8 @@ def cmd_generate(args) -> int:
         frames = {"frames_per_sequence": args.frames_per_sequence or d.frames_per_sequence, "total_frames": args.total_frames}
     config = GenerateConfig(dataset=args.dataset, body=args.body, sequences=args.sequences, **frames,
                             queries=args.queries, seed=args.seed,
-                            split_ratios=args.split or default_split(args.dataset), train_vertices=args.train_vertices,
+                            split_ratios=args.split_ratios or default_split(args.dataset), split_by=args.split_by,
+                            train_vertices=args.train_vertices,
                             shard_size=args.shard_size,
                             mocap_dir=args.mocap_dir or _env("HSDF_MOCAP_DIR", args.dataset in MOCAP_DATASETS),
                             amass_dir=args.amass_dir or _env("HSDF_AMASS_DIR", args.dataset in AMASS_DATASETS),
@@ -62,20 +63,33 @@ def cmd_generate(args) -> int:
     return 0
 
 
-def cmd_validate(args) -> int:
-    from generators.validate import validate_dataset
+def _dataset_arg(args) -> Path:
+    """The dataset of ``validate`` and ``show``: ``--data DIR`` as in every other command, or
+    (the old spelling, kept for one release) the directory as the positional argument."""
+    if args.path and args.data and Path(args.path) != Path(args.data):
+        raise UserError(f"two datasets given ({args.path} and --data {args.data}); give one, with --data")
+    if not (args.path or args.data):
+        raise UserError("give the dataset directory with --data DIR/<dataset>/<version>")
+    return Path(args.data or args.path)
 
-    problems = validate_dataset(Path(args.path))
+
+def cmd_validate(args) -> int:
+    from generators.validate import dataset_leakage, validate_dataset
+
+    root = _dataset_arg(args)
+    problems = validate_dataset(root)
     for p in problems:
         print(p)
-    print(f"{args.path}: {'valid' if not problems else f'{len(problems)} problem(s)'}", file=sys.stderr)
+    if not problems:
+        print(dataset_leakage(root).summary(), file=sys.stderr)
+    print(f"{root}: {'valid' if not problems else f'{len(problems)} problem(s)'}", file=sys.stderr)
     return 1 if problems else 0
 
 
 def cmd_show(args) -> int:
     from generators.render import default_samples, render_samples
 
-    root = Path(args.path)
+    root = _dataset_arg(args)
     ids = args.sample or default_samples(root)
     print(render_samples(root, ids, Path(args.out)))
     return 0
@@ -116,11 +130,11 @@ def cmd_show_motion(args) -> int:
         clip = read_amc(path, read_asf(Path(args.skeleton)), fps=args.fps)
     else:
         raise UserError(f"{path}: expected a .bvh or .amc file")
-    frames = [int(f) for f in args.frames.split(",")] if args.frames else \
+    frames = [int(f) for f in args.frame_indices.split(",")] if args.frame_indices else \
         list(np.linspace(0, clip.num_frames - 1, 3).astype(int))
     bad = [f for f in frames if not 0 <= f < clip.num_frames]
     if bad:
-        raise UserError(f"--frames {bad}: {path} has frames 0..{clip.num_frames - 1}")
+        raise UserError(f"--frame-indices {bad}: {path} has frames 0..{clip.num_frames - 1}")
     sequence, subject, label = clip_ids(path)
     motion = to_motion(clip, sequence, subject, "show", label).select(np.array(frames))
     body = load_body_model(args.body)
@@ -267,9 +281,10 @@ def cmd_evaluate(args) -> int:
 
 def cmd_plan(args) -> int:
     from benchmark.planning.execute import PlanningConfig
-    from benchmark.planning.run import DEFAULT_METHODS, planning_table, run_planning, write_record
+    from baselines.registry import available
+    from benchmark.planning.run import planning_table, run_planning, write_record
 
-    names = list(DEFAULT_METHODS) if args.method == "all" else [n for n in args.method.split(",") if n]
+    names = list(available()) if args.method == "all" else [n for n in args.method.split(",") if n]
     if not names:
         raise UserError("--method is empty; give a name, a comma list or 'all'")
     if args.scenes < 1:
@@ -385,8 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "hdm05, hdm05-mocap: 2000, as in the paper)")
     g.add_argument("--queries", type=int, default=d.queries, help="query points per sample (Q)")
     g.add_argument("--seed", type=int, default=d.seed)
-    g.add_argument("--split", type=_ratios, default=None, metavar="TRAIN/VAL/TEST",
-                   help="sequence split ratios (default 0.9/0.05/0.05; grab, humaneva, hdm05, hdm05-mocap: 0/0/1)")
+    g.add_argument("--split-ratios", "--split", dest="split_ratios", type=_ratios, default=None, metavar="TRAIN/VAL/TEST",
+                   help="split ratios over the --split-by units (default 0.9/0.05/0.05; grab, humaneva, hdm05, "
+                        "hdm05-mocap: 0/0/1); the old spelling --split stays for one release")
+    g.add_argument("--split-by", choices=("sequence", "subject"), default=None,
+                   help="what a split keeps whole (default: subject for synthetic, sequence for recorded motion, "
+                        "the paper's CMU protocol)")
     g.add_argument("--train-vertices", action="store_true", help="store mesh vertices in train shards too")
     g.add_argument("--shard-size", type=int, default=d.shard_size, help="samples per shard (default 50, as the paper)")
     g.add_argument("--workers", type=int, default=1, help="worker processes (local, or the LocalCluster's)")
@@ -398,11 +417,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=cmd_generate, on_interrupt="finished shards are kept; rerun the same command to resume")
 
     v = sub.add_parser("validate", help="check schema, hashes, leakage, shapes, dtypes, NaNs (exit 1 on problems)")
-    v.add_argument("path", help="dataset directory DIR/<dataset>/<version>")
+    v.add_argument("path", nargs="?", help=argparse.SUPPRESS)
+    v.add_argument("--data", help="dataset directory DIR/<dataset>/<version> (a bare DIR also works, for one release)")
     v.set_defaults(func=cmd_validate)
 
     s = sub.add_parser("show", help="draw samples: body, keypoints, surface points, queries coloured by SDF")
-    s.add_argument("path", help="dataset directory DIR/<dataset>/<version>")
+    s.add_argument("path", nargs="?", help=argparse.SUPPRESS)
+    s.add_argument("--data", help="dataset directory DIR/<dataset>/<version> (a bare DIR also works, for one release)")
     s.add_argument("--sample", action="append", help="sample id (repeatable; default: 3 test samples)")
     s.add_argument("--out", required=True, help="PNG file to write")
     s.set_defaults(func=cmd_show)
@@ -410,7 +431,9 @@ def build_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("show-motion", help="draw mocap frames: the source skeleton beside the retargeted body")
     m.add_argument("file", help="a .bvh file, or an .amc file with --skeleton")
     m.add_argument("--skeleton", help="the ASF skeleton of an AMC file")
-    m.add_argument("--frames", help="comma-separated frame indices (default: first, middle, last)")
+    m.add_argument("--frame-indices", "--frames", dest="frame_indices",
+                   help="comma-separated frame indices (default: first, middle, last); --frames, elsewhere a count, "
+                        "stays an alias here for one release")
     m.add_argument("--fps", type=float, default=120.0, help="AMC frame rate (not stored in the file; CMU, HDM05: 120)")
     m.add_argument("--keep-first", action="store_true", help="BVH: keep frame 0 (CMU's conversions start with a T-pose)")
     m.add_argument("--body", default="anny")
@@ -433,8 +456,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", help="write the rows as JSON here")
     b.set_defaults(func=cmd_bench)
     pl = sub.add_parser("plan", help="IRB120 motion planning around a moving person through SDF methods (OMPL)")
-    pl.add_argument("--method", default="all",
-                    help="a method name, a comma list, or 'all' (exact-gt, posefilm, capsules19, nearest-point, aabb)")
+    pl.add_argument("--method", default="exact-gt,posefilm,capsules19,nearest-point,aabb",
+                    help="a method name, a comma list, or 'all' (every registered method, as in evaluate); "
+                         "default: exact-gt,posefilm,capsules19,nearest-point,aabb")
     pl.add_argument("--scenes", type=int, default=50, help="seeded scenes (default 50)")
     pl.add_argument("--seed", type=int, default=0, help="scene family (default 0)")
     pl.add_argument("--data", help="take the person from this dataset's sequences (DIR/<dataset>/<version>); "

@@ -1,1 +1,1 @@
-"""SDF methods behind one interface (the SDFMethod contract of DESIGN.md 2.3)."""
+"""SDF methods behind one interface (the SDFMethod contract of docs/ARCHITECTURE.md, methods)."""

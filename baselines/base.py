@@ -1,9 +1,10 @@
-"""The one interface every method implements (DESIGN.md 2.3).
+"""The one interface every method implements (``docs/ARCHITECTURE.md``, methods).
 
 A method sees one frame at a time. :meth:`SDFMethod.prepare` gets the frame's
 :class:`Observation` once (its cost is the method's preprocessing); :meth:`SDFMethod.query`
 then answers any number of point batches from the state ``prepare`` returned. The harness
 fills in only the inputs a method declares in ``inputs`` and never shows it the ground truth.
+Every array a method is handed is read-only: copy before changing one.
 
 A new method in ten minutes::
 
@@ -50,9 +51,10 @@ class Mesh:
 class Observation:
     """What one frame offers, world frame, metres, z up.
 
-    ``keypoints (32, 3)`` float32 (the SMPL-H joints of DESIGN.md 3), ``surface_points
-    (2048, 3)`` float32 (area-weighted, no normals: a depth sensor gives none). An input the
-    method did not declare is ``None``; ``mesh`` is privileged (oracle track only).
+    ``keypoints (32, 3)`` float32 (the SMPL-H joints listed in ``docs/ARCHITECTURE.md``),
+    ``surface_points (2048, 3)`` float32 (area-weighted, no normals: a depth sensor gives none).
+    An input the method did not declare is ``None``; ``mesh`` is privileged (oracle track only).
+    The arrays are read-only views (:meth:`for_inputs`).
     """
 
     keypoints: np.ndarray | None = None
@@ -62,10 +64,20 @@ class Observation:
     @classmethod
     def for_inputs(cls, inputs: frozenset[str], keypoints: np.ndarray | None = None,
                    surface_points: np.ndarray | None = None, mesh: Mesh | None = None) -> "Observation":
-        """What a method that declares ``inputs`` may see of a frame: the others are ``None``."""
-        return cls(keypoints=keypoints if "keypoints" in inputs else None,
-                   surface_points=surface_points if "surface_points" in inputs else None,
-                   mesh=mesh if "mesh" in inputs else None)
+        """What a method that declares ``inputs`` may see of a frame: the others are ``None``, and
+        the given ones read-only views, so a method cannot change what the harness holds."""
+        return cls(keypoints=read_only(keypoints) if "keypoints" in inputs else None,
+                   surface_points=read_only(surface_points) if "surface_points" in inputs else None,
+                   mesh=Mesh(read_only(mesh.vertices), read_only(mesh.faces)) if "mesh" in inputs and mesh else None)
+
+
+def read_only(array: np.ndarray | None) -> np.ndarray | None:
+    """A read-only view of ``array`` (the array itself stays writable to its owner)."""
+    if array is None:
+        return None
+    view = np.asarray(array).view()
+    view.setflags(write=False)
+    return view
 
 
 class SDFMethod(ABC):

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-# Keypoint indices (positions in the 32-keypoint array, DESIGN.md 3): 0-21 are SMPL-H joints
+# Keypoint indices (positions in the 32-keypoint array, docs/ARCHITECTURE.md, protocol): 0-21 are SMPL-H joints
 # 0-21; 22 is the left middle1 (SMPL-H 25), 27 the right middle1 (SMPL-H 40).
 PELVIS, L_HIP, R_HIP, SPINE1, L_KNEE, R_KNEE, SPINE2, L_ANKLE, R_ANKLE, SPINE3 = range(10)
 L_FOOT, R_FOOT, NECK, L_COLLAR, R_COLLAR, HEAD, L_SHOULDER, R_SHOULDER = range(10, 18)

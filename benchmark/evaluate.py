@@ -18,8 +18,9 @@ from baselines.registry import make_method
 from benchmark.frames import EvalSet
 from benchmark.metrics import evaluate_predictions
 from benchmark.records import method_block, new_record
-from benchmark.timing import clock_for, measure
+from benchmark.timing import MIN_RUNS, Measurement, clock_for
 from generators.errors import UserError
+from generators.leakage import training_overlap
 
 REFERENCE = "trimesh-gt"
 SIZES = (1000, 5000, 20000, 50000)
@@ -28,7 +29,8 @@ SIZES = (1000, 5000, 20000, 50000)
 @dataclass(frozen=True)
 class EvalConfig:
     """How a run measures: the paper's 10 warm-up + 100 timed runs at 1K/5K/20K/50K queries,
-    each measurement cut after ``budget_s`` seconds (``None``: never)."""
+    each measurement cut after ``budget_s`` seconds (``None``: never) but never below
+    :data:`benchmark.timing.MIN_RUNS` timed runs."""
 
     seed: int = 0
     device: str = "cpu"
@@ -38,6 +40,12 @@ class EvalConfig:
     budget_s: float | None = 10.0
     timing: bool = True
 
+    def __post_init__(self) -> None:
+        if self.runs < MIN_RUNS:
+            raise UserError(f"--runs must be at least {MIN_RUNS} (a figure from fewer runs is noise), got {self.runs}")
+        if self.warmup < 0:
+            raise UserError(f"--warmup must be at least 0, got {self.warmup}")
+
     def protocol(self) -> dict:
         return {"seed": self.seed, "sizes": list(self.sizes) if self.timing else [], "warmup": self.warmup,
                 "runs": self.runs, "budget_s": self.budget_s}
@@ -45,7 +53,7 @@ class EvalConfig:
 
 @dataclass
 class MethodResult:
-    """One method's record (DESIGN.md 2.4) and its ``(F, q)`` predictions (``None`` if it failed)."""
+    """One method's record (docs/ARCHITECTURE.md, result record) and its ``(F, q)`` predictions (``None`` if it failed)."""
 
     name: str
     record: dict
@@ -74,7 +82,10 @@ def checked(output, count: int) -> np.ndarray:
     return out
 
 
-def _call(what: str, frame: str, fn: Callable):
+def call_method(what: str, frame: str, fn: Callable):
+    """``fn()``, a call into a method: whatever it raises becomes a :class:`MethodFailure` that
+    names the frame, so that only the method's own errors are the method's (the harness's
+    code runs outside such calls, and its errors stay errors of the run)."""
     try:
         return fn()
     except MethodFailure as exc:
@@ -91,27 +102,44 @@ def predict(method: SDFMethod, data: EvalSet, progress: bool = False) -> np.ndar
     frames = tqdm(data.sample_ids, desc=method.name, unit="frame", leave=False, disable=not progress)
     for i, sid in enumerate(frames):
         obs = data.observation(i, method.inputs)
-        state = _call("prepare", sid, lambda: method.prepare(obs))
+        state = call_method("prepare", sid, lambda: method.prepare(obs))
         points = data.query_points[i]
-        out[i] = _call("query", sid, lambda: checked(method.query(state, points), len(points)))
+        out[i] = call_method("query", sid, lambda: checked(method.query(state, points), len(points)))
     return out
 
 
 def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
-    """``prepare`` on frame 0 and ``query`` at each of ``config.sizes``, timed apart."""
+    """``prepare`` and ``query`` at each of ``config.sizes``, timed apart.
+
+    Every call is on another frame (the eval set's frames in turn) and every query call on
+    points drawn anew for it by the strata law (:meth:`EvalSet.timing_points`), so a method
+    that memoises gains nothing; each figure gets its warm-up, then at least
+    :data:`benchmark.timing.MIN_RUNS` timed calls (:class:`Measurement`).
+    """
     clock = clock_for(method.device)
-    obs = data.observation(0, method.inputs)
-    sid = data.sample_ids[0]
-    prepare = _call("prepare", sid, lambda: measure(lambda: method.prepare(obs), clock, config.warmup,
-                                                     config.runs, config.budget_s))
-    state = _call("prepare", sid, lambda: method.prepare(obs))
-    query = {}
-    for n in config.sizes:
-        points = data.timing_points(n, config.seed)
-        _call("query", sid, lambda: checked(method.query(state, points), n))
-        query[str(n)] = _call("query", sid, lambda: measure(lambda: method.query(state, points), clock,
-                                                             config.warmup, config.runs, config.budget_s)).to_dict()
-    return {"clock": clock.name, "device": method.device, "frame": sid, "prepare": prepare.to_dict(), "query": query}
+    figures = {"prepare": Measurement(config.warmup, config.runs, config.budget_s),
+               **{str(n): Measurement(config.warmup, config.runs, config.budget_s) for n in config.sizes}}
+    call = 0
+    while any(m.next_call() for m in figures.values()):
+        frame = call % len(data.sample_ids)
+        sid = data.sample_ids[frame]
+        obs = data.observation(frame, method.inputs)
+        kind = figures["prepare"].next_call()
+        ms, state = call_method("prepare", sid, lambda: clock.time_ms(lambda: method.prepare(obs)))
+        if kind:
+            figures["prepare"].add(kind, ms, sid)
+        for n in config.sizes:
+            kind = figures[str(n)].next_call()
+            if kind is None:
+                continue
+            points = data.timing_points(frame, n, config.seed, call)
+            ms, out = call_method("query", sid, lambda: clock.time_ms(lambda: method.query(state, points)))
+            call_method("query", sid, lambda: checked(out, n))
+            figures[str(n)].add(kind, ms, sid)
+        call += 1
+    return {"clock": clock.name, "device": method.device, "frames": len(set(data.sample_ids[:call])),
+            "prepare": figures["prepare"].stats().to_dict(),
+            "query": {str(n): figures[str(n)].stats().to_dict() for n in config.sizes}}
 
 
 def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[str, str] | None = None,
@@ -126,9 +154,15 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
             raise
         return MethodResult(name, {**record, "status": "failed", "error": str(exc)})
     record["method"] = method_block(method)
+    leak = training_overlap(method.training_data(), data.split)
+    if leak:
+        message = f"{name} may not be scored on this split: {leak}"
+        if strict:
+            raise UserError(message)
+        return MethodResult(name, {**record, "status": "failed", "error": message})
     try:
         predictions = predict(method, data, progress)
-        record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum)
+        record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed)
         if config.timing:
             record["timing"] = time_method(method, data, config)
     except (MethodFailure, UserError) as exc:
@@ -136,24 +170,30 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
     return MethodResult(name, {**record, "status": "ok"}, predictions)
 
 
+def speedup_block(timing: dict, reference: dict) -> dict:
+    """The speed-up of a method with ``timing`` over the ``reference`` timing of the same run: the
+    ratio of median query times per size, and of median prepare + query. The reference's own
+    medians and run counts go with it, so a record's speed-ups can be checked from it alone."""
+    sizes = [n for n in timing["query"] if n in reference["query"]]
+    ref_total = {n: reference["prepare"]["median_ms"] + reference["query"][n]["median_ms"] for n in sizes}
+    return {
+        "reference": REFERENCE,
+        "query": {n: reference["query"][n]["median_ms"] / timing["query"][n]["median_ms"] for n in sizes},
+        "prepare_plus_query": {n: ref_total[n] / (timing["prepare"]["median_ms"] + timing["query"][n]["median_ms"])
+                               for n in sizes},
+        "reference_timing": {"prepare": {k: reference["prepare"][k] for k in ("median_ms", "runs")},
+                             "query": {n: {k: reference["query"][n][k] for k in ("median_ms", "runs")} for n in sizes}},
+    }
+
+
 def add_speedups(results: list[MethodResult]) -> None:
-    """Each timed record gets its speed-up over ``trimesh-gt`` measured in the same run: the
-    ratio of median query times per size, and of median prepare + query."""
+    """Each timed record gets its speed-up over ``trimesh-gt`` measured in the same run."""
     ref = next((r for r in results if r.name == REFERENCE and r.ok and r.record.get("timing")), None)
     if ref is None:
         return
-    rt = ref.record["timing"]
     for r in results:
-        t = r.record.get("timing")
-        if not (r.ok and t):
-            continue
-        sizes = [n for n in t["query"] if n in rt["query"]]
-        total = {n: rt["prepare"]["median_ms"] + rt["query"][n]["median_ms"] for n in sizes}
-        r.record["speedup"] = {
-            "reference": REFERENCE,
-            "query": {n: rt["query"][n]["median_ms"] / t["query"][n]["median_ms"] for n in sizes},
-            "prepare_plus_query": {n: total[n] / (t["prepare"]["median_ms"] + t["query"][n]["median_ms"]) for n in sizes},
-        }
+        if r.ok and r.record.get("timing"):
+            r.record["speedup"] = speedup_block(r.record["timing"], ref.record["timing"])
 
 
 def evaluate_methods(names: list[str], data: EvalSet, config: EvalConfig,

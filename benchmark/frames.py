@@ -1,5 +1,10 @@
 """The frames and queries an evaluation runs on, chosen by seed from a dataset's split and
-the same for every method of a run."""
+the same for every method of a run.
+
+Every array is read-only: a method gets views of the shared arrays, and one that writes into
+its inputs (``points -= origin``) raises instead of corrupting the inputs of the methods after
+it and the predictions saved beside its record.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +18,8 @@ from baselines.base import Mesh, Observation
 from generators.errors import UserError
 from generators.plan import rng_for
 from generators.render import require_dataset
-from generators.sampling import stratum_counts
+from generators.leakage import split_identity
+from generators.sampling import SurfaceSampler, sample_queries, stratum_counts
 from generators.validate import validate_dataset
 
 
@@ -24,10 +30,15 @@ class EvalSet:
     keypoints ``(F, 32, 3)``, surface_points ``(F, S, 3)``, vertices ``(F, V, 3)`` or ``None``
     when the split stores no meshes, faces ``(Fc, 3)``, query_points ``(F, q, 3)``, sdf
     ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
+    ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample); ``split``
+    describes the whole split (:func:`generators.leakage.split_identity`), for the leakage check
+    of learned methods.
     """
 
     dataset: dict          # name, version, content_hash, split
     sample_ids: list[str]
+    sequence_ids: list[str]
+    split: dict
     keypoints: np.ndarray
     surface_points: np.ndarray
     vertices: np.ndarray | None
@@ -46,10 +57,31 @@ class EvalSet:
             mesh = Mesh(self.vertices[i], self.faces)
         return Observation.for_inputs(inputs, self.keypoints[i], self.surface_points[i], mesh)
 
-    def timing_points(self, count: int, seed: int) -> np.ndarray:
-        """``(count, 3)`` float32 points for timing: frame 0's queries drawn with replacement."""
-        rng = rng_for(seed, "timing-points", count)
-        return self.query_points[0][rng.integers(0, self.query_points.shape[1], count)]
+    def groups(self) -> np.ndarray:
+        """``(F, q)`` int64: the index of each query's sequence among the frames' distinct sequences."""
+        index = {seq: i for i, seq in enumerate(sorted(set(self.sequence_ids)))}
+        per_frame = np.array([index[s] for s in self.sequence_ids], dtype=np.int64)
+        return np.repeat(per_frame[:, None], self.sdf.shape[1], axis=1)
+
+    def timing_points(self, frame: int, count: int, seed: int, run: int) -> np.ndarray:
+        """``(count, 3)`` float32 distinct points for timed run ``run`` on ``frame``, drawn anew by
+        the dataset's strata law (near / mid / uniform, :func:`generators.sampling.sample_queries`)
+        from the frame's mesh; timing needs no ground truth. Without stored meshes (a train split
+        generated without ``--train-vertices``), ``count`` of the frame's stored queries at most."""
+        rng = rng_for(seed, "timing-points", frame, count, run)
+        if self.vertices is not None:
+            points, _ = sample_queries(SurfaceSampler(self.vertices[frame], self.faces), count, rng)
+            return _read_only(points.astype(np.float32))
+        if count > self.query_points.shape[1]:
+            raise UserError(f"split {self.dataset['split']!r} stores no meshes to draw {count} timing points from "
+                            f"(it keeps {self.query_points.shape[1]} queries per frame); time on val/test, or "
+                            "lower --sizes")
+        return self.query_points[frame][np.sort(rng.permutation(self.query_points.shape[1])[:count])]
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
 
 
 def subsample_queries(stratum: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -83,7 +115,7 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
         raise UserError(f"--queries must be between 1 and the dataset's {stored_q} queries per sample, got {queries}")
     if frames < 1:
         raise UserError(f"--frames must be at least 1, got {frames}")
-    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shard", "row"]).to_pydict()
+    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shard", "row", "sequence_id"]).to_pydict()
     in_split = [i for i, s in enumerate(m["split"]) if s == split]
     if not in_split:
         raise UserError(f"split {split!r} of {root} has no samples; splits: {', '.join(sorted(set(m['split'])))}")
@@ -110,11 +142,12 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
             parts["query_stratum"].append(arrays["query_stratum"][r][keep])
             order.append(i)
     has_mesh = len(parts["vertices"]) == len(order)
+    arrays = {k: _read_only(np.stack(v)) for k, v in parts.items() if v and (k != "vertices" or has_mesh)}
     return EvalSet(
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
                  "split": split},
-        sample_ids=[m["sample_id"][i] for i in order],
-        keypoints=np.stack(parts["keypoints"]), surface_points=np.stack(parts["surface_points"]),
-        vertices=np.stack(parts["vertices"]) if has_mesh else None, faces=faces,
-        query_points=np.stack(parts["query_points"]), sdf=np.stack(parts["sdf"]),
-        stratum=np.stack(parts["query_stratum"]))
+        sample_ids=[m["sample_id"][i] for i in order], sequence_ids=[m["sequence_id"][i] for i in order],
+        split=split_identity(root, split),
+        keypoints=arrays["keypoints"], surface_points=arrays["surface_points"], vertices=arrays.get("vertices"),
+        faces=_read_only(faces), query_points=arrays["query_points"], sdf=arrays["sdf"],
+        stratum=arrays["query_stratum"])

@@ -2,18 +2,22 @@
 (``trimesh-gt``), side by side, each timed from the mesh to the answer (tree builds included).
 
 Both run on the same posed Anny body (the procedural raise-arm motion, mid-clip) and the same
-stratified query points, in one process, one after the other for each query count.
+stratified query points, in one process, one after the other for each query count: one
+warm-up call, then the median of :data:`benchmark.timing.MIN_RUNS` timed calls each (every call
+builds its trees anew, so repeating it memoises nothing). Where the body overlaps itself the
+two differ in depth by design: ours measures to the union's boundary, trimesh to the nearest
+triangle.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from baselines.base import Mesh, Observation
 from baselines.mesh_gt import ExactGT, TrimeshGT
+from benchmark.timing import MIN_RUNS, PerfCounterClock, measure
 from generators.plan import GenerateConfig, rng_for
 from generators.sampling import SurfaceSampler, sample_queries
 
@@ -25,6 +29,7 @@ class GTBenchRow:
     queries: int
     ours_ms: float
     trimesh_ms: float
+    runs: int
     speedup: float
     max_abs_diff_m: float
     sign_agreement: float
@@ -54,13 +59,14 @@ def run_gt_bench(sizes: tuple[int, ...] = SIZES, seed: int = 0, log=print) -> li
     rows = []
     for n in sizes:
         points, _ = sample_queries(sampler, n, rng_for(seed, "bench-queries", n))
-        t0 = time.perf_counter()
         ours = exact.query(exact.prepare(obs), points)  # includes building both trees
-        t1 = time.perf_counter()
         ref = reference.query(reference.prepare(obs), points)  # includes building trimesh's r-tree
-        t2 = time.perf_counter()
-        row = GTBenchRow(queries=n, ours_ms=1e3 * (t1 - t0), trimesh_ms=1e3 * (t2 - t1),
-                         speedup=(t2 - t1) / (t1 - t0), max_abs_diff_m=float(np.abs(np.abs(ours) - np.abs(ref)).max()),
+        clock = PerfCounterClock()
+        ours_ms = measure(lambda: exact.query(exact.prepare(obs), points), clock, warmup=1, runs=MIN_RUNS).median_ms
+        trimesh_ms = measure(lambda: reference.query(reference.prepare(obs), points), clock, warmup=1,
+                             runs=MIN_RUNS).median_ms
+        row = GTBenchRow(queries=n, ours_ms=ours_ms, trimesh_ms=trimesh_ms, runs=MIN_RUNS,
+                         speedup=trimesh_ms / ours_ms, max_abs_diff_m=float(np.abs(np.abs(ours) - np.abs(ref)).max()),
                          sign_agreement=float((np.sign(ours) == np.sign(ref)).mean()))
         log(f"{row.queries:>7d} {row.ours_ms:>10.1f} {row.trimesh_ms:>12.1f} {row.speedup:>9.1f}x "
             f"{row.max_abs_diff_m:>12.2e} {row.sign_agreement:>8.4f}")

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from benchmark import intervals
 from generators.sampling import STRATUM_NAMES
 
 # Distance bands on |gt| (metres): contact, near, mid-range, far.
@@ -56,14 +57,27 @@ def safety(pred: np.ndarray, gt: np.ndarray) -> dict:
     }
 
 
-def evaluate_predictions(pred: np.ndarray, gt: np.ndarray, stratum: np.ndarray) -> dict:
-    """The ``metrics`` block of a result record: overall, per stratum, per band, safety."""
+def evaluate_predictions(pred: np.ndarray, gt: np.ndarray, stratum: np.ndarray, groups: np.ndarray | None = None,
+                         seed: int = 0) -> dict:
+    """The ``metrics`` block of a result record: overall, per stratum, per band, safety.
+
+    With ``groups`` (the index of each point's test sequence, same shape as ``gt``), every
+    block also carries ``ci95``: the 95 % bootstrap interval of each figure over sequences
+    (:mod:`benchmark.intervals`, seeded by ``seed``).
+    """
     pred, gt, stratum = (np.asarray(x).ravel() for x in (pred, gt, stratum))
+    pred64, gt64 = pred.astype(np.float64), gt.astype(np.float64)
     band_of = np.abs(gt)
-    return {
-        "overall": accuracy(pred, gt),
-        "per_stratum": {name: accuracy(pred[stratum == i], gt[stratum == i]) for i, name in enumerate(STRATUM_NAMES)},
-        "per_band": {name: accuracy(pred[(band_of >= lo) & (band_of < hi)], gt[(band_of >= lo) & (band_of < hi)])
-                     for name, lo, hi in BANDS},
-        "safety": safety(pred, gt),
-    }
+    selections = {("per_stratum", name): stratum == i for i, name in enumerate(STRATUM_NAMES)}
+    selections.update({("per_band", name): (band_of >= lo) & (band_of < hi) for name, lo, hi in BANDS})
+    out = {"overall": accuracy(pred, gt), "per_stratum": {}, "per_band": {}, "safety": safety(pred, gt)}
+    for (block, name), sel in selections.items():
+        out[block][name] = accuracy(pred[sel], gt[sel])
+    if groups is not None:
+        g = np.asarray(groups).ravel()
+        weights = intervals.replicate_weights(g, seed)
+        out["overall"]["ci95"] = intervals.accuracy_ci(pred64, gt64, g, weights)
+        for (block, name), sel in selections.items():
+            out[block][name]["ci95"] = intervals.accuracy_ci(pred64[sel], gt64[sel], g[sel], weights)
+        out["safety"]["ci95"] = intervals.safety_ci(pred64, gt64, g, weights, SAFETY_RANGE_M)
+    return out

@@ -39,8 +39,8 @@ def run_stage_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], prec
     if model.local_count:
         raise UserError("bench posefilm times the paper's variants; the local variant's features are not a model stage")
     obs = data.observation(0, method.inputs)
-    kp = torch.as_tensor(np.asarray(obs.keypoints, np.float32), device=device)[None]
-    surf = torch.as_tensor(np.asarray(obs.surface_points, np.float32), device=device)[None]
+    kp = torch.tensor(np.asarray(obs.keypoints, np.float32), device=device)[None]
+    surf = torch.tensor(np.asarray(obs.surface_points, np.float32), device=device)[None]
     kp, surf, _ = centre_on_pelvis(kp, surf)
     origin = kp.new_tensor(np.asarray(obs.keypoints[0], np.float32))
     rows = []
@@ -63,7 +63,7 @@ def run_stage_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], prec
         cond = timed("film_generator", "frame", lambda: model.condition(c))
         timed("encode (all of the above)", "frame", lambda: model.condition(model.encode(kp, surf)[0]))
         for n in sizes:
-            q = torch.as_tensor(data.timing_points(n, seed), device=device)[None] - origin
+            q = torch.tensor(data.timing_points(0, n, seed, 0), device=device)[None] - origin
             timed("decode", f"{n} queries", lambda: model.decode_conditioned(cond, q))
     return rows
 
@@ -99,7 +99,7 @@ def run_path_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], devic
 
     clock = clock_for(device)
     obs = data.observation(0, frozenset({"keypoints", "surface_points"}))
-    points = {n: data.timing_points(n, seed) for n in sizes}
+    points = {n: data.timing_points(0, n, seed, 0) for n in sizes}
     rows, reference = [], None
     for label, precision, compiled in PATHS:
         method = PoseFiLMMethod(checkpoint=checkpoint, precision=precision, compiled=compiled, device=device)

@@ -1,4 +1,4 @@
-"""Result records (DESIGN.md 2.4): building, validating against ``schemas/result.schema.json``,
+"""Result records (docs/ARCHITECTURE.md, result record): building, validating against ``schemas/result.schema.json``,
 and writing them with the per-query predictions beside them."""
 
 from __future__ import annotations

@@ -7,21 +7,50 @@ def _f(value, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 
 
+def ci_text(block: dict, key: str, fmt: str, scale: float = 1.0) -> str:
+    """``[lo, hi]`` of a figure's 95 % interval, or ``-`` where the block has none."""
+    ci = (block.get("ci95") or {}).get(key)
+    return "-" if ci is None else f"[{ci[0] * scale:{fmt}}, {ci[1] * scale:{fmt}}]"
+
+
+def ranking_marks(records: list[dict], key: str = "mae") -> list[str]:
+    """For records in ranking order (best first): ``≈`` where a record's interval of the overall
+    ``key`` overlaps the one ranked just above it (the order of the two is not resolved by the
+    data), else an empty string."""
+    from benchmark.intervals import separated
+
+    marks, above = [], None
+    for r in records:
+        ci = (r["metrics"]["overall"].get("ci95") or {}).get(key)
+        marks.append("" if above is None or separated(above, ci) else "≈")
+        above = ci
+    return marks
+
+
+def by_mae(records: list[dict]) -> list[dict]:
+    """Finished records, best overall MAE first."""
+    return sorted((r for r in records if r["status"] == "ok"), key=lambda r: r["metrics"]["overall"]["mae"])
+
+
 def accuracy_table(records: list[dict]) -> str:
-    head = (f"{'method':<18} {'track':<6} {'MAE m':>8} {'RMSE m':>8} {'P95 m':>8} {'sign %':>7} "
+    """Console table, best MAE first, with the MAE's 95 % interval over test sequences; ``≈``
+    marks a method whose interval overlaps the one above (a ranking the data do not resolve)."""
+    head = (f"{'method':<18} {'track':<6} {'MAE m':>8} {'MAE 95% CI':>18}   {'RMSE m':>8} {'P95 m':>8} {'sign %':>7} "
             f"{'<1cm MAE':>9} {'missed %':>9} {'over p99':>9} {'cons. m':>8}")
     lines = [head, "-" * len(head)]
-    for r in records:
+    ranked = by_mae(records)
+    for r, mark in zip(ranked, ranking_marks(ranked)):
         name = r["method"]["name"]
-        if r["status"] != "ok":
-            lines.append(f"{name:<18} FAILED: {r['error']}")
-            continue
         m, s = r["metrics"]["overall"], r["metrics"]["safety"]
-        lines.append(f"{name:<18} {r['method']['track']:<6} {_f(m['mae'], '8.4f')} {_f(m['rmse'], '8.4f')} "
+        lines.append(f"{name:<18} {r['method']['track']:<6} {_f(m['mae'], '8.4f')} {ci_text(m, 'mae', '.4f'):>18} "
+                     f"{mark:<1} {_f(m['rmse'], '8.4f')} "
                      f"{_f(m['p95'], '8.4f')} {_f(m['sign_accuracy'], '7.2f', 100)} "
                      f"{_f(r['metrics']['per_band']['lt_1cm']['mae'], '9.4f')} "
                      f"{_f(s['missed_contact_rate'], '9.2f', 100)} {_f(s['overestimate_p99'], '9.4f')} "
                      f"{_f(s['conservativeness'], '8.4f')}")
+    lines += [f"{r['method']['name']:<18} FAILED: {r['error']}" for r in records if r["status"] != "ok"]
+    if ranked:
+        lines.append("(95% CI: bootstrap over test sequences; ≈: not separated from the method above)")
     return "\n".join(lines)
 
 

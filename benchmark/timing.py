@@ -1,10 +1,16 @@
 """Timing: CUDA events on a GPU, ``time.perf_counter_ns`` on a CPU; warm-up, then repeated runs
-under an optional time budget (a slow method runs fewer times, and the stats say how many)."""
+under an optional time budget (a slow method runs fewer times, never fewer than
+:data:`MIN_RUNS`, and the stats say how many and give every run).
+
+:class:`Measurement` is one figure of the evaluation's timing, fed one call at a time by a
+harness that moves to another frame and other points for every call
+(:func:`benchmark.evaluate.time_method`); :func:`measure` repeats one call, for the
+microbenchmarks of ``bench``."""
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Callable
 
 import numpy as np
@@ -15,10 +21,11 @@ class PerfCounterClock:
 
     name = "perf_counter_ns"
 
-    def time_ms(self, fn: Callable[[], object]) -> float:
+    def time_ms(self, fn: Callable[[], object]) -> tuple[float, object]:
+        """(milliseconds, what ``fn`` returned)."""
         start = time.perf_counter_ns()
-        fn()
-        return (time.perf_counter_ns() - start) / 1e6
+        value = fn()
+        return (time.perf_counter_ns() - start) / 1e6, value
 
 
 class CudaEventClock:
@@ -31,53 +38,92 @@ class CudaEventClock:
 
         self._torch = torch
 
-    def time_ms(self, fn: Callable[[], object]) -> float:
+    def time_ms(self, fn: Callable[[], object]) -> tuple[float, object]:
+        """(milliseconds, what ``fn`` returned)."""
         start = self._torch.cuda.Event(enable_timing=True)
         end = self._torch.cuda.Event(enable_timing=True)
         start.record()
-        fn()
+        value = fn()
         end.record()
         end.synchronize()
-        return float(start.elapsed_time(end))
+        return float(start.elapsed_time(end)), value
 
 
 def clock_for(device: str):
-    """The clock of DESIGN.md's protocol for ``device``."""
+    """The clock of the evaluation protocol (docs/ARCHITECTURE.md) for ``device``."""
     return CudaEventClock() if device == "cuda" else PerfCounterClock()
+
+
+MIN_RUNS = 3
 
 
 @dataclass(frozen=True)
 class TimingStats:
-    """Median and 90th percentile of ``runs`` timed calls after ``warmup`` untimed ones (ms)."""
+    """Median and 90th percentile of ``runs`` timed calls after ``warmup`` untimed ones (ms),
+    on ``frames`` distinct frames; ``runs_ms`` holds every timed call."""
 
     median_ms: float
     p90_ms: float
     runs: int
     warmup: int
+    frames: int
+    runs_ms: tuple[float, ...]
+
+    @classmethod
+    def of(cls, samples: list[float], warmup: int, frames: int) -> "TimingStats":
+        return cls(median_ms=float(np.median(samples)), p90_ms=float(np.percentile(samples, 90)), runs=len(samples),
+                   warmup=warmup, frames=frames, runs_ms=tuple(float(x) for x in samples))
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        d["runs_ms"] = list(self.runs_ms)
+        return d
+
+
+@dataclass
+class Measurement:
+    """One timed figure built call by call: ``warmup`` untimed calls, then up to ``runs`` timed
+    ones. With ``budget_s``, warm-up stops once a quarter of the budget is spent in it (after
+    one call) and timing once all of it is, but never before :data:`MIN_RUNS` timed calls."""
+
+    warmup: int
+    runs: int
+    budget_s: float | None
+    warm_ms: list[float] = field(default_factory=list)
+    samples: list[float] = field(default_factory=list)
+    frames: set = field(default_factory=set)
+
+    def __post_init__(self) -> None:
+        if self.runs < MIN_RUNS:
+            raise ValueError(f"a timed figure needs at least {MIN_RUNS} runs, got {self.runs}")
+
+    def _over(self, spent_ms: list[float], fraction: float) -> bool:
+        return self.budget_s is not None and sum(spent_ms) / 1000.0 > fraction * self.budget_s
+
+    def next_call(self) -> str | None:
+        """``"warmup"``, ``"timed"``, or None when the figure is complete."""
+        if len(self.warm_ms) < self.warmup and not (self.warm_ms and self._over(self.warm_ms, 0.25)):
+            return "warmup"
+        if len(self.samples) < self.runs and not (len(self.samples) >= MIN_RUNS and self._over(self.samples, 1.0)):
+            return "timed"
+        return None
+
+    def add(self, kind: str, ms: float, frame: str) -> None:
+        if kind == "warmup":
+            self.warm_ms.append(ms)
+        else:
+            self.samples.append(ms)
+            self.frames.add(frame)
+
+    def stats(self) -> TimingStats:
+        return TimingStats.of(self.samples, len(self.warm_ms), len(self.frames))
 
 
 def measure(fn: Callable[[], object], clock, warmup: int = 10, runs: int = 100,
             budget_s: float | None = None) -> TimingStats:
-    """Time ``fn``: up to ``warmup`` warm-up calls, then up to ``runs`` timed calls.
-
-    With a ``budget_s``, warm-up stops once a quarter of the budget is spent and timing once
-    all of it is (wall clock, from the first call); at least one call of each kind runs when
-    asked for, so a method slower than the budget is still measured once.
-    """
-    start = time.perf_counter()
-
-    def spent(fraction: float) -> bool:
-        return budget_s is not None and time.perf_counter() - start > fraction * budget_s
-
-    done_warmup = 0
-    while done_warmup < warmup and not (done_warmup and spent(0.25)):
-        clock.time_ms(fn)
-        done_warmup += 1
-    samples: list[float] = []
-    while len(samples) < max(runs, 1) and not (samples and spent(1.0)):
-        samples.append(clock.time_ms(fn))
-    return TimingStats(median_ms=float(np.median(samples)), p90_ms=float(np.percentile(samples, 90)),
-                       runs=len(samples), warmup=done_warmup)
+    """Time one call ``fn`` repeated (a microbenchmark on fixed inputs): a :class:`Measurement`
+    of ``warmup`` and ``runs`` calls under ``budget_s``."""
+    m = Measurement(warmup, max(runs, MIN_RUNS), budget_s)
+    while (kind := m.next_call()) is not None:
+        m.add(kind, clock.time_ms(fn)[0], "fixed")
+    return m.stats()

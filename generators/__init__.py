@@ -13,8 +13,12 @@ PROTOCOL_HISTORY: tuple[tuple[str, frozenset[str] | None, str], ...] = (
     ("1.2.0", frozenset({"cmu-mocap", "hdm05-mocap", "cmu", "grab", "humaneva", "hdm05"}),
      "raw mocap: spine and neck chords follow the performer's; root displacement scaled to the body "
      "(raw mocap and AMASS on Anny)"),
+    ("1.3.0", None,
+     "leakage-free splits: procedural subjects perform several motion types and synthetic splits keep subjects "
+     "whole (--split-by, recorded in the config); depth inside overlapping body parts measured to the union's "
+     "boundary; content_hash covers the manifest, faces and config"),
 )
-GENERATOR_VERSION = "0.3.0"
+GENERATOR_VERSION = "0.4.0"
 
 
 def protocol_version(dataset: str) -> str:

@@ -1,6 +1,6 @@
 """``generate``: plan -> shards (parallel, resumable) -> manifest -> dataset card.
 
-Layout (DESIGN.md 2.2): ``OUT/<dataset>/<protocol version>/`` holding ``generation.json``
+Layout (docs/ARCHITECTURE.md, a dataset on disk): ``OUT/<dataset>/<protocol version>/`` holding ``generation.json``
 (the config lock, written first), ``faces.npy``, ``shards/<split>-<NNNNN>.npz``,
 ``manifest.parquet`` and ``dataset.json`` (written last: its presence means complete).
 A shard is the unit of work: finished shards are kept across interruptions and skipped
@@ -24,7 +24,7 @@ from generators import GENERATOR_VERSION, protocol_version
 from generators.bodies import load_body_model
 from generators.errors import UserError
 from generators.executors import Executor, run_tasks
-from generators.ground_truth import check_closed
+from generators.ground_truth import check_closed, check_outward
 from generators.motion.amass import LICENCE as AMASS_LICENCE
 from generators.motion.amass import SUBSETS as AMASS_SUBSETS
 from generators.motion.mocap_source import MOCAP_LICENCES
@@ -148,6 +148,7 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
         body = load_body_model(config.body, config.smplh_dir)
         check_closed(body.faces)
         plan = make_plan(config, body)
+        _check_first_mesh(plan, body)
         root.write_bytes("faces.npy", npy_bytes(body.faces.astype(np.int32)))
         done = set(root.names("shards"))
         todo = [n for n in plan.shards if f"{n}.npz" not in done]
@@ -166,6 +167,16 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
     return GenerateReport(root.path(), len(plan.samples), len(todo), time.perf_counter() - start, stages)
 
 
+def _check_first_mesh(plan: Plan, body) -> None:
+    """Pose the first sample before any shard is built: an inside-out body model (its SDF would
+    be positive everywhere) is refused with one line, not after a worker's first shard."""
+    spec = plan.samples[0]
+    motion = plan.motions[spec.sequence_index]
+    height = np.array([np.nan if motion.pelvis_height is None else motion.pelvis_height])
+    posed = body.pose(motion.poses[[spec.frame_index]], motion.trans[[spec.frame_index]], np.array([spec.shape]), height)
+    check_outward(posed.vertices[0], body.faces)
+
+
 def _pose_parameters(plan: Plan) -> dict[str, np.ndarray]:
     """The pose parameters of every sample, straight from the plan's motions (no posing)."""
     poses = np.stack([plan.motions[s.sequence_index].poses[s.frame_index] for s in plan.samples])
@@ -179,7 +190,7 @@ def _card(config, body, plan: Plan, shard_hashes: dict, stats: dict, root: Stora
         specs = [s for s in plan.samples if s.split == split]
         counts[split] = {"sequences": len({s.sequence_id for s in specs}), "samples": len(specs),
                          "shards": sum(1 for n in plan.shards if n.startswith(split + "-"))}
-    return {
+    card = {
         "name": config.dataset,
         "version": protocol_version(config.dataset),
         "generator_version": GENERATOR_VERSION,
@@ -194,9 +205,11 @@ def _card(config, body, plan: Plan, shard_hashes: dict, stats: dict, root: Stora
         "counts": counts,
         "shards": shard_hashes,
         "faces_sha256": root.sha256("faces.npy"),
-        "content_hash": content_hash(shard_hashes),
+        "manifest_sha256": root.sha256("manifest.parquet"),
         "statistics": stats,
         "conventions": {"units": "metres", "frame": "world, z up, floor at z = 0",
                         "sdf_sign": "positive outside", "query_stratum": {"0": "near", "1": "mid", "2": "uniform"}},
         "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
     }
+    card["content_hash"] = content_hash(card)
+    return card

@@ -20,7 +20,7 @@ from generators.motion.amass import amass_files, read_amass, subset_dir
 from generators.motion.mocap_clip import MocapFileError
 from generators.motion.mocap_source import FORMATS as MOCAP_DATASETS
 from generators.motion.mocap_source import clip_files, read_clip
-from generators.splits import SPLITS, assign_splits
+from generators.splits import SPLIT_UNITS, SPLITS, assign_splits
 
 DATASETS = ("synthetic", *AMASS_DATASETS, *MOCAP_DATASETS)
 TEST_ONLY = ("grab", "humaneva", "hdm05", "hdm05-mocap")   # the paper's generalization sets
@@ -29,6 +29,13 @@ TEST_ONLY = ("grab", "humaneva", "hdm05", "hdm05-mocap")   # the paper's general
 def default_split(dataset: str) -> tuple[float, float, float]:
     """Split ratios when none are given: the generalization sets are test-only, others 90/5/5."""
     return (0.0, 0.0, 1.0) if dataset in TEST_ONLY else (0.9, 0.05, 0.05)
+
+
+def default_split_by(dataset: str) -> str:
+    """What a split keeps whole when none is chosen: subjects for the procedural set (its
+    subjects are ours to allot), sequences for recorded motion (the paper's CMU protocol,
+    in which a performer's other takes may be in train)."""
+    return "subject" if dataset == "synthetic" else "sequence"
 
 
 def default_frames(dataset: str) -> dict:
@@ -51,6 +58,8 @@ class GenerateConfig:
     ``sequences`` then caps the number of takes used (the first ones by path).
     ``smplh_dir`` holds the user's SMPL-H model files (``--body smplh``).
     ``total_frames``, when set, replaces ``frames_per_sequence`` by ceil(total / sequences used).
+    ``split_by`` is what a split keeps whole (``sequence`` or ``subject``; default
+    :func:`default_split_by`); with ``subject`` the ratios count subjects.
     """
 
     dataset: str = "synthetic"
@@ -68,8 +77,13 @@ class GenerateConfig:
     amass_dir: str | None = None
     smplh_dir: str | None = None
     total_frames: int | None = None
+    split_by: str | None = None
 
     def __post_init__(self) -> None:
+        if self.split_by is None:
+            object.__setattr__(self, "split_by", default_split_by(self.dataset) if self.dataset in DATASETS else "sequence")
+        if self.split_by not in SPLIT_UNITS:
+            raise UserError(f"--split-by must be one of: {', '.join(SPLIT_UNITS)}; got {self.split_by!r}")
         if self.dataset not in DATASETS:
             raise UserError(f"unknown dataset {self.dataset!r}; choose one of: {', '.join(DATASETS)}")
         if self.dataset in MOCAP_DATASETS and not self.mocap_dir:
@@ -189,7 +203,9 @@ def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
         raise UserError(f"no usable motion: all {len(motions)} takes are bad (first: {skipped[0]['reason']})")
     usable = sum(m is not None for m in motions)
     per_sequence = config.frames_per_sequence if config.total_frames is None else -(-config.total_frames // usable)
-    splits = assign_splits([m.sequence_id for m in motions if m is not None], config.split_ratios, config.seed)
+    used = [m for m in motions if m is not None]
+    splits = assign_splits([m.sequence_id for m in used], config.split_ratios, config.seed,
+                           {m.sequence_id: m.subject_id for m in used} if config.split_by == "subject" else None)
     subject_shapes: dict[str, np.ndarray] = {}
     by_split: dict[str, list[SampleSpec]] = {s: [] for s in SPLITS}
     for index, motion in enumerate(motions):

@@ -43,7 +43,7 @@ def pose_samples(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec
 
 
 def build_shard(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec]) -> tuple[dict[str, np.ndarray], ShardTiming]:
-    """The arrays of one shard (DESIGN.md 2.2) and the time spent per stage."""
+    """The arrays of one shard (docs/ARCHITECTURE.md, a dataset on disk) and the time spent per stage."""
     t0 = time.perf_counter()
     vertices, keypoints = pose_samples(body, config, specs)
     t1 = time.perf_counter()

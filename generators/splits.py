@@ -1,10 +1,11 @@
-"""Leakage-free split assignment: whole sequences go to one split, decided by a seeded hash."""
+"""Leakage-free split assignment: whole sequences, or whole subjects, go to one split, decided by a seeded hash."""
 
 from __future__ import annotations
 
 import hashlib
 
 SPLITS = ("train", "val", "test")
+SPLIT_UNITS = ("sequence", "subject")
 
 
 def split_counts(total: int, ratios: tuple[float, float, float]) -> tuple[int, int, int]:
@@ -20,10 +21,18 @@ def split_counts(total: int, ratios: tuple[float, float, float]) -> tuple[int, i
     return total - sum(wanted), wanted[0], wanted[1]
 
 
-def assign_splits(sequence_ids: list[str], ratios: tuple[float, float, float], seed: int) -> dict[str, str]:
-    """``sequence_id -> split``. Deterministic in (ids, ratios, seed), independent of the ids' order."""
+def assign_splits(sequence_ids: list[str], ratios: tuple[float, float, float], seed: int,
+                  groups: dict[str, str] | None = None) -> dict[str, str]:
+    """``sequence_id -> split``. Deterministic in (ids, ratios, seed, groups), independent of the ids' order.
+
+    Without ``groups`` each sequence is a unit (the paper's split by sequence); with ``groups``
+    (``sequence_id -> subject``) whole groups go to one split, so no subject is in two splits,
+    and the ratios count groups.
+    """
     if len(set(sequence_ids)) != len(sequence_ids):
         raise ValueError("sequence ids must be unique")
-    order = sorted(sequence_ids, key=lambda s: hashlib.sha256(f"{seed}:{s}".encode()).hexdigest())
-    n_train, n_val, _ = split_counts(len(order), ratios)
-    return {s: ("train" if i < n_train else "val" if i < n_train + n_val else "test") for i, s in enumerate(order)}
+    unit = {s: s for s in sequence_ids} if groups is None else {s: groups[s] for s in sequence_ids}
+    units = sorted(set(unit.values()), key=lambda u: hashlib.sha256(f"{seed}:{u}".encode()).hexdigest())
+    n_train, n_val, _ = split_counts(len(units), ratios)
+    split_of = {u: ("train" if i < n_train else "val" if i < n_train + n_val else "test") for i, u in enumerate(units)}
+    return {s: split_of[unit[s]] for s in sequence_ids}

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from generators.leakage import LeakageReport, leakage_report
 from generators.writer import content_hash, file_sha256
 from schemas import load_schema
 
@@ -50,11 +51,16 @@ def validate_dataset(root: Path) -> list[str]:
         hashes[rel] = file_sha256(path)
         if hashes[rel] != expected:
             problems.append(f"{rel}: sha256 {hashes[rel][:12]}... differs from the card's {expected[:12]}... (corrupted or edited)")
-    if content_hash(card["shards"]) != card["content_hash"]:
-        problems.append("content_hash does not match the shard hashes listed in the card")
+    manifest_path = root / "manifest.parquet"
+    if not manifest_path.exists():
+        return problems + ["manifest.parquet is missing"]
+    if file_sha256(manifest_path) != card["manifest_sha256"]:
+        problems.append("manifest.parquet: sha256 differs from the card (the splits or the sample list were edited)")
+    if content_hash(card) != card["content_hash"]:
+        problems.append("content_hash does not match the card's files and config (the card was edited)")
 
     try:
-        manifest = pq.read_table(root / "manifest.parquet")
+        manifest = pq.read_table(manifest_path)
     except Exception as exc:  # pyarrow raises several types for unreadable files
         return problems + [f"manifest.parquet: unreadable ({exc})"]
     problems += _check_manifest(manifest, card)
@@ -71,6 +77,21 @@ def validate_dataset(root: Path) -> list[str]:
     return problems
 
 
+def manifest_leakage(rows: dict, card: dict) -> LeakageReport:
+    """The leakage report of a manifest's columns (``rows``, as ``to_pydict`` gives them)."""
+    return leakage_report(rows["split"], rows["sequence_id"], rows["subject"], rows["motion"],
+                          card["config"].get("split_by", "sequence"))
+
+
+def dataset_leakage(root: Path) -> LeakageReport:
+    """The leakage report of the dataset at ``root``."""
+    import pyarrow.parquet as pq
+
+    card = json.loads((Path(root) / "dataset.json").read_text())
+    rows = pq.read_table(Path(root) / "manifest.parquet", columns=["split", "sequence_id", "subject", "motion"]).to_pydict()
+    return manifest_leakage(rows, card)
+
+
 def _check_manifest(manifest, card: dict) -> list[str]:
     problems = []
     schema = load_schema("manifest")
@@ -83,12 +104,7 @@ def _check_manifest(manifest, card: dict) -> list[str]:
     if problems:
         return problems
     rows = manifest.to_pydict()
-    splits_of: dict[str, set] = {}
-    for seq, split in zip(rows["sequence_id"], rows["split"]):
-        splits_of.setdefault(seq, set()).add(split)
-    for seq, splits in sorted(splits_of.items()):
-        if len(splits) > 1:
-            problems.append(f"split leakage: sequence {seq} is in {sorted(splits)}")
+    problems += manifest_leakage(rows, card).problems()
     bad = set(rows["split"]) - set(schema["constraints"]["split"])
     if bad:
         problems.append(f"manifest.parquet: unknown split names {sorted(bad)}")

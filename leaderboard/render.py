@@ -14,12 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.metrics import BANDS
+from benchmark.report import ci_text, ranking_marks
 from benchmark.planning.run import PLANNING_COLUMNS, planning_rows, planning_table
 from generators.render import save_figure
 
 TRACKS = ("sensor", "oracle")
-COLUMNS = ("method", "MAE m", "RMSE m", "P95 m", "sign %", "missed contact %", "unsafe p99 m", "query ms 1K",
-           "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "hardware")
+COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign %", "sign % 95% CI",
+           "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "query ms 1K", "query ms 20K", "prepare ms",
+           "x trimesh 1K (prep+query)", "hardware")
 
 
 @dataclass(frozen=True)
@@ -61,14 +63,17 @@ def _num(value, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 
 
-def row(record: dict) -> list[str]:
-    """The table cells of one record, in :data:`COLUMNS` order."""
+def row(record: dict, mark: str = "") -> list[str]:
+    """The table cells of one record, in :data:`COLUMNS` order; ``mark`` is its
+    :func:`benchmark.report.ranking_marks` entry."""
     m, s = record["metrics"]["overall"], record["metrics"]["safety"]
     t = record["timing"] or {}
     q = t.get("query", {})
     speed = (record.get("speedup") or {}).get("prepare_plus_query", {})
-    return [record["method"]["name"], _num(m["mae"], ".4f"), _num(m["rmse"], ".4f"), _num(m["p95"], ".4f"),
-            _num(m["sign_accuracy"], ".2f", 100), _num(s["missed_contact_rate"], ".2f", 100),
+    return [record["method"]["name"], _num(m["mae"], ".4f"), ci_text(m, "mae", ".4f"), mark or "-",
+            _num(m["rmse"], ".4f"), _num(m["p95"], ".4f"),
+            _num(m["sign_accuracy"], ".2f", 100), ci_text(m, "sign_accuracy", ".2f", 100),
+            _num(s["missed_contact_rate"], ".2f", 100), ci_text(s, "missed_contact_rate", ".2f", 100),
             _num(s["overestimate_p99"], ".4f"), _num(q.get("1000", {}).get("median_ms"), ".2f"),
             _num(q.get("20000", {}).get("median_ms"), ".1f"), _num(t.get("prepare", {}).get("median_ms"), ".2f"),
             _num(speed.get("1000"), ".0f"), hardware(record)]
@@ -93,7 +98,9 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], planning:
              "Rendered by `python cli.py leaderboard` from the verified records in `leaderboard/results/` "
              "(metrics recomputed from each record's predictions and its dataset). "
              "`x trimesh`: trimesh-gt's prepare + query time over the method's, same run. "
-             "`unsafe p99`: 99th percentile of the clearance overestimate within 25 cm of the body.", ""]
+             "`unsafe p99`: 99th percentile of the clearance overestimate within 25 cm of the body. "
+             "95% CI: bootstrap over the test sequences (1,000 replicates); `vs above` is `≈` where the MAE "
+             "interval overlaps that of the method ranked above, so the data do not resolve their order.", ""]
     for g in all_groups:
         for track in TRACKS:
             rs = [r for r in g.records if r["method"]["track"] == track]
@@ -101,7 +108,8 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], planning:
                 continue
             lines += [f"## {g.dataset}: {track} track", "", f"Hardware: {g.hardware}", "",
                       "| " + " | ".join(COLUMNS[:-1]) + " |", "|" + "---|" * (len(COLUMNS) - 1)]
-            lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(row(r)[:-1])) + " |" for r in rs]
+            lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(row(r, mark)[:-1])) + " |"
+                      for r, mark in zip(rs, ranking_marks(rs))]
             lines.append("")
     for record in planning:
         lines += [f"## {planning_heading(record)}", "", planning_note(record), "", planning_table(record), ""]
@@ -210,7 +218,8 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
                 continue
             parts.append(f"<h3>{track} track</h3><table class=board><thead><tr>"
                          + "".join(f"<th>{e(c)}</th>" for c in COLUMNS[:-1]) + "</tr></thead><tbody>")
-            parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row(r)[:-1]) + "</tr>" for r in rs]
+            parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row(r, mark)[:-1]) + "</tr>"
+                      for r, mark in zip(rs, ranking_marks(rs))]
             parts.append("</tbody></table>")
         parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
     for record in planning:

@@ -3,8 +3,10 @@
 A record verifies when it passes the result schema, its predictions file is the one it
 names (sha256), its dataset (name, version, content hash, split) is the dataset given, the
 frames and queries in the predictions are those the record's protocol selects from it, their
-ground truth is the dataset's, and the metrics recomputed from the predictions equal the
-record's.
+ground truth is the dataset's, the metrics and their intervals recomputed from the
+predictions equal the record's, every timing figure is the median of the runs it lists (at
+least 3 of them), its speed-ups are the ratios of its own timing to the reference's that it
+carries, and a learned method's training data shares no sequence or subject with the split.
 """
 
 from __future__ import annotations
@@ -17,7 +19,9 @@ import numpy as np
 
 from benchmark.metrics import evaluate_predictions
 from benchmark.records import validation_errors
+from benchmark.timing import MIN_RUNS
 from generators.errors import UserError
+from generators.leakage import training_overlap
 from generators.writer import file_sha256
 
 RELATIVE_TOLERANCE = 1e-9
@@ -61,6 +65,8 @@ def _differences(recomputed, stored, where: str = "metrics") -> list[str]:
             else:
                 out += _differences(recomputed[key], stored[key], f"{where}.{key}")
         return out
+    if isinstance(recomputed, list) and isinstance(stored, list) and len(recomputed) == len(stored):
+        return [d for i, (a, b) in enumerate(zip(recomputed, stored)) for d in _differences(a, b, f"{where}[{i}]")]
     if recomputed is None or stored is None:
         return [] if recomputed is stored else [f"{where}: record {stored}, recomputed {recomputed}"]
     if not np.isclose(float(recomputed), float(stored), rtol=RELATIVE_TOLERANCE, atol=1e-12):
@@ -104,5 +110,52 @@ def verify_record(path: Path, data_root: Path) -> Checked:
     elif not (np.array_equal(stored["sdf"], data.sdf) and np.array_equal(stored["stratum"], data.stratum)):
         problems.append("the ground truth in the predictions is not the dataset's")
     else:
-        problems += _differences(evaluate_predictions(stored["pred"], data.sdf, data.stratum), record["metrics"])
+        problems += _differences(evaluate_predictions(stored["pred"], data.sdf, data.stratum, data.groups(),
+                                                      record["protocol"]["seed"]), record["metrics"])
+    leak = training_overlap(record["method"].get("training_data"), data.split)
+    if leak:
+        problems.append(f"train-on-test: {leak}")
+    problems += timing_problems(record)
     return Checked(path, record, problems)
+
+
+def _close(a: float, b: float) -> bool:
+    return bool(np.isclose(a, b, rtol=RELATIVE_TOLERANCE, atol=1e-12))
+
+
+def timing_problems(record: dict) -> list[str]:
+    """Where a record's timing or speed-ups do not follow from the runs it lists."""
+    timing, speedup, out = record.get("timing"), record.get("speedup"), []
+    if not timing:
+        return [] if not speedup else ["speedup given without timing"]
+    figures = {"prepare": timing["prepare"], **{f"query {n}": t for n, t in timing["query"].items()}}
+    for name, t in figures.items():
+        runs = t["runs_ms"]
+        if t["runs"] != len(runs) or t["runs"] < MIN_RUNS:
+            out.append(f"timing {name}: {t['runs']} runs, {len(runs)} listed (at least {MIN_RUNS} needed)")
+        elif not (_close(t["median_ms"], float(np.median(runs))) and _close(t["p90_ms"], float(np.percentile(runs, 90)))):
+            out.append(f"timing {name}: median {t['median_ms']} ms is not the median of its runs ({float(np.median(runs))})")
+    if not speedup:
+        return out
+    ref = speedup.get("reference_timing")
+    if ref is None:
+        return out + ["speedup: the reference's timing is not in the record, so its ratios cannot be checked"]
+    for n, ratio in speedup["query"].items():
+        if n not in ref["query"] or n not in timing["query"]:
+            out.append(f"speedup at {n}: no timing of the method or the reference at that size")
+            continue
+        if ref["query"][n]["runs"] < MIN_RUNS:
+            out.append(f"speedup at {n}: the reference ran {ref['query'][n]['runs']} times (at least {MIN_RUNS} needed)")
+        mine, theirs = timing["query"][n]["median_ms"], ref["query"][n]["median_ms"]
+        if not _close(ratio, theirs / mine):
+            out.append(f"speedup at {n}: record {ratio}, its timings give {theirs / mine}")
+        total = speedup["prepare_plus_query"].get(n)
+        expected = (ref["prepare"]["median_ms"] + theirs) / (timing["prepare"]["median_ms"] + mine)
+        if total is None or not _close(total, expected):
+            out.append(f"speedup (prepare + query) at {n}: record {total}, its timings give {expected}")
+    if record["method"].get("name") == speedup["reference"]:
+        same = _close(ref["prepare"]["median_ms"], timing["prepare"]["median_ms"]) and all(
+            _close(ref["query"][n]["median_ms"], timing["query"][n]["median_ms"]) for n in ref["query"])
+        if not same:
+            out.append("speedup: the reference's own record carries other reference timings than its own")
+    return out

@@ -11,7 +11,8 @@ os.environ.setdefault("WARP_LOG_LEVEL", "error")
 
 from generators.plan import GenerateConfig  # noqa: E402
 
-SMALL = dict(sequences=5, frames_per_sequence=2, queries=600, shard_size=4, split_ratios=(0.6, 0.2, 0.2))
+# 9 procedural clips by 3 subjects: split by subject, one subject (3 sequences) in each split.
+SMALL = dict(sequences=9, frames_per_sequence=1, queries=600, shard_size=4, split_ratios=(0.6, 0.2, 0.2))
 
 
 @pytest.fixture(scope="session")

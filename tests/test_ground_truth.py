@@ -40,22 +40,97 @@ def test_capsule_matches_analytic_sdf():
     assert (np.sign(d) == np.sign(exact))[np.abs(exact) > 2e-3].all()
 
 
-def test_self_intersecting_union_uses_winding_number_sign():
-    a = trimesh.creation.capsule(height=0.6, radius=0.1)
-    b = a.copy()
-    b.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 3, [0, 1, 0]))
+def _two_spheres():
+    """Two overlapping icospheres as one self-intersecting mesh, and the closed-form SDF of their union."""
+    r1, r2, c1, c2 = 0.3, 0.25, np.zeros(3), np.array([0.35, 0.0, 0.0])
+    a = trimesh.creation.icosphere(subdivisions=4, radius=r1)
+    b = trimesh.creation.icosphere(subdivisions=4, radius=r2)
+    b.apply_translation(c2)
     v = np.concatenate([a.vertices, b.vertices])
     f = np.concatenate([a.faces, b.faces + len(a.vertices)])
-    p = np.random.default_rng(3).uniform(-0.45, 0.45, (6000, 3))
-    d = signed_distance(v, f, p)
-    inside_wn = igl.winding_number(v, f.astype(np.int64), p) > 0.5
-    np.testing.assert_array_equal(d < 0, inside_wn)
-    # Points inside both capsules (winding number 2) are inside, not outside as parity would say.
-    both = (a.contains(p)) & (b.contains(p))
-    assert both.sum() > 20 and (d[both] < 0).all()
-    # Magnitude: exact distance to the nearest triangle of the soup.
-    sq, _, _ = igl.point_mesh_squared_distance(p, v, f.astype(np.int64))
-    np.testing.assert_allclose(np.abs(d), np.sqrt(sq), atol=1e-12)
+
+    def exact(p):
+        d1, d2 = np.linalg.norm(p - c1, axis=1), np.linalg.norm(p - c2, axis=1)
+        # The circle where the spheres meet: centre m on the axis, radius rho.
+        gap = np.linalg.norm(c2 - c1)
+        axis = (c2 - c1) / gap
+        x = (gap ** 2 + r1 ** 2 - r2 ** 2) / (2 * gap)
+        m, rho = c1 + x * axis, np.sqrt(r1 ** 2 - x ** 2)
+        along = (p - m) @ axis
+        across = np.linalg.norm(p - m - along[:, None] * axis, axis=1)
+        to_circle = np.hypot(across - rho, along)
+
+        def to_exposed_part(c, r, dist, other_c, other_r):
+            # Nearest point of this sphere is radial; if the other sphere swallows it, the
+            # nearest exposed point of this sphere lies on the circle.
+            radial = c + r * (p - c) / dist[:, None]
+            return np.where(np.linalg.norm(radial - other_c, axis=1) >= other_r, np.abs(dist - r), to_circle)
+
+        depth = np.minimum(to_exposed_part(c1, r1, d1, c2, r2), to_exposed_part(c2, r2, d2, c1, r1))
+        return np.where((d1 < r1) | (d2 < r2), -depth, depth)
+
+    edge = np.linalg.norm(a.vertices[a.edges_unique[:, 0]] - a.vertices[a.edges_unique[:, 1]], axis=1).max()
+    chord = max(r1 - np.linalg.norm(a.triangles_center, axis=1).min(), r2 - np.linalg.norm(b.triangles_center - c2, axis=1).min())
+    return v, f, exact, edge, chord
+
+
+def test_overlapping_spheres_match_the_closed_form_union():
+    """Inside both spheres the winding number is 2 (ray parity says outside); the depth there is
+    to the union's boundary, which near the intersection circle is not the nearest triangle."""
+    v, f, exact, edge, chord = _two_spheres()
+    p = np.random.default_rng(3).uniform([-0.4, -0.35, -0.35], [0.7, 0.35, 0.35], (8000, 3))
+    d = MeshSDF(v, f)(p)
+    want = exact(p)
+    clear = np.abs(want) > chord
+    np.testing.assert_array_equal(d[clear] < 0, want[clear] < 0)
+    both = (np.linalg.norm(p, axis=1) < 0.3) & (np.linalg.norm(p - [0.35, 0, 0], axis=1) < 0.25)
+    assert both.sum() > 150 and (d[both] < 0).all()
+    # Exact to the tessellation: within the chord error away from the intersection circle and
+    # within 1/8 of an edge (the cut of the triangles there) near it.
+    assert np.abs(d - want).max() <= edge / 8 + chord
+    nearest = np.sqrt(igl.point_mesh_squared_distance(p, v, f.astype(np.int64))[0])
+    assert (np.abs(np.abs(want) - nearest)[both]).max() > 0.1    # the nearest-triangle depth would be far off
+
+
+def _closest_on_triangles(p, tri):
+    """Brute force: the distance from each point (N, 3) to each triangle (F, 3, 3), minimised
+    over the triangles (Ericson, Real-Time Collision Detection 5.1.5, vectorised)."""
+    a, b, c = (tri[None, :, k] for k in range(3))
+    p = p[:, None]
+    ab, ac, ap = b - a, c - a, p - a
+    d1, d2 = (ab * ap).sum(-1), (ac * ap).sum(-1)
+    bp, cp = p - b, p - c
+    d3, d4 = (ab * bp).sum(-1), (ac * bp).sum(-1)
+    d5, d6 = (ab * cp).sum(-1), (ac * cp).sum(-1)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        denom = 1.0 / (va + vb + vc)
+        v, w = vb * denom, vc * denom
+        q = a + ab * v[..., None] + ac * w[..., None]                       # inside the face
+        cases = [
+            ((d1 <= 0) & (d2 <= 0), a),
+            ((d3 >= 0) & (d4 <= d3), b),
+            ((d6 >= 0) & (d5 <= d6), c),
+            ((vc <= 0) & (d1 >= 0) & (d3 <= 0), a + ab * (d1 / (d1 - d3))[..., None]),
+            ((vb <= 0) & (d2 >= 0) & (d6 <= 0), a + ac * (d2 / (d2 - d6))[..., None]),
+            ((va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0),
+             b + (c - b) * ((d4 - d3) / ((d4 - d3) + (d5 - d6)))[..., None]),
+        ]
+    for mask, point in reversed(cases):                                   # the first case that holds wins
+        q = np.where(mask[..., None], np.broadcast_to(point, q.shape), q)
+    return np.linalg.norm(p - q, axis=-1).min(axis=1)
+
+
+def test_torus_matches_brute_force_distance_and_analytic_inside():
+    R, r = 0.3, 0.1
+    torus = trimesh.creation.torus(major_radius=R, minor_radius=r, major_sections=40, minor_sections=20)
+    p = np.random.default_rng(5).uniform(-0.45, 0.45, (600, 3))
+    d = MeshSDF(torus.vertices, torus.faces)(p)
+    np.testing.assert_allclose(np.abs(d), _closest_on_triangles(p, torus.vertices[torus.faces]), atol=1e-12)
+    # Sign from the solid torus itself; the polygonal tube lies within its sagitta of the round one.
+    tube = np.hypot(np.hypot(p[:, 0], p[:, 1]) - R, p[:, 2]) - r
+    clear = np.abs(tube) > 0.01
+    np.testing.assert_array_equal(d[clear] < 0, tube[clear] < 0)
 
 
 def test_posed_anny_matches_trimesh(anny_body):
@@ -70,13 +145,27 @@ def test_posed_anny_matches_trimesh(anny_body):
     ours = MeshSDF(v, f)(p)
     trimesh_gt = TrimeshGT()
     ref = trimesh_gt.query(trimesh_gt.prepare(Observation(mesh=Mesh(v, f))), p)
-    assert np.abs(np.abs(ours) - np.abs(ref)).max() <= 5e-5  # trimesh-gt answers in float32
     # Same sign, except where trimesh's ray test contradicts the exact winding number
     # (a posed body touches itself); there ours follows the winding number.
     differ = np.sign(ours) != np.sign(ref)
     assert differ.mean() < 0.005
     exact_inside = igl.winding_number(v.astype(np.float64), f.astype(np.int64), p[differ]) > 0.5
     np.testing.assert_array_equal(ours[differ] < 0, exact_inside)
+    # Same magnitude (trimesh answers in float32: the nearest triangle), except inside where the
+    # body overlaps itself: there ours is deeper, measured to the union's boundary.
+    deeper = np.abs(ours) > np.abs(ref) + 5e-5
+    assert np.abs(np.abs(ours) - np.abs(ref))[~deeper].max() <= 5e-5
+    assert (ours[deeper] < 0).all() and deeper.mean() < 0.05
+
+
+def test_inside_out_mesh_is_rejected():
+    from generators.ground_truth import MeshInsideOutError
+
+    box = trimesh.creation.box()
+    with pytest.raises(MeshInsideOutError, match="inside out"):
+        MeshSDF(box.vertices, box.faces[:, [0, 2, 1]])
+    with pytest.raises(MeshInsideOutError):
+        MeshSDF(box.vertices, box.faces[:, [0, 2, 1]], check=False)    # orientation is checked regardless
 
 
 def test_open_or_flipped_mesh_is_rejected():

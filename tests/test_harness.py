@@ -16,7 +16,7 @@ from benchmark.metrics import evaluate_predictions
 from benchmark.records import validation_errors, write_result
 
 REPO = Path(__file__).resolve().parent.parent
-FAST = EvalConfig(sizes=(200,), warmup=1, runs=2, budget_s=None)
+FAST = EvalConfig(sizes=(200,), warmup=1, runs=3, budget_s=None)
 
 PLUGIN = textwrap.dedent('''
     import numpy as np
@@ -64,6 +64,34 @@ PLUGIN = textwrap.dedent('''
     class Raises(SensorSpy):
         def prepare(self, obs):
             raise RuntimeError("boom")
+
+
+    class Recentres(SensorSpy):
+        """Moves the points it is given in place: the harness's arrays must refuse it."""
+        def query(self, state, points):
+            points -= state
+            return (np.linalg.norm(points, axis=1) - 0.5).astype(np.float32)
+
+
+    class Recorder(SensorSpy):
+        """Remembers every frame it is prepared on and every batch of points it is asked."""
+        prepared, batches = [], []
+
+        def prepare(self, obs):
+            Recorder.prepared.append(obs.keypoints.tobytes())
+            return super().prepare(obs)
+
+        def query(self, state, points):
+            Recorder.batches.append((state.tobytes(), points.copy()))
+            return super().query(state, points)
+
+
+    class TrainedOnTest(SensorSpy):
+        """A learned method whose training data is the split it will be scored on."""
+        identity = None
+
+        def training_data(self):
+            return TrainedOnTest.identity
 ''')
 
 
@@ -95,16 +123,74 @@ def test_frames_and_queries_are_chosen_by_seed(small_dataset, eval_set):
     assert counts.tolist() == [100, 40, 60]   # the stored 50/20/30 shares
 
 
-def test_exact_gt_scores_zero_and_sensor_spy_never_sees_the_mesh(eval_set, plugin):
-    results = evaluate_methods(["exact-gt", "sensor-spy", "humansdf_test_plugin:OracleSpy"], eval_set, FAST)
+def test_frames_align_and_sensor_spy_never_sees_the_mesh(eval_set, plugin):
+    results = evaluate_methods(["trimesh-gt", "sensor-spy", "humansdf_test_plugin:OracleSpy"], eval_set, FAST)
     by_name = {r.name: r for r in results}
     assert all(r.ok for r in results), [r.record["error"] for r in results]
-    exact = by_name["exact-gt"].record["metrics"]
-    assert exact["overall"]["mae"] == 0.0 and exact["overall"]["sign_accuracy"] == 1.0
-    assert exact["safety"]["missed_contact_rate"] == 0.0
+    # An independent engine (trimesh's closest point and ray test) on the meshes the harness
+    # hands out agrees with the stored ground truth: frames, meshes and queries are aligned.
+    ref = by_name["trimesh-gt"].record["metrics"]["overall"]
+    assert ref["mae"] < 1e-4 and ref["sign_accuracy"] > 0.99
+    # The sensor spy answers |q - pelvis| - 0.5 from the keypoints it was given: exactly that
+    # for every frame's own keypoints and queries.
+    want = np.linalg.norm(eval_set.query_points - eval_set.keypoints[:, :1], axis=2) - 0.5
+    np.testing.assert_allclose(by_name["sensor-spy"].predictions, want, rtol=1e-6)
     assert by_name["sensor-spy"].record["method"]["track"] == "sensor"
     assert by_name["humansdf_test_plugin:OracleSpy"].record["method"]["track"] == "oracle"
-    assert by_name["sensor-spy"].record["metrics"]["overall"]["mae"] > 0.05
+
+
+def test_a_method_that_writes_into_its_inputs_fails_alone(eval_set, plugin):
+    before = {k: getattr(eval_set, k).copy() for k in ("keypoints", "surface_points", "query_points", "sdf")}
+    results = evaluate_methods(["humansdf_test_plugin:Recentres", "sensor-spy"], eval_set, FAST)
+    assert not results[0].ok and "read-only" in results[0].record["error"]
+    assert results[1].ok
+    for k, v in before.items():
+        np.testing.assert_array_equal(getattr(eval_set, k), v)
+    want = np.linalg.norm(eval_set.query_points - eval_set.keypoints[:, :1], axis=2) - 0.5
+    np.testing.assert_allclose(results[1].predictions, want, rtol=1e-6)
+
+
+def test_timing_runs_on_other_frames_and_fresh_points(eval_set, plugin):
+    import humansdf_test_plugin as mod
+
+    mod.Recorder.prepared.clear()
+    mod.Recorder.batches.clear()
+    config = EvalConfig(sizes=(300, 700), warmup=2, runs=5, budget_s=None)
+    record = evaluate_methods(["humansdf_test_plugin:Recorder"], eval_set, config)[0].record
+    timed = mod.Recorder.batches[eval_set.sdf.shape[0]:]              # after the accuracy pass
+    by_size = {n: [(s, b) for s, b in timed if len(b) == n] for n in (300, 700)}
+    assert [len(v) for v in by_size.values()] == [7, 7]               # 2 warm-up + 5 timed each
+    for batches in by_size.values():
+        points = np.concatenate([b for _, b in batches])
+        assert len(np.unique(points, axis=0)) == len(points)          # no point is ever asked twice
+        states = [s for s, _ in batches]
+        assert all(a != b for a, b in zip(states, states[1:]))        # consecutive calls: other frames
+    t = record["timing"]
+    assert t["frames"] == 4 and t["query"]["300"]["frames"] == 4 and t["query"]["300"]["runs"] == 5
+    assert len(t["query"]["700"]["runs_ms"]) == 5 and t["prepare"]["warmup"] == 2
+
+
+def test_the_budget_never_cuts_the_reference_below_three_runs(eval_set):
+    config = EvalConfig(sizes=(200, 400), warmup=10, runs=100, budget_s=1e-9)
+    t = evaluate_methods(["trimesh-gt"], eval_set, config)[0].record["timing"]
+    assert [t["query"][n]["runs"] for n in ("200", "400")] == [3, 3] and t["prepare"]["runs"] == 3
+    assert t["query"]["200"]["warmup"] == 1
+
+
+def test_a_method_trained_on_the_test_split_is_refused(small_dataset, eval_set, plugin):
+    import humansdf_test_plugin as mod
+
+    from generators.errors import UserError
+    from generators.leakage import split_identity
+
+    mod.TrainedOnTest.identity = split_identity(small_dataset, "test")
+    with pytest.raises(UserError, match="may not be scored on this split: it was trained on 3 of the 3 sequences"):
+        evaluate_methods(["humansdf_test_plugin:TrainedOnTest"], eval_set, FAST)
+    mixed = evaluate_methods(["humansdf_test_plugin:TrainedOnTest", "aabb"], eval_set, FAST)
+    assert not mixed[0].ok and "may not be scored" in mixed[0].record["error"] and mixed[1].ok
+    # Its own train split shares no subject with test: allowed.
+    mod.TrainedOnTest.identity = split_identity(small_dataset, "train")
+    assert evaluate_methods(["humansdf_test_plugin:TrainedOnTest"], eval_set, FAST)[0].ok
 
 
 def test_bad_methods_fail_with_their_frame_and_the_run_goes_on(eval_set, plugin):
@@ -130,13 +216,18 @@ def test_records_validate_and_predictions_reproduce_the_metrics(eval_set, tmp_pa
         assert validation_errors(record) == []
         with np.load(tmp_path / record["predictions"]["file"]) as z:
             assert z["sample_ids"].tolist() == eval_set.sample_ids
-            recomputed = evaluate_predictions(z["pred"], z["sdf"], z["stratum"])
+            recomputed = evaluate_predictions(z["pred"], z["sdf"], z["stratum"], eval_set.groups(), 0)
         assert json.loads(json.dumps(recomputed)) == record["metrics"]
+        lo, hi = record["metrics"]["overall"]["ci95"]["mae"]
+        assert lo <= record["metrics"]["overall"]["mae"] <= hi
         timing = record["timing"]
-        assert timing["clock"] == "perf_counter_ns" and timing["query"]["200"]["runs"] == 2
-    wn = results[1].record
-    assert wn["speedup"]["reference"] == "trimesh-gt" and wn["speedup"]["query"]["200"] > 1
-    assert results[0].record["speedup"]["query"]["200"] == pytest.approx(1.0)
+        assert timing["clock"] == "perf_counter_ns" and timing["query"]["200"]["runs"] == 3
+    wn, ref = results[1].record, results[0].record
+    assert wn["speedup"]["reference"] == "trimesh-gt"
+    assert wn["speedup"]["query"]["200"] == pytest.approx(
+        ref["timing"]["query"]["200"]["median_ms"] / wn["timing"]["query"]["200"]["median_ms"])
+    assert wn["speedup"]["reference_timing"]["query"]["200"]["runs"] == 3
+    assert ref["speedup"]["query"]["200"] == 1.0
 
 
 def _cli(*args):
@@ -146,7 +237,7 @@ def _cli(*args):
 def test_cli_evaluate_writes_records_and_table(small_dataset, tmp_path):
     out = tmp_path / "results"
     r = _cli("evaluate", "--method", "exact-gt,aabb", "--data", str(small_dataset), "--frames", "2", "--queries", "100",
-             "--sizes", "100", "--warmup", "1", "--runs", "2", "--out", str(out), "--quiet")
+             "--sizes", "100", "--warmup", "1", "--runs", "3", "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     assert "exact-gt" in r.stdout and "aabb" in r.stdout and "prepare ms" in r.stdout
     for name in ("exact-gt", "aabb"):
@@ -160,6 +251,7 @@ def test_cli_evaluate_user_errors_are_one_line(small_dataset, tmp_path):
         (["--method", "aabb", "--param", "size=3"], "has no parameter 'size'"),
         (["--method", "aabb", "--split", "holdout"], "split 'holdout'"),
         (["--method", "aabb", "--queries", "100000"], "--queries must be between"),
+        (["--method", "aabb", "--runs", "2"], "--runs must be at least 3"),
     ]
     if not __import__("torch").cuda.is_available():
         cases.append((["--method", "aabb", "--device", "cuda"], "no CUDA GPU"))

@@ -13,7 +13,7 @@ from benchmark.evaluate import EvalConfig, evaluate_methods
 from benchmark.frames import load_eval_set
 from benchmark.records import write_result
 
-METHODS = ["aabb", "capsules19", "nearest-point"]
+METHODS = ["aabb", "capsules19", "nearest-point", "trimesh-gt"]
 
 
 @pytest.fixture(scope="module")
@@ -21,7 +21,7 @@ def results(small_dataset, tmp_path_factory):
     """Real records of three baselines on the small dataset, as `evaluate` writes them."""
     out = tmp_path_factory.mktemp("results")
     data = load_eval_set(small_dataset, frames=3, queries=200)
-    for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=1, runs=2)):
+    for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=1, runs=3)):
         write_result(out / f"{r.name}.json", r.record, r.predictions, data)
     return out
 
@@ -52,6 +52,57 @@ def test_verify_recomputes_and_catches_edits_and_swaps(results, small_dataset, t
     assert any("content_hash" in p for p in verify_record(results / "capsules19.json", other).problems)
 
 
+def _edited(results, tmp_path, name, edit):
+    folder = tmp_path / "edited"
+    if not folder.exists():
+        shutil.copytree(results, folder)
+    record = json.loads((folder / f"{name}.json").read_text())
+    edit(record)
+    (folder / f"{name}.json").write_text(json.dumps(record))
+    return folder / f"{name}.json"
+
+
+def test_verify_checks_intervals_timing_and_speedups(results, small_dataset, tmp_path):
+    from leaderboard.verify import verify_record
+
+    def ci(r):
+        r["metrics"]["per_band"]["lt_1cm"]["ci95"]["mae"][0] /= 2
+
+    def median(r):
+        r["timing"]["query"]["400"]["median_ms"] /= 3
+
+    def speedup(r):
+        r["speedup"]["query"]["100"] *= 10
+
+    def reference(r):                                   # a faster reference than the run measured
+        r["speedup"]["reference_timing"]["query"]["100"]["median_ms"] *= 10
+
+    def runs(r):
+        t = r["timing"]["query"]["100"]
+        t["runs_ms"], t["runs"] = t["runs_ms"][:1], 1
+
+    cases = [(ci, "metrics.per_band.lt_1cm.ci95.mae"), (median, "timing query 400: median"),
+             (speedup, "speedup at 100: record"), (reference, "speedup at 100: record"), (runs, "schema")]
+    for edit, message in cases:
+        path = _edited(results, tmp_path / edit.__name__, "capsules19", edit)
+        problems = verify_record(path, small_dataset).problems
+        assert any(message in p for p in problems), (edit.__name__, problems)
+    path = _edited(results, tmp_path / "own", "trimesh-gt", reference)
+    assert any("reference's own record" in p for p in verify_record(path, small_dataset).problems)
+
+
+def test_verify_fails_a_record_trained_on_the_test_split(results, small_dataset, tmp_path):
+    from generators.leakage import split_identity
+    from leaderboard.verify import verify_record
+
+    def trained_on(split):
+        return lambda r: r["method"].__setitem__("training_data", split_identity(small_dataset, split))
+
+    bad = verify_record(_edited(results, tmp_path / "test", "aabb", trained_on("test")), small_dataset).problems
+    assert len(bad) == 1 and bad[0].startswith("train-on-test: it was trained on 3 of the 3 sequences")
+    assert verify_record(_edited(results, tmp_path / "train", "aabb", trained_on("train")), small_dataset).ok
+
+
 def test_leaderboard_renders_verified_records_and_skips_a_bad_one(results, small_dataset, tmp_path):
     from leaderboard.build import build_leaderboard
 
@@ -62,11 +113,12 @@ def test_leaderboard_renders_verified_records_and_skips_a_bad_one(results, small
     (folder / "bench-output.json").write_text(json.dumps({"bench": "gt", "rows": []}))   # not a record: ignored
     built = build_leaderboard(folder, [small_dataset], tmp_path / "site", tmp_path / "LEADERBOARD.md")
     assert sorted(p.stem for p in built.rendered) == sorted(METHODS)
+    assert "MAE 95% CI" in (tmp_path / "LEADERBOARD.md").read_text()
     assert [p.name for p, _ in built.skipped] == ["broken.json"] and "schema" in built.skipped[0][1]
     text = (tmp_path / "LEADERBOARD.md").read_text()
     assert "sensor track" in text and all(f"`{m}`" in text for m in METHODS) and "broken.json" in text
     pngs = sorted(p.name for p in (tmp_path / "site").glob("*.png"))
-    assert len(pngs) == 3 and all(p.stat().st_size > 5000 for p in (tmp_path / "site").glob("*.png"))
+    assert len(pngs) >= 3 and all(p.stat().st_size > 5000 for p in (tmp_path / "site").glob("*.png"))
 
 
 def test_page_loads_offline_in_headless_chromium(results, small_dataset, tmp_path):

@@ -56,13 +56,75 @@ def test_measure_counts_warmup_and_runs():
     calls = []
     stats = measure(lambda: calls.append(1), PerfCounterClock(), warmup=3, runs=5, budget_s=None)
     assert (stats.warmup, stats.runs, len(calls)) == (3, 5, 8)
-    assert 0 <= stats.median_ms <= stats.p90_ms
+    assert len(stats.runs_ms) == 5 and stats.median_ms == np.median(stats.runs_ms)
+    assert stats.p90_ms == np.percentile(stats.runs_ms, 90)
 
 
-def test_measure_budget_cuts_but_runs_once():
+def test_measure_budget_cuts_but_never_below_three_runs():
     calls = []
     stats = measure(lambda: calls.append(1), PerfCounterClock(), warmup=10, runs=100, budget_s=1e-12)
-    assert (stats.warmup, stats.runs, len(calls)) == (1, 1, 2)
+    assert (stats.warmup, stats.runs, len(calls)) == (1, 3, 4)
+
+
+def test_a_figure_from_fewer_than_three_runs_is_refused():
+    from benchmark.timing import Measurement
+
+    with pytest.raises(ValueError, match="at least 3"):
+        Measurement(warmup=0, runs=2, budget_s=None)
+
+
+def _bootstrap_by_repetition(pred, gt, groups, weights):
+    """The replicates built literally: each drawn sequence's points repeated as often as drawn."""
+    maes, p95s, signs = [], [], []
+    for w in weights:
+        reps = w[groups].astype(int)
+        e = np.repeat(np.abs(pred - gt), reps)
+        maes.append(e.mean())
+        p95s.append(np.percentile(e, 95, method="inverted_cdf"))
+        signs.append(np.repeat((pred > 0) == (gt > 0), reps).mean())
+    return [np.percentile(x, [2.5, 97.5]).tolist() for x in (maes, p95s, signs)]
+
+
+def test_sequence_bootstrap_equals_resampling_whole_sequences():
+    from benchmark.intervals import accuracy_ci, replicate_weights
+
+    rng = np.random.default_rng(0)
+    groups = np.repeat(np.arange(6), 50)                       # 6 sequences of 50 points
+    gt = rng.uniform(-0.2, 0.3, groups.size)
+    pred = gt + rng.normal(0, 0.01, groups.size) * (1 + groups)  # sequences of very different error
+    weights = replicate_weights(groups, seed=3, replicates=200)
+    assert weights.shape == (200, 6) and (weights.sum(axis=1) == 6).all()
+    ci = accuracy_ci(pred, gt, groups, weights)
+    mae, p95, sign = _bootstrap_by_repetition(pred, gt, groups, weights)
+    np.testing.assert_allclose(ci["mae"], mae, rtol=1e-12)
+    np.testing.assert_allclose(ci["p95"], p95, rtol=1e-12)
+    np.testing.assert_allclose(ci["sign_accuracy"], sign, rtol=1e-12)
+    point = accuracy(pred, gt)["mae"]
+    assert ci["mae"][0] < point < ci["mae"][1]
+
+
+def test_intervals_are_wide_across_sequences_and_tight_within_one():
+    """Points of one sequence are one draw: an interval over 1 sequence has no width, and 5
+    sequences of different error give a wide one however many points each holds."""
+    rng = np.random.default_rng(1)
+    gt = rng.uniform(-0.2, 0.3, 5000)
+    pred = gt + np.repeat([0.001, 0.002, 0.004, 0.008, 0.016], 1000)
+    one = evaluate_predictions(pred, gt, np.zeros(5000, np.uint8), np.zeros(5000, np.int64))
+    assert one["overall"]["ci95"]["mae"][0] == pytest.approx(one["overall"]["ci95"]["mae"][1])
+    five = evaluate_predictions(pred, gt, np.zeros(5000, np.uint8), np.repeat(np.arange(5), 1000))
+    lo, hi = five["overall"]["ci95"]["mae"]
+    assert lo < 0.004 < 0.008 < hi                       # the point estimate is 0.0062
+    assert five["per_stratum"]["near"]["ci95"]["mae"] == [lo, hi]
+    assert five["per_stratum"]["mid"]["ci95"]["mae"] is None          # no point in that stratum
+
+
+def test_ranking_marks_flag_overlapping_intervals():
+    from benchmark.report import ranking_marks
+
+    def record(lo, hi):
+        return {"metrics": {"overall": {"ci95": {"mae": [lo, hi]}}}}
+
+    assert ranking_marks([record(0.001, 0.002), record(0.0015, 0.003), record(0.004, 0.005)]) == ["", "≈", ""]
 
 
 @pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="no CUDA GPU")

@@ -1,5 +1,6 @@
 """Raw motion capture: BVH and ASF/AMC readers on files written here with known rotations, the
-real CMU and HDM05 files of ../shared/mocap (when present), retargeting to Anny, and datasets."""
+real CMU and HDM05 takes in tests/data/mocap (see its README for their attribution), retargeting
+to Anny, and datasets."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from generators import protocol_version
 from generators.errors import UserError
 from generators.motion.asf_amc import read_amc, read_asf
 from generators.motion.bvh import read_bvh
@@ -15,8 +17,7 @@ from generators.motion.mocap import LIMBS, limb_directions, source_joint_positio
 from generators.motion.mocap_clip import METRES_PER_UNIT, MocapFileError, axis_rotations
 from motion_files import amass_file
 
-SHARED = Path(__file__).resolve().parents[2] / "shared" / "mocap"
-needs_shared = pytest.mark.skipif(not SHARED.is_dir(), reason=f"real mocap files not found at {SHARED}")
+MOCAP = Path(__file__).resolve().parent / "data" / "mocap"   # real takes, attribution in its README
 
 # A three-joint chain: root at the origin, a child 10 units up, an end site 5 units along +x.
 BVH = """HIERARCHY\r
@@ -139,12 +140,11 @@ def test_asf_amc_follow_the_acclaim_convention(tmp_path):
 
 @pytest.fixture(scope="module")
 def cmu_clips():
-    bvh = read_bvh(SHARED / "cmu" / "01_01.bvh", drop_first=True)
-    amc = read_amc(SHARED / "cmu" / "01_01.amc", read_asf(SHARED / "cmu" / "01.asf"))
+    bvh = read_bvh(MOCAP / "cmu" / "01_01.bvh", drop_first=True)
+    amc = read_amc(MOCAP / "cmu" / "01_01.amc", read_asf(MOCAP / "cmu" / "01.asf"))
     return bvh, amc
 
 
-@needs_shared
 def test_cmu_bvh_and_asf_amc_readers_agree(cmu_clips):
     """The two formats of CMU trial 01_01, read independently: the same rotations everywhere and the
     same joint positions on the legs and spine (the BVH conversion drops the thorax length above)."""
@@ -169,13 +169,12 @@ def _anny_limb_errors(anny_body, clip, label):
     return {k: np.degrees(np.arccos(np.clip((ours[k] * theirs[k]).sum(1), -1, 1))).max() for k in LIMBS}
 
 
-@needs_shared
 def test_retargeted_limbs_point_where_the_performer_s_do(anny_body, cmu_clips):
     """Every frame of the CMU take (BVH and ASF/AMC) and the HDM05 take: upper arms, forearms,
     thighs, shins and the neck of the posed Anny body within 1 degree of the source skeleton's;
     the spine (pelvis to neck, three segments of other proportions: 4.9 deg at worst on the BVH,
     whose conversion drops the thorax's length) within 5.5 degrees."""
-    hdm = read_amc(SHARED / "hdm05" / "HDM_dg_06-03_03_120.amc", read_asf(SHARED / "hdm05" / "HDM_dg.asf"))
+    hdm = read_amc(MOCAP / "hdm05" / "HDM_dg_06-03_03_120.amc", read_asf(MOCAP / "hdm05" / "HDM_dg.asf"))
     for clip, label in ((cmu_clips[0], "01_01.bvh"), (cmu_clips[1], "01_01.amc"), (hdm, "HDM_dg_06-03_03_120")):
         errors = _anny_limb_errors(anny_body, clip, label)
         assert errors["spine"] < 5.5 and max(e for k, e in errors.items() if k != "spine") < 1.0, (label, errors)
@@ -197,7 +196,6 @@ def test_root_displacement_scales_to_the_body(anny_body):
         assert abs((pelvis[1, 0] - pelvis[0, 0]) - expected) < 0.02 * expected
 
 
-@needs_shared
 def test_mocap_datasets_generate_and_validate(tmp_path):
     import json
 
@@ -208,14 +206,14 @@ def test_mocap_datasets_generate_and_validate(tmp_path):
     mocap = tmp_path / "hdm05"
     mocap.mkdir()
     for name in ("HDM_dg.asf", "HDM_dg_06-03_03_120.amc"):
-        (mocap / name).write_bytes((SHARED / "hdm05" / name).read_bytes())
+        (mocap / name).write_bytes((MOCAP / "hdm05" / name).read_bytes())
     (mocap / "HDM_dg_01-01_01_120.amc").write_text(":FULLY-SPECIFIED\n:DEGREES\n")       # bad on its own
     config = GenerateConfig(dataset="hdm05-mocap", mocap_dir=str(mocap), frames_per_sequence=2, queries=300,
                             split_ratios=(0.0, 0.0, 1.0))
     root = generate(config, tmp_path / "out", workers=1, progress=False).path
     assert validate_dataset(root) == []
     card = json.loads((root / "dataset.json").read_text())
-    assert root.name == card["version"] == "1.2.0"          # raw mocap's protocol; synthetic stays at 1.1.0
+    assert root.name == card["version"] == protocol_version("hdm05-mocap")
     assert card["counts"]["test"]["samples"] == 10 and card["motion_source"]["sequences"] == 1
     assert "no frames" in card["motion_source"]["skipped"][0]["reason"]
     assert "CC BY-SA 3.0" in card["motion_source"]["licence"]

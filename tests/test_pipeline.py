@@ -14,14 +14,17 @@ import pyarrow.parquet as pq
 import pytest
 
 from generators.errors import UserError
-from generators.ground_truth import MeshSDF
+import igl
+import trimesh
+
+from generators import protocol_version
 from generators.pipeline import generate
 from generators.plan import GenerateConfig
 from generators.validate import validate_dataset
 from generators.writer import file_sha256, write_json, write_npz
 
 ROOT = Path(__file__).resolve().parents[1]
-CLI_SMALL = ["--sequences", "5", "--frames-per-sequence", "2", "--queries", "600", "--split", "0.6/0.2/0.2",
+CLI_SMALL = ["--sequences", "9", "--frames-per-sequence", "1", "--queries", "600", "--split-ratios", "0.6/0.2/0.2",
              "--shard-size", "4", "--quiet"]
 
 
@@ -46,10 +49,18 @@ def test_small_dataset_is_valid_and_complete(small_dataset, small_config):
         assert "vertices" in z.files
         # Bodies stand on the floor.
         assert abs(z["vertices"][:, :, 2].min()) < 1e-6
-        # The stored SDF is the ground truth of the stored points on the stored mesh.
+        # The stored SDF is the ground truth of the stored points on the stored mesh, checked with
+        # other engines: trimesh's closest point for the distance, libigl's exact winding number
+        # for the sign (inside overlapping parts the depth, to the union's boundary, may be larger).
         faces = np.load(small_dataset / "faces.npy")
-        recomputed = MeshSDF(z["vertices"][0], faces)(z["query_points"][0])
-        np.testing.assert_allclose(z["sdf"][0], recomputed, atol=1e-7)
+        mesh = trimesh.Trimesh(z["vertices"][0].astype(np.float64), faces, process=False)
+        q = z["query_points"][0].astype(np.float64)
+        nearest = trimesh.proximity.closest_point(mesh, q)[1]
+        inside = igl.winding_number(mesh.vertices, faces.astype(np.int64), q) > 0.5
+        sdf = z["sdf"][0].astype(np.float64)
+        np.testing.assert_array_equal(sdf < 0, inside)
+        np.testing.assert_allclose(sdf[~inside], nearest[~inside], atol=2e-6)
+        assert (-sdf[inside] >= nearest[inside] - 2e-6).all()
     with np.load(small_dataset / "shards" / "train-00000.npz") as z:
         assert "vertices" not in z.files
     assert 0.1 < card["statistics"]["fraction_within_1cm"] < 0.3
@@ -66,13 +77,13 @@ def test_killed_run_resumes_to_the_same_hash(small_dataset, tmp_path):
     args = ["generate", "--out", str(tmp_path), *CLI_SMALL]
     proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), *args], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    shards = tmp_path / "synthetic" / "1.1.0" / "shards"
+    shards = tmp_path / "synthetic" / protocol_version("synthetic") / "shards"
     deadline = time.time() + 300
     while time.time() < deadline and len(list(shards.glob("*.npz"))) < 2:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    root = tmp_path / "synthetic" / "1.1.0"
+    root = tmp_path / "synthetic" / protocol_version("synthetic")
     finished = {p.name: p.stat().st_mtime_ns for p in shards.glob("*.npz")}
     assert 2 <= len(finished) < len(_card(small_dataset)["shards"])
     assert not (root / "dataset.json").exists()
@@ -110,7 +121,61 @@ def test_validate_catches_a_leaked_sequence(small_dataset, tmp_path):
     split = table.column("split").to_pylist()
     split[0] = "test" if split[0] != "test" else "train"
     pq.write_table(table.set_column(table.schema.get_field_index("split"), "split", pa.array(split)), ds / "manifest.parquet")
-    assert any("leakage" in p for p in validate_dataset(ds))
+    problems = validate_dataset(ds)
+    assert any("manifest.parquet: sha256 differs" in p for p in problems)
+    assert any("split leakage: sequence" in p for p in problems)
+
+
+def _rehash(ds: Path) -> None:
+    """Make the card agree with an edited manifest, as a careless tool (or a cheat) would."""
+    from generators.writer import content_hash
+
+    card = _card(ds)
+    card["manifest_sha256"] = file_sha256(ds / "manifest.parquet")
+    card["content_hash"] = content_hash(card)
+    write_json(ds / "dataset.json", card)
+
+
+def test_tampered_splits_change_the_content_hash(small_dataset, tmp_path):
+    """Moving a whole test subject into train keeps every shard, and changes the dataset's identity."""
+    ds = _copy(small_dataset, tmp_path / "ds")
+    table = pq.read_table(ds / "manifest.parquet")
+    split = ["train" if s == "test" else s for s in table.column("split").to_pylist()]
+    pq.write_table(table.set_column(table.schema.get_field_index("split"), "split", pa.array(split)), ds / "manifest.parquet")
+    assert validate_dataset(ds)[0].startswith("manifest.parquet: sha256 differs")
+    before = _card(ds)["content_hash"]
+    _rehash(ds)
+    assert _card(ds)["content_hash"] != before
+
+
+def test_validate_catches_subject_leakage(small_dataset, tmp_path):
+    ds = _copy(small_dataset, tmp_path / "ds")
+    table = pq.read_table(ds / "manifest.parquet")
+    rows = table.to_pydict()
+    test_subject = next(sub for sub, sp in zip(rows["subject"], rows["split"]) if sp == "test")
+    train_subject = next(sub for sub, sp in zip(rows["subject"], rows["split"]) if sp == "train")
+    subject = [test_subject if s == train_subject else s for s in rows["subject"]]   # one performer, two splits
+    pq.write_table(table.set_column(table.schema.get_field_index("subject"), "subject", pa.array(subject)),
+                   ds / "manifest.parquet")
+    _rehash(ds)
+    assert validate_dataset(ds) == [f"subject leakage: subject {test_subject} is in several splits"]
+
+
+def test_an_edited_card_config_fails_validation(small_dataset, tmp_path):
+    ds = _copy(small_dataset, tmp_path / "ds")
+    card = _card(ds)
+    card["config"]["split_ratios"] = [0.9, 0.05, 0.05]
+    write_json(ds / "dataset.json", card)
+    assert validate_dataset(ds) == ["content_hash does not match the card's files and config (the card was edited)"]
+
+
+def test_splits_are_by_subject_and_subjects_perform_several_motions(small_dataset):
+    from generators.validate import dataset_leakage
+
+    report = dataset_leakage(small_dataset)
+    assert report.split_by == "subject" and report.subjects_in_several_splits == ()
+    assert report.test_sequences == 3 and report.test_pairs_seen_in_train == 0
+    assert report.motion_types_per_subject == (3, 3)
 
 
 def test_validate_catches_a_nan(small_dataset, tmp_path):
@@ -123,7 +188,7 @@ def test_validate_catches_a_nan(small_dataset, tmp_path):
     card["shards"][rel] = write_npz(ds / rel, arrays)
     from generators.writer import content_hash
 
-    card["content_hash"] = content_hash(card["shards"])
+    card["content_hash"] = content_hash(card)
     write_json(ds / "dataset.json", card)
     problems = validate_dataset(ds)
     assert problems == ["train-00000: sdf holds 1 NaN/inf values"]
@@ -143,7 +208,8 @@ def test_other_config_in_the_same_directory_is_refused(small_dataset, small_conf
     (["generate", "--body", "smplx"], "unknown body model"),
     (["generate", "--workers", "0"], "--workers"),
     (["generate", "--queries", "-3"], "--queries"),
-    (["generate", "--split", "0.5/0.5"], "TRAIN/VAL/TEST"),
+    (["generate", "--split-ratios", "0.5/0.5"], "TRAIN/VAL/TEST"),
+    (["generate", "--split-by", "frame"], "--split-by"),
     (["generate", "--frobnicate"], "unrecognized arguments"),
     (["show", "/nonexistent/dir", "--out", "x.png"], "not a dataset directory"),
     (["bench", "nope"], "unknown benchmark"),
@@ -164,8 +230,14 @@ def test_cli_refuses_another_config_without_traceback(small_dataset):
 
 
 def test_show_writes_a_picture(small_dataset, tmp_path):
-    r = _cli("show", str(small_dataset), "--out", str(tmp_path / "s.png"))
+    import matplotlib.image
+
+    r = _cli("show", "--data", str(small_dataset), "--out", str(tmp_path / "s.png"))
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "s.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    image = matplotlib.image.imread(tmp_path / "s.png")[..., :3]
+    # The samples are drawn: not a blank canvas, and the SDF colour map's red and blue both appear.
+    assert image.std() > 0.05
+    assert ((image[..., 0] > 0.6) & (image[..., 2] < 0.4)).sum() > 100
+    assert ((image[..., 2] > 0.6) & (image[..., 0] < 0.4)).sum() > 100
     r = _cli("show", str(small_dataset), "--sample", "nope", "--out", str(tmp_path / "t.png"))
     assert r.returncode == 2 and "no sample" in r.stderr

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from baselines.base import SDFMethod
+from generators import protocol_version
 from baselines.mesh_gt import ExactGT
 from benchmark.planning.clearance import FieldClearance
 from benchmark.planning.execute import run_scene
@@ -139,6 +140,27 @@ def test_bad_scenes_and_failing_methods_are_reported_per_scene(scene):
     assert run_scene(crowded, ExactGT()).status == "start_in_collision"
 
 
+class _WritesIntoPoints(ExactGT):
+    name = "writes-into-points"
+
+    def query(self, state, points):
+        points *= 1.0
+        return super().query(state, points)
+
+
+def test_harness_errors_stop_the_run_and_method_errors_stay_the_scene_s(scene, monkeypatch):
+    outcome = run_scene(scene, _WritesIntoPoints())
+    assert outcome.status == "method_error" and "read-only" in outcome.error
+    import benchmark.planning.execute as execute
+
+    def broken(*args, **kwargs):
+        raise KeyError("a bug in the harness")
+
+    monkeypatch.setattr(execute, "plan", broken)
+    with pytest.raises(KeyError, match="a bug in the harness"):
+        run_scene(scene, ExactGT())
+
+
 def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     from benchmark.planning.run import validation_errors
     from cli import main
@@ -151,7 +173,11 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     assert set(record["methods"]) == {"exact-gt", "aabb"} and len(record["scenes"]) == 1
     gt = record["scenes"][0]["results"]["exact-gt"]
     assert gt["success"] and gt["collision_steps"] == 0 and gt["sdf_points"] > 0
-    assert png.stat().st_size > 10_000
+    from PIL import Image
+
+    with Image.open(png) as picture:
+        pixels = np.asarray(picture.convert("RGB"), dtype=float)
+    assert pixels.std() > 10 and len(np.unique(pixels.reshape(-1, 3), axis=0)) > 50   # drawn, not blank
     assert "| exact-gt |" in capsys.readouterr().out
     assert main(["plan", "--method", "no-such-method", "--scenes", "1", "--out", str(out)]) == 2
 
@@ -166,7 +192,6 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     gif = tmp_path / "plan.gif"
     assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--out", str(tmp_path / "gif" / "one.json"),
                  "--render", str(gif), "--quiet"]) == 0
-    from PIL import Image
 
     with Image.open(gif) as animation:
         assert animation.n_frames > 10
@@ -189,7 +214,7 @@ def test_the_person_can_come_from_a_dataset_sequence(small_dataset, tmp_path):
     assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--out", str(out),
                  "--quiet"]) == 0
     record = json.loads(out.read_text())
-    assert record["protocol"]["person"].startswith("dataset synthetic 1.1.0 test")
+    assert record["protocol"]["person"].startswith(f"dataset synthetic {protocol_version('synthetic')} test")
     scene = record["scenes"][0]
     assert scene["sequence_id"].startswith("proc-") and scene["results"]["exact-gt"]["success"]
     assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--split", "train",

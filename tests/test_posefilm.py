@@ -176,7 +176,7 @@ def test_posefilm_method_in_the_harness(small_dataset, tiny_checkpoint, tmp_path
     assert shipped.stat().st_size < tiny_checkpoint.stat().st_size   # fp16
     data = load_eval_set(small_dataset, frames=3, queries=200)
     method = "baselines.posefilm.method:PoseFiLMMethod"
-    config = EvalConfig(sizes=(300,), warmup=1, runs=2, budget_s=None)
+    config = EvalConfig(sizes=(300,), warmup=1, runs=3, budget_s=None)
     fp32, bf16 = evaluate_methods([method], data, config, {method: {"checkpoint": str(shipped)}})[0], \
         evaluate_methods([method], data, config, {method: {"checkpoint": str(shipped), "precision": "bf16"}})[0]
     for r in (fp32, bf16):
@@ -285,11 +285,11 @@ def test_stage_bench_times_every_stage(small_dataset):
     from benchmark.posefilm_bench import run_stage_bench
 
     data = load_eval_set(small_dataset, frames=1, queries=300)
-    rows = run_stage_bench(data, "posefilm-synthetic.pt", (100, 300), warmup=1, runs=2)
+    rows = run_stage_bench(data, "posefilm-synthetic.pt", (100, 300), warmup=1, runs=3)
     assert [(r.stage, r.per) for r in rows] == [
         ("pointnet", "frame"), ("keypoint_mlp", "frame"), ("fusion", "frame"), ("film_generator", "frame"),
         ("encode (all of the above)", "frame"), ("decode", "100 queries"), ("decode", "300 queries")]
-    assert all(r.median_ms > 0 and r.runs == 2 for r in rows)
+    assert all(r.median_ms > 0 and r.runs == 3 for r in rows)
 
 
 def test_untrained_local_variant_starts_at_the_nearest_point_wn_baseline(small_dataset):

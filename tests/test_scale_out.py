@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+from generators import protocol_version
 from generators.executors import Executor
 from generators.pipeline import generate
 from generators.plan import GenerateConfig
@@ -45,8 +46,8 @@ def test_generation_writes_to_an_fsspec_url_whole_files_only(local_run, tmp_path
 
     fs, url = fsspec.filesystem("memory"), f"memory://{tmp_path.name}/data"
     report = generate(CONFIG, url, progress=False)
-    assert report.path == f"{url}/synthetic/1.1.0" and report.built_shards == len(list((local_run / "shards").iterdir()))
-    remote = f"/{tmp_path.name}/data/synthetic/1.1.0"
+    assert report.path == f"{url}/synthetic/{protocol_version('synthetic')}" and report.built_shards == len(list((local_run / "shards").iterdir()))
+    remote = f"/{tmp_path.name}/data/synthetic/{protocol_version('synthetic')}"
     for shard in (local_run / "shards").iterdir():
         assert fs.cat_file(f"{remote}/shards/{shard.name}") == shard.read_bytes()
     assert json.loads(fs.cat_file(f"{remote}/dataset.json"))["content_hash"] == _hash(local_run)
@@ -123,7 +124,8 @@ def test_two_gloo_processes_train_what_one_does_and_write_once(small_dataset, tm
 def test_generate_bench_runs_the_executors_side_by_side():
     from benchmark.generate_bench import CMU_PROTOCOL_SAMPLES, run_generate_bench
 
-    result = run_generate_bench(GenerateConfig(sequences=3, frames_per_sequence=1, queries=500, split_ratios=(0.4, 0.3, 0.3)))
+    result = run_generate_bench(GenerateConfig(sequences=3, frames_per_sequence=1, queries=500, split_ratios=(0.4, 0.3, 0.3),
+                                               split_by="sequence"))
     runs = result["runs"]
     assert [r["executor"] for r in runs] == ["local, 1 process", "local, 2 processes", "dask, LocalCluster of 2 workers"]
     assert all(r["samples"] == 15 and r["content_hash"] == runs[0]["content_hash"] for r in runs)

@@ -1,4 +1,4 @@
-"""The paper's four training losses (DESIGN.md 3), as pure torch functions."""
+"""The paper's four training losses (docs/ARCHITECTURE.md, protocol), as pure torch functions."""
 
 from __future__ import annotations
 

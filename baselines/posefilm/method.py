@@ -90,8 +90,8 @@ class PoseFiLMMethod(SDFMethod):
     def prepare(self, obs: Observation) -> tuple:
         """``(cond, pelvis, cloud)``: the decoder's per-frame condition (FiLM parameters), the
         frame's origin and (``local``) its point cloud."""
-        kp = torch.as_tensor(np.asarray(obs.keypoints, np.float32), device=self.device)[None]
-        surf = torch.as_tensor(np.asarray(obs.surface_points, np.float32), device=self.device)[None]
+        kp = torch.tensor(np.asarray(obs.keypoints, np.float32), device=self.device)[None]
+        surf = torch.tensor(np.asarray(obs.surface_points, np.float32), device=self.device)[None]
         c, _ = self._encode(*centre_on_pelvis(kp, surf)[:2])
         c = self.model.condition(c)
         cloud = frame_cloud(obs.surface_points, obs.keypoints) if self.neighbours else None
@@ -101,7 +101,7 @@ class PoseFiLMMethod(SDFMethod):
     def query(self, state, points: np.ndarray) -> np.ndarray:
         c, origin, cloud = state
         points = np.asarray(points, np.float32)
-        q = torch.as_tensor(points, device=self.device)[None] - origin
+        q = torch.tensor(points, device=self.device)[None] - origin
         out = []
         for b in range(0, q.shape[1], self.batch):
             local = None if cloud is None else torch.as_tensor(

@@ -1,4 +1,4 @@
-"""The PoseFiLM-SDF network (DESIGN.md 3): 32 keypoints + 2,048 surface points -> dual encoder ->
+"""The PoseFiLM-SDF network (docs/ARCHITECTURE.md, protocol): 32 keypoints + 2,048 surface points -> dual encoder ->
 FiLM-conditioned SDF decoder, one forward pass, no per-instance optimisation.
 
 Sizes are exactly the paper's; the paper's "2.8 M parameters" does not follow from them

@@ -30,6 +30,7 @@ from baselines.posefilm.local_features import frame_cloud, local_features
 from baselines.posefilm.losses import LossWeights, training_loss
 from baselines.posefilm.model import ModelConfig, PoseFiLM, centre_on_pelvis, parameter_count
 from generators.errors import UserError
+from generators.leakage import split_identity
 from generators.plan import rng_for
 from generators.writer import atomic_write, write_json
 
@@ -192,8 +193,8 @@ def validation_batches(val, config: TrainConfig) -> list[dict]:
     batches = []
     for b in range(0, len(val.sample_ids), config.batch_size):
         sl = slice(b, b + config.batch_size)
-        batch = {"keypoints": torch.from_numpy(val.keypoints[sl]), "surface": torch.from_numpy(val.surface_points[sl]),
-                 "queries": torch.from_numpy(val.query_points[sl]), "sdf": torch.from_numpy(val.sdf[sl])}
+        batch = {k: torch.tensor(a[sl]) for k, a in (("keypoints", val.keypoints), ("surface", val.surface_points),
+                                                      ("queries", val.query_points), ("sdf", val.sdf))}
         if k:
             batch["local"] = torch.from_numpy(np.stack([
                 local_features(frame_cloud(s, kp), q, k)
@@ -267,7 +268,7 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
         global_batchnorm(model, device)
         step_module = DistributedDataParallel(step_module, device_ids=[ranks.local_rank] if device != "cpu" else None)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    dataset = {k: train_set.card[k] for k in ("name", "version", "content_hash")}
+    dataset = split_identity(data_root, "train")
     state = {"epoch": 0, "step": 0, "history": [], "best": None, "stale": 0, "seconds": 0.0}
     if resume and last.exists():
         ckpt = load_checkpoint(last)

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.evaluate import checked
+from benchmark.evaluate import call_method, checked
 from benchmark.planning.robot import SphereModel
 
 if TYPE_CHECKING:
@@ -60,7 +60,8 @@ class FieldClearance:
     def _state(self, frame: int):
         if frame not in self._states:
             t = time.perf_counter()
-            self._states[frame] = self.method.prepare(self.person.observation(frame, self.method.inputs))
+            obs = self.person.observation(frame, self.method.inputs)
+            self._states[frame] = call_method("prepare", f"{frame} of the person", lambda: self.method.prepare(obs))
             self.usage.prepare_seconds += time.perf_counter() - t
             self.usage.frames += 1
         return self._states[frame]
@@ -70,8 +71,10 @@ class FieldClearance:
         centres = self.spheres.centres(q, self.base)
         state = self._state(frame)
         points = centres.reshape(-1, 3).astype(np.float32)
+        points.setflags(write=False)
         t = time.perf_counter()
-        sdf = checked(self.method.query(state, points), len(points)).astype(np.float64)
+        sdf = call_method("query", f"{frame} of the person",
+                          lambda: checked(self.method.query(state, points), len(points))).astype(np.float64)
         self.usage.query_seconds += time.perf_counter() - t
         self.usage.points += len(points)
         self.usage.calls += 1

@@ -23,6 +23,7 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.mesh_gt import ExactGT
+from benchmark.evaluate import MethodFailure
 from benchmark.planning.clearance import FieldClearance
 from benchmark.planning.planner import densify, plan
 from benchmark.planning.robot import JOINT_LIMITS, SphereModel, flange_positions
@@ -91,8 +92,8 @@ def run_scene(scene: Scene, method: SDFMethod, config: PlanningConfig = Planning
     outcome = SceneOutcome("timeout")
     try:
         _execute(scene, field_, truth, config, outcome)
-    except Exception as exc:             # a method failing mid-plan is this scene's result, not the run's
-        outcome.status, outcome.error = "method_error", f"{type(exc).__name__}: {exc}"
+    except MethodFailure as exc:         # a method failing mid-plan is this scene's result; a harness error stops the run
+        outcome.status, outcome.error = "method_error", str(exc)
     outcome.usage = field_.usage.to_dict()
     return outcome
 

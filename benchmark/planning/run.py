@@ -27,7 +27,6 @@ from generators.bodies import load_body_model
 from generators.writer import write_json
 from schemas import load_schema
 
-DEFAULT_METHODS = ("exact-gt", "posefilm", "capsules19", "nearest-point", "aabb")
 UNSOLVABLE = ("start_in_collision", "goal_in_collision")
 RECORD_VERSION = "1.0.0"
 

@@ -28,7 +28,7 @@ from generators.motion.base import MotionSequence
 from generators.motion.mocap_clip import MocapFileError
 from generators.motion.skeleton import NUM_JOINTS
 
-SMPLH_NEUTRAL_J0_Z = 0.028   # metres: world z of SMPL-H's neutral rest pelvis offset (DESIGN.md 4b)
+SMPLH_NEUTRAL_J0_Z = 0.028   # metres: world z of SMPL-H's neutral rest pelvis offset (docs/ARCHITECTURE.md, motion conventions)
 SUBSETS = {"cmu": "CMU", "grab": "GRAB", "humaneva": "HumanEva", "hdm05": "HDM05"}
 LICENCE = ("AMASS (non-commercial research licence, amass.is.tue.mpg.de; cite Mahmood et al., ICCV 2019) "
            "and the licence of its {subset} subset; no AMASS file is redistributed")

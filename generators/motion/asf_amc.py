@@ -6,7 +6,7 @@ or ``rad``), ``:root`` (``order`` of the root's channels, ``axis``, ``position``
 ``dof``), ``:hierarchy``. AMC: a frame number, then one line per bone with one value per
 dof (``:FULLY-SPECIFIED``, ``:DEGREES``). No frame rate is stored (CMU and HDM05: 120 fps).
 
-Forward kinematics (DESIGN.md 4b, checked against the CMU BVH conversion): C = Rz Ry Rx of
+Forward kinematics (docs/ARCHITECTURE.md, motion conventions; checked against the CMU BVH conversion): C = Rz Ry Rx of
 the bone's axis, M = Rz Ry Rx of its dof values, G_j = G_parent C M C^T, the root's G the
 rotation of its channels; a bone starts at its parent's end and ends at start + G_j
 direction length. Text is latin-1 (an HDM05 header has a 'u-umlaut'), CRLF or LF, ``#`` comments.
@@ -167,7 +167,7 @@ def read_amc(path: Path, skeleton: Skeleton, fps: float = 120.0) -> MocapClip:
         chans = [c.lower() for c in channels[name]]
         v = values.get(name, np.zeros((count, 0)))
         rot = [k for k, c in enumerate(chans) if c.startswith("r")]
-        # M = Rz Ry Rx whatever order the dofs are listed in (DESIGN.md 4b)
+        # M = Rz Ry Rx whatever order the dofs are listed in (docs/ARCHITECTURE.md, motion conventions)
         angles = np.zeros((count, 3))
         for k in rot:
             angles[:, "xyz".index(chans[k][1])] = v[:, k] * scale

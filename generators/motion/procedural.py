@@ -296,13 +296,25 @@ def make_sequence(label: str, sequence_id: str, subject_id: str, rng: np.random.
 
 
 def procedural_sequence(index: int, count: int, seed: int, subjects: int | None = None) -> MotionSequence:
-    """Clip ``index`` of a set of ``count`` clips: motion types cycle, ``subjects`` performers
-    (default count/4). It depends only on (index, count, seed, subjects)."""
-    subjects = subjects or max(1, -(-count // 4))
+    """Clip ``index`` of a set of ``count`` clips by ``subjects`` performers (default count/4).
+
+    Subject and motion type are independent: the clips are dealt to the subjects in contiguous,
+    balanced blocks, and subject k's j-th clip takes the j-th type of a seeded permutation of
+    the 10 types drawn for that subject. So every subject performs several distinct types and
+    every type is performed by several subjects (about count/10 of them), and a split by
+    subject leaves no (subject, motion) pair on both sides. It depends only on (index, count,
+    seed, subjects).
+    """
+    if not 0 <= index < count:
+        raise ValueError(f"clip index {index} is outside 0..{count - 1}")
+    subjects = min(count, subjects or max(1, -(-count // 4)))
+    subject = index * subjects // count
+    first = -(-subject * count // subjects)                 # the subject's first clip
+    types = np.random.default_rng([seed, subject, 0x6D6F74]).permutation(len(MOTION_TYPES))
+    label = MOTION_TYPES[types[(index - first) % len(MOTION_TYPES)]]
     rng = np.random.default_rng([seed, index])
-    label = MOTION_TYPES[index % len(MOTION_TYPES)]
-    subject = f"proc-s{index % subjects:03d}"
-    return make_sequence(label, f"{subject}-{label}-{index:05d}", subject, rng)
+    subject_id = f"proc-s{subject:03d}"
+    return make_sequence(label, f"{subject_id}-{label}-{index:05d}", subject_id, rng)
 
 
 def procedural_sequences(count: int, seed: int, subjects: int | None = None) -> list[MotionSequence]:
