@@ -154,7 +154,7 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
             raise
         return MethodResult(name, {**record, "status": "failed", "error": str(exc)})
     record["method"] = method_block(method)
-    leak = training_overlap(method.training_data(), data.split)
+    leak = training_overlap(method.training_data(), data.identity)
     if leak:
         message = f"{name} may not be scored on this split: {leak}"
         if strict:

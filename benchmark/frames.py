@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Mesh, Observation
+from baselines.base import Mesh, Observation, read_only
 from generators.errors import UserError
 from generators.plan import rng_for
 from generators.render import require_dataset
@@ -30,7 +30,7 @@ class EvalSet:
     keypoints ``(F, 32, 3)``, surface_points ``(F, S, 3)``, vertices ``(F, V, 3)`` or ``None``
     when the split stores no meshes, faces ``(Fc, 3)``, query_points ``(F, q, 3)``, sdf
     ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
-    ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample); ``split``
+    ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample); ``identity``
     describes the whole split (:func:`generators.leakage.split_identity`), for the leakage check
     of learned methods.
     """
@@ -38,7 +38,7 @@ class EvalSet:
     dataset: dict          # name, version, content_hash, split
     sample_ids: list[str]
     sequence_ids: list[str]
-    split: dict
+    identity: dict
     keypoints: np.ndarray
     surface_points: np.ndarray
     vertices: np.ndarray | None
@@ -71,17 +71,12 @@ class EvalSet:
         rng = rng_for(seed, "timing-points", frame, count, run)
         if self.vertices is not None:
             points, _ = sample_queries(SurfaceSampler(self.vertices[frame], self.faces), count, rng)
-            return _read_only(points.astype(np.float32))
+            return read_only(points.astype(np.float32))
         if count > self.query_points.shape[1]:
             raise UserError(f"split {self.dataset['split']!r} stores no meshes to draw {count} timing points from "
                             f"(it keeps {self.query_points.shape[1]} queries per frame); time on val/test, or "
                             "lower --sizes")
         return self.query_points[frame][np.sort(rng.permutation(self.query_points.shape[1])[:count])]
-
-
-def _read_only(a: np.ndarray) -> np.ndarray:
-    a.setflags(write=False)
-    return a
 
 
 def subsample_queries(stratum: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -142,12 +137,12 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
             parts["query_stratum"].append(arrays["query_stratum"][r][keep])
             order.append(i)
     has_mesh = len(parts["vertices"]) == len(order)
-    arrays = {k: _read_only(np.stack(v)) for k, v in parts.items() if v and (k != "vertices" or has_mesh)}
+    arrays = {k: read_only(np.stack(v)) for k, v in parts.items() if v and (k != "vertices" or has_mesh)}
     return EvalSet(
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
                  "split": split},
         sample_ids=[m["sample_id"][i] for i in order], sequence_ids=[m["sequence_id"][i] for i in order],
-        split=split_identity(root, split),
+        identity=split_identity(root, split),
         keypoints=arrays["keypoints"], surface_points=arrays["surface_points"], vertices=arrays.get("vertices"),
-        faces=_read_only(faces), query_points=arrays["query_points"], sdf=arrays["sdf"],
+        faces=read_only(faces), query_points=arrays["query_points"], sdf=arrays["sdf"],
         stratum=arrays["query_stratum"])

@@ -112,7 +112,7 @@ def verify_record(path: Path, data_root: Path) -> Checked:
     else:
         problems += _differences(evaluate_predictions(stored["pred"], data.sdf, data.stratum, data.groups(),
                                                       record["protocol"]["seed"]), record["metrics"])
-    leak = training_overlap(record["method"].get("training_data"), data.split)
+    leak = training_overlap(record["method"].get("training_data"), data.identity)
     if leak:
         problems.append(f"train-on-test: {leak}")
     problems += timing_problems(record)
