@@ -131,7 +131,7 @@ def test_page_loads_offline_in_headless_chromium(results, small_dataset, tmp_pat
     run = subprocess.run([browser, "--headless", "--no-sandbox", "--disable-gpu", "--virtual-time-budget=5000",
                           "--dump-dom", built.page.resolve().as_uri()], capture_output=True, text=True, timeout=120)
     dom = run.stdout
-    assert dom.count("<table") == 1 and all(m in dom for m in METHODS)
+    assert dom.count("<table") == 2 and all(m in dom for m in METHODS)      # the sensor and the oracle track
     loaded = re.search(r'data-images-loaded="(\d+)" data-images-total="(\d+)"', dom)
     assert loaded and loaded.group(1) == loaded.group(2) == "3", dom[:300]
     assert "ERR_FILE_NOT_FOUND" not in run.stderr

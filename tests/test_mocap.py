@@ -214,6 +214,7 @@ def test_mocap_datasets_generate_and_validate(tmp_path):
     assert validate_dataset(root) == []
     card = json.loads((root / "dataset.json").read_text())
     assert root.name == card["version"] == protocol_version("hdm05-mocap")
+    assert card["config"]["split_by"] == "sequence"          # recorded motion: the paper's split, stated on the card
     assert card["counts"]["test"]["samples"] == 10 and card["motion_source"]["sequences"] == 1
     assert "no frames" in card["motion_source"]["skipped"][0]["reason"]
     assert "CC BY-SA 3.0" in card["motion_source"]["licence"]

@@ -137,3 +137,30 @@ def test_amass_on_smplh_generates_a_valid_dataset_with_the_sequence_betas(tmp_pa
                 np.testing.assert_allclose(shape[1:], z["betas"])
             else:
                 assert 0 < np.abs(np.asarray(shape[1:]) - z["betas"]).max() < 1.5
+
+
+def test_an_inside_out_body_model_is_refused_in_one_line_before_any_shard(tmp_path):
+    """A user's model file whose faces wind inwards would give an SDF positive everywhere."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from motion_files import amass_file
+
+    for gender, seed in (("male", 0), ("female", 1)):
+        (tmp_path / "smplh" / gender).mkdir(parents=True)
+        model = synthetic_smplh(seed)
+        model["f"] = model["f"][:, [0, 2, 1]]
+        np.savez(tmp_path / "smplh" / gender / "model.npz", **model)
+    subject = tmp_path / "amass" / "CMU" / "01"
+    subject.mkdir(parents=True)
+    amass_file(subject / "01_01_poses.npz", 12, 0, gender="male")
+    repo = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(repo / "cli.py"), "generate", "--dataset", "cmu", "--body", "smplh",
+                        "--smplh-dir", str(tmp_path / "smplh"), "--amass-dir", str(tmp_path / "amass"),
+                        "--out", str(tmp_path / "out"), "--queries", "300", "--quiet"],
+                       capture_output=True, text=True, cwd=repo)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "mesh is inside out" in r.stderr
+    written = sorted(p.name for p in (tmp_path / "out").rglob("*") if p.is_file())
+    assert written == ["generation.json"]                       # no shard, no faces, no card
