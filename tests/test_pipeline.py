@@ -1,7 +1,6 @@
 """End-to-end generation on the real Anny body: determinism, resume, validation, CLI errors."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
