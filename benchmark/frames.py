@@ -18,7 +18,7 @@ from baselines.base import Mesh, Observation, read_only
 from generators.errors import UserError
 from generators.plan import rng_for
 from generators.render import require_dataset
-from generators.leakage import split_identity
+from generators.leakage import identity_of
 from generators.sampling import SurfaceSampler, sample_queries, stratum_counts
 from generators.validate import validate_dataset
 
@@ -31,7 +31,7 @@ class EvalSet:
     when the split stores no meshes, faces ``(Fc, 3)``, query_points ``(F, q, 3)``, sdf
     ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
     ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample); ``identity``
-    describes the whole split (:func:`generators.leakage.split_identity`), for the leakage check
+    describes the whole split (:func:`generators.leakage.identity_of`), for the leakage check
     of learned methods.
     """
 
@@ -110,7 +110,7 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
         raise UserError(f"--queries must be between 1 and the dataset's {stored_q} queries per sample, got {queries}")
     if frames < 1:
         raise UserError(f"--frames must be at least 1, got {frames}")
-    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shard", "row", "sequence_id"]).to_pydict()
+    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shard", "row", "sequence_id", "subject"]).to_pydict()
     in_split = [i for i, s in enumerate(m["split"]) if s == split]
     if not in_split:
         raise UserError(f"split {split!r} of {root} has no samples; splits: {', '.join(sorted(set(m['split'])))}")
@@ -142,7 +142,7 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
                  "split": split},
         sample_ids=[m["sample_id"][i] for i in order], sequence_ids=[m["sequence_id"][i] for i in order],
-        identity=split_identity(root, split),
+        identity=identity_of(card, m, split),
         keypoints=arrays["keypoints"], surface_points=arrays["surface_points"], vertices=arrays.get("vertices"),
         faces=read_only(faces), query_points=arrays["query_points"], sdf=arrays["sdf"],
         stratum=arrays["query_stratum"])

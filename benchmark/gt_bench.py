@@ -59,11 +59,12 @@ def run_gt_bench(sizes: tuple[int, ...] = SIZES, seed: int = 0, log=print) -> li
     rows = []
     for n in sizes:
         points, _ = sample_queries(sampler, n, rng_for(seed, "bench-queries", n))
-        ours = exact.query(exact.prepare(obs), points)  # includes building both trees
-        ref = reference.query(reference.prepare(obs), points)  # includes building trimesh's r-tree
+        # These two calls are each engine's warm-up; the timed calls build their trees anew too.
+        ours = exact.query(exact.prepare(obs), points)
+        ref = reference.query(reference.prepare(obs), points)
         clock = PerfCounterClock()
-        ours_ms = measure(lambda: exact.query(exact.prepare(obs), points), clock, warmup=1, runs=MIN_RUNS).median_ms
-        trimesh_ms = measure(lambda: reference.query(reference.prepare(obs), points), clock, warmup=1,
+        ours_ms = measure(lambda: exact.query(exact.prepare(obs), points), clock, warmup=0, runs=MIN_RUNS).median_ms
+        trimesh_ms = measure(lambda: reference.query(reference.prepare(obs), points), clock, warmup=0,
                              runs=MIN_RUNS).median_ms
         row = GTBenchRow(queries=n, ours_ms=ours_ms, trimesh_ms=trimesh_ms, runs=MIN_RUNS,
                          speedup=trimesh_ms / ours_ms, max_abs_diff_m=float(np.abs(np.abs(ours) - np.abs(ref)).max()),

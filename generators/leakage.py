@@ -89,9 +89,7 @@ def source_family(card: dict) -> str:
 
 
 def split_identity(root, split: str) -> dict:
-    """What a split of the dataset at ``root`` is made of, as a training record or a leakage
-    check needs it: the dataset's name, version and content hash, the split and what it keeps
-    whole, and the sorted keys (``family/id``) of its sequences and subjects."""
+    """:func:`identity_of` the split ``split`` of the dataset at ``root`` (reads its card and manifest)."""
     import json
     from pathlib import Path
 
@@ -99,6 +97,14 @@ def split_identity(root, split: str) -> dict:
 
     card = json.loads((Path(root) / "dataset.json").read_text())
     rows = pq.read_table(Path(root) / "manifest.parquet", columns=["split", "sequence_id", "subject"]).to_pydict()
+    return identity_of(card, rows, split)
+
+
+def identity_of(card: dict, rows: dict, split: str) -> dict:
+    """What a split is made of, as a training record or a leakage check needs it: the dataset's
+    name, version and content hash, the split and what it keeps whole, and the sorted keys
+    (``family/id``) of its sequences and subjects. ``rows``: the manifest's ``split``,
+    ``sequence_id`` and ``subject`` columns."""
     family = source_family(card)
     picked = [i for i, s in enumerate(rows["split"]) if s == split]
     return {"name": card["name"], "version": card["version"], "content_hash": card["content_hash"], "split": split,
