@@ -50,7 +50,7 @@ def cmd_generate(args) -> int:
     config = GenerateConfig(dataset=args.dataset, body=args.body, sequences=args.sequences, **frames,
                             queries=args.queries, seed=args.seed,
                             split_ratios=args.split_ratios or default_split(args.dataset), split_by=args.split_by,
-                            train_vertices=args.train_vertices,
+                            train_vertices=args.train_vertices, observations=args.observations,
                             shard_size=args.shard_size,
                             mocap_dir=args.mocap_dir or _env("HSDF_MOCAP_DIR", args.dataset in MOCAP_DATASETS),
                             amass_dir=args.amass_dir or _env("HSDF_AMASS_DIR", args.dataset in AMASS_DATASETS),
@@ -185,14 +185,14 @@ def cmd_bench(args) -> int:
                                 "paths": [asdict(p) for p in paths], "environment": environment()})
         return 0
     if args.name == "generate":
-        from benchmark.generate_bench import run_generate_bench
+        from benchmark.generate_bench import STAGES, run_generate_bench
         from benchmark.records import environment
         from generators.plan import GenerateConfig
 
         config = GenerateConfig(sequences=args.sequences, frames_per_sequence=args.frames_per_sequence, seed=args.seed)
         result = run_generate_bench(config, workers=args.workers, dask=not args.no_dask)
         print(f"{'executor':<34} {'samples':>7} {'wall s':>7} {'samples/s':>9} {'core s/sample':>13}  "
-              + " ".join(f"{k + ' ms':>16}" for k in ("body", "sampling", "ground_truth", "writing")))
+              + " ".join(f"{k + ' ms':>16}" for k in STAGES))
         for r in result["runs"]:
             ms = r["stage_ms_per_sample"]
             print(f"{r['executor']:<34} {r['samples']:>7} {r['wall_s']:>7.1f} {r['samples_per_s']:>9.2f} "
@@ -200,6 +200,9 @@ def cmd_bench(args) -> int:
         gt = result["runs"][0]["gt_order"]
         print(f"ground truth, {gt['queries']} queries: {gt['given_order_ms']:.1f} ms in the given order, "
               f"{gt['z_order_ms']:.1f} ms in Z order ({gt['speedup']:.2f}x, identical values)")
+        obs = result["observations"]
+        print(f"observation profiles {','.join(obs['profiles'])}: {obs['samples_per_s']:.2f} samples/s against "
+              f"{obs['ideal_only_samples_per_s']:.2f} with ideal alone ({obs['rate_ratio']:.2f}x the rate, {obs['executor']})")
         cmu = result["cmu_protocol"]
         print(f"full CMU protocol ({cmu['samples']:,} samples): {cmu['core_hours']:.1f} core-hours; "
               + ", ".join(f"{h:.2f} h on {n} cores" for n, h in cmu["hours_on"].items()))
@@ -254,7 +257,8 @@ def cmd_evaluate(args) -> int:
     sizes = _sizes(args.sizes)
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
                         budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes))
-    data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed)
+    data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
+                         observation=args.observation)
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
 
     def path_of(name: str) -> Path:
@@ -270,8 +274,8 @@ def cmd_evaluate(args) -> int:
         if log:
             log(f"wrote {path_of(r.name)}")
     records = [r.record for r in results]
-    print(f"{data.dataset['name']} {data.dataset['version']} {data.dataset['split']}: {len(data.sample_ids)} frames "
-          f"x {data.sdf.shape[1]} queries, seed {args.seed}")
+    print(f"{data.dataset['name']} {data.dataset['version']} {data.dataset['split']}, observed by "
+          f"{data.dataset['observation']}: {len(data.sample_ids)} frames x {data.sdf.shape[1]} queries, seed {args.seed}")
     print(accuracy_table(records))
     if config.timing:
         print()
@@ -378,6 +382,7 @@ def cmd_export(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from baselines.registry import BUILTIN
     from generators.bodies import BODY_MODELS
+    from generators.sensors.profiles import PROFILES
     from generators.plan import DATASETS, GenerateConfig
 
     d = GenerateConfig()
@@ -407,6 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="what a split keeps whole (default: subject for synthetic, sequence for recorded motion, "
                         "the paper's CMU protocol)")
     g.add_argument("--train-vertices", action="store_true", help="store mesh vertices in train shards too")
+    g.add_argument("--observations", default=",".join(PROFILES),
+                   help=f"observation profiles written into every split, comma-separated (default: all: "
+                        f"{','.join(PROFILES)}; ideal is always written)")
     g.add_argument("--shard-size", type=int, default=d.shard_size, help="samples per shard (default 50, as the paper)")
     g.add_argument("--workers", type=int, default=1, help="worker processes (local, or the LocalCluster's)")
     g.add_argument("--executor", default="local", choices=("local", "dask"),
@@ -508,6 +516,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"a method name ({', '.join(BUILTIN)} or a plugin's), a comma list, 'all', or module:Class")
     e.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version>")
     e.add_argument("--split", default="test", help="split to evaluate on (default test)")
+    e.add_argument("--observation", default="ideal",
+                   help=f"observation profile the methods see, one of: {', '.join(PROFILES)} (default ideal; "
+                        "docs/SENSORS.md)")
     e.add_argument("--frames", type=int, default=100, help="frames (samples) chosen by seed (default 100)")
     e.add_argument("--queries", type=int, default=1000, help="queries per frame, subsampled per stratum (default 1000)")
     e.add_argument("--device", default="cpu", choices=("cpu", "cuda"),

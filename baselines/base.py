@@ -35,7 +35,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-INPUTS = frozenset({"keypoints", "surface_points", "mesh"})
+INPUTS = frozenset({"keypoints", "surface_points", "cameras", "mesh"})
 DEVICES = ("cpu", "cuda")
 
 
@@ -48,27 +48,61 @@ class Mesh:
 
 
 @dataclass(frozen=True)
-class Observation:
-    """What one frame offers, world frame, metres, z up.
+class Camera:
+    """A depth camera that took part in an observation: ``pose (4, 4)`` world-from-camera
+    (OpenCV axes: x right, y down, z along the optical axis), pinhole intrinsics in pixels and
+    its range ``z_min..z_max`` metres. Every point on the ray from the camera centre to a
+    measured point is outside the body (free space)."""
 
-    ``keypoints (32, 3)`` float32 (the SMPL-H joints listed in ``docs/ARCHITECTURE.md``),
-    ``surface_points (2048, 3)`` float32 (area-weighted, no normals: a depth sensor gives none).
-    An input the method did not declare is ``None``; ``mesh`` is privileged (oracle track only).
-    The arrays are read-only views (:meth:`for_inputs`).
+    pose: np.ndarray
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    z_min: float
+    z_max: float
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What one frame offers under an observation profile (``docs/SENSORS.md``), world frame, metres, z up.
+
+    ``keypoints (32, 3)`` float32 (the SMPL-H joints listed in ``docs/ARCHITECTURE.md``; under
+    a camera profile, estimated, and NaN where the estimator gives none), ``keypoint_confidence
+    (32,)`` float32 (1 seen, 0.3 occluded, 0 missing; given with the keypoints),
+    ``surface_points (2048, 3)`` float32 (no normals: a depth sensor gives none; under
+    ``ideal`` area-weighted over the whole surface, under a camera profile drawn from the
+    valid pixels, noise, flying points and all), ``cameras`` the cameras that measured them
+    (none under ``ideal``). An input the method did not declare is ``None``; ``mesh`` is
+    privileged (oracle track only). The arrays are read-only views (:meth:`for_inputs`).
     """
 
     keypoints: np.ndarray | None = None
     surface_points: np.ndarray | None = None
     mesh: Mesh | None = None
+    keypoint_confidence: np.ndarray | None = None
+    cameras: tuple[Camera, ...] | None = None
 
     @classmethod
     def for_inputs(cls, inputs: frozenset[str], keypoints: np.ndarray | None = None,
-                   surface_points: np.ndarray | None = None, mesh: Mesh | None = None) -> "Observation":
+                   surface_points: np.ndarray | None = None, mesh: Mesh | None = None,
+                   keypoint_confidence: np.ndarray | None = None,
+                   cameras: tuple[Camera, ...] = ()) -> "Observation":
         """What a method that declares ``inputs`` may see of a frame: the others are ``None``, and
         the given ones read-only views, so a method cannot change what the harness holds."""
+        if keypoint_confidence is None and keypoints is not None:
+            keypoint_confidence = np.ones(len(keypoints), np.float32)
         return cls(keypoints=read_only(keypoints) if "keypoints" in inputs else None,
                    surface_points=read_only(surface_points) if "surface_points" in inputs else None,
-                   mesh=Mesh(read_only(mesh.vertices), read_only(mesh.faces)) if "mesh" in inputs and mesh else None)
+                   mesh=Mesh(read_only(mesh.vertices), read_only(mesh.faces)) if "mesh" in inputs and mesh else None,
+                   keypoint_confidence=read_only(keypoint_confidence) if "keypoints" in inputs else None,
+                   cameras=tuple(Camera(read_only(c.pose), *(getattr(c, k) for k in CAMERA_FIELDS)) for c in cameras)
+                   if "cameras" in inputs else None)
+
+
+CAMERA_FIELDS = ("width", "height", "fx", "fy", "cx", "cy", "z_min", "z_max")
 
 
 def read_only(array: np.ndarray | None) -> np.ndarray | None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from baselines.base import Observation, SDFMethod
-from baselines.geometry import BODY_SEGMENTS, capsule_sdf, segment_distances, skeleton, stature
+from baselines.geometry import BODY_SEGMENTS, capsule_sdf, fill_missing_keypoints, segment_distances, skeleton, stature
 
 # Radius / stature for each of BODY_SEGMENTS, in order.
 RADIUS_FRACTIONS = np.array([
@@ -53,7 +53,7 @@ class Capsules(SDFMethod):
             self.inputs = frozenset({"keypoints", "surface_points"})
 
     def prepare(self, obs: Observation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        keypoints = np.asarray(obs.keypoints, np.float64)
+        keypoints = fill_missing_keypoints(obs.keypoints)
         a, b = skeleton(keypoints)
         radii = RADIUS_FRACTIONS * stature(keypoints)
         if self.fit:

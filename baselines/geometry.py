@@ -26,6 +26,43 @@ BODY_SEGMENTS = (
 LINK_SEGMENTS = ((PELVIS, L_HIP), (PELVIS, R_HIP), (SPINE3, L_COLLAR), (SPINE3, R_COLLAR))
 
 
+def _keypoint_parents() -> list[int]:
+    """The parent of each of the 32 keypoints among the keypoints (-1 for the pelvis): the
+    nearest SMPL-H ancestor that is a keypoint."""
+    from generators.motion.skeleton import KEYPOINT_JOINTS, SMPLH_PARENTS
+
+    index = {j: i for i, j in enumerate(KEYPOINT_JOINTS)}
+    parents = []
+    for joint in KEYPOINT_JOINTS:
+        parent = SMPLH_PARENTS[joint]
+        while parent >= 0 and parent not in index:
+            parent = SMPLH_PARENTS[parent]
+        parents.append(index.get(parent, -1))
+    return parents
+
+
+KEYPOINT_PARENTS = tuple(_keypoint_parents())
+
+
+def fill_missing_keypoints(keypoints: np.ndarray) -> np.ndarray:
+    """``(32, 3)`` float64 keypoints with every missing (NaN) joint put at its nearest present
+    ancestor (a missing pelvis at the mean of the present joints): what a keypoint-based model
+    can do with an estimator that dropped occluded joints. Raises ``ValueError`` when none is
+    present."""
+    out = np.array(keypoints, np.float64)
+    present = np.isfinite(out).all(axis=1)
+    if present.all():
+        return out
+    if not present.any():
+        raise ValueError("every keypoint is missing")
+    if not present[PELVIS]:
+        out[PELVIS] = out[present].mean(axis=0)
+    for i, parent in enumerate(KEYPOINT_PARENTS):       # parents come before their children
+        if not present[i] and i != PELVIS:
+            out[i] = out[parent]
+    return out
+
+
 def segment_distances(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distance from each point to each segment ``a[k] b[k]``.
 

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from baselines.base import Observation, SDFMethod
-from baselines.geometry import BODY_SEGMENTS, LINK_SEGMENTS, segment_distances, skeleton
+from baselines.geometry import BODY_SEGMENTS, LINK_SEGMENTS, fill_missing_keypoints, segment_distances, skeleton
 
 SIGNS = ("normal", "wn")
 
@@ -93,7 +93,8 @@ class NearestPoint(SDFMethod):
         self.neighbours = neighbours
 
     def prepare(self, obs: Observation) -> PointCloud:
-        return oriented_cloud(obs.surface_points, obs.keypoints, self.neighbours, winding=self.sign == "wn")
+        return oriented_cloud(obs.surface_points, fill_missing_keypoints(obs.keypoints), self.neighbours,
+                              winding=self.sign == "wn")
 
     def query(self, state: PointCloud, points: np.ndarray) -> np.ndarray:
         q = np.asarray(points, np.float64)

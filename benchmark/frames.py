@@ -14,11 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Mesh, Observation, read_only
+from baselines.base import CAMERA_FIELDS, Camera, Mesh, Observation, read_only
 from generators.errors import UserError
 from generators.plan import rng_for
 from generators.render import require_dataset
 from generators.leakage import identity_of
+from generators.sensors.profiles import IDEAL
 from generators.sampling import SurfaceSampler, sample_queries, stratum_counts
 from generators.validate import validate_dataset
 
@@ -27,7 +28,10 @@ from generators.validate import validate_dataset
 class EvalSet:
     """``F`` frames (samples) of one split with ``q`` queries each (metres, world frame, z up).
 
-    keypoints ``(F, 32, 3)``, surface_points ``(F, S, 3)``, vertices ``(F, V, 3)`` or ``None``
+    The observation is that of one profile (``dataset["observation"]``, docs/SENSORS.md):
+    keypoints ``(F, 32, 3)`` (NaN where missing), keypoint_confidence ``(F, 32)``,
+    surface_points ``(F, S, 3)``, cameras ``cameras[i]`` the cameras of frame i (none under
+    ``ideal``); the ground truth: vertices ``(F, V, 3)`` or ``None``
     when the split stores no meshes, faces ``(Fc, 3)``, query_points ``(F, q, 3)``, sdf
     ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
     ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample); ``identity``
@@ -35,12 +39,14 @@ class EvalSet:
     of learned methods.
     """
 
-    dataset: dict          # name, version, content_hash, split
+    dataset: dict          # name, version, content_hash, split, observation
     sample_ids: list[str]
     sequence_ids: list[str]
     identity: dict
     keypoints: np.ndarray
+    keypoint_confidence: np.ndarray
     surface_points: np.ndarray
+    cameras: tuple[tuple[Camera, ...], ...]
     vertices: np.ndarray | None
     faces: np.ndarray
     query_points: np.ndarray
@@ -55,7 +61,8 @@ class EvalSet:
                 raise UserError(f"split {self.dataset['split']!r} stores no meshes, which oracle methods need "
                                 "(evaluate on val/test, or generate with --train-vertices)")
             mesh = Mesh(self.vertices[i], self.faces)
-        return Observation.for_inputs(inputs, self.keypoints[i], self.surface_points[i], mesh)
+        return Observation.for_inputs(inputs, self.keypoints[i], self.surface_points[i], mesh,
+                                      self.keypoint_confidence[i], self.cameras[i])
 
     def groups(self) -> np.ndarray:
         """``(F, q)`` int64: the index of each query's sequence among the frames' distinct sequences."""
@@ -91,11 +98,19 @@ def subsample_queries(stratum: np.ndarray, count: int, rng: np.random.Generator)
     return np.sort(np.concatenate(picks))
 
 
+def _cameras(card: dict, observation: str, poses: np.ndarray) -> tuple[Camera, ...]:
+    """The cameras of one frame: the profile's models (from the card) at the frame's ``poses (C, 4, 4)``."""
+    models = card["observations"][observation]["cameras"]
+    return tuple(Camera(read_only(pose.astype(np.float64)), *(m[k] for k in CAMERA_FIELDS))
+                 for pose, m in zip(poses, models))
+
+
 def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: int = 1000, seed: int = 0,
-                  check: bool = True) -> EvalSet:
+                  check: bool = True, observation: str = IDEAL) -> EvalSet:
     """``frames`` samples of ``split`` chosen by ``seed`` (all of them if the split has fewer),
-    each with ``queries`` of its stored queries subsampled per stratum. With ``check`` the
-    dataset must pass :func:`generators.validate.validate_dataset` first."""
+    each with ``queries`` of its stored queries subsampled per stratum, observed as profile
+    ``observation`` sees them (the frames and queries do not depend on the profile). With
+    ``check`` the dataset must pass :func:`generators.validate.validate_dataset` first."""
     import pyarrow.parquet as pq
 
     root = require_dataset(Path(root))
@@ -110,6 +125,11 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
         raise UserError(f"--queries must be between 1 and the dataset's {stored_q} queries per sample, got {queries}")
     if frames < 1:
         raise UserError(f"--frames must be at least 1, got {frames}")
+    profiles = card["config"].get("observations", [IDEAL])
+    if observation not in profiles:
+        raise UserError(f"{root} holds no observation {observation!r}; it holds: {', '.join(profiles)} "
+                        "(regenerate with --observations to add profiles)")
+    prefix = "" if observation == IDEAL else f"{observation}/"
     m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shard", "row", "sequence_id", "subject"]).to_pydict()
     in_split = [i for i, s in enumerate(m["split"]) if s == split]
     if not in_split:
@@ -117,19 +137,23 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
     chosen = sorted(rng_for(seed, "eval-frames", split).permutation(in_split)[:frames].tolist())
 
     faces = np.load(root / "faces.npy")
-    parts: dict[str, list] = {k: [] for k in ("keypoints", "surface_points", "vertices", "query_points", "sdf", "query_stratum")}
+    parts: dict[str, list] = {k: [] for k in ("keypoints", "keypoint_confidence", "surface_points", "camera_poses",
+                                              "vertices", "query_points", "sdf", "query_stratum")}
+    observed = ("keypoints", "keypoint_confidence", "surface_points", "camera_poses")
     by_shard: dict[str, list[int]] = {}
     for i in chosen:
         by_shard.setdefault(m["shard"][i], []).append(i)
     order = []
     for shard, rows in by_shard.items():
         with np.load(root / "shards" / f"{shard}.npz") as z:
-            arrays = {k: z[k] for k in z.files if k in parts}
+            arrays = {k: z[k] for k in ("vertices", "query_points", "sdf", "query_stratum") if k in z.files}
+            arrays.update({k: z[prefix + k] for k in observed if prefix + k in z.files})
         for i in rows:
             r = m["row"][i]
             keep = subsample_queries(arrays["query_stratum"][r], queries, rng_for(seed, "eval-queries", m["sample_id"][i]))
-            parts["keypoints"].append(arrays["keypoints"][r])
-            parts["surface_points"].append(arrays["surface_points"][r])
+            for k in observed:
+                if k in arrays:
+                    parts[k].append(arrays[k][r])
             if "vertices" in arrays:
                 parts["vertices"].append(arrays["vertices"][r])
             parts["query_points"].append(arrays["query_points"][r][keep])
@@ -138,11 +162,15 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
             order.append(i)
     has_mesh = len(parts["vertices"]) == len(order)
     arrays = {k: read_only(np.stack(v)) for k, v in parts.items() if v and (k != "vertices" or has_mesh)}
+    confidence = arrays.get("keypoint_confidence", read_only(np.ones(arrays["keypoints"].shape[:2], np.float32)))
+    cameras = tuple(_cameras(card, observation, arrays["camera_poses"][f]) if "camera_poses" in arrays else ()
+                    for f in range(len(order)))
     return EvalSet(
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
-                 "split": split},
+                 "split": split, "observation": observation},
         sample_ids=[m["sample_id"][i] for i in order], sequence_ids=[m["sequence_id"][i] for i in order],
         identity=identity_of(card, m, split),
-        keypoints=arrays["keypoints"], surface_points=arrays["surface_points"], vertices=arrays.get("vertices"),
+        keypoints=arrays["keypoints"], keypoint_confidence=confidence, surface_points=arrays["surface_points"],
+        cameras=cameras, vertices=arrays.get("vertices"),
         faces=read_only(faces), query_points=arrays["query_points"], sdf=arrays["sdf"],
         stratum=arrays["query_stratum"])

@@ -1,6 +1,8 @@
 """``bench generate``: generation throughput with 1 and 2 local workers and a Dask LocalCluster,
 side by side in one run, the time per sample in each stage, the ground-truth speed-up of
-querying in Z order, and the projected time of the paper's full CMU protocol.
+querying in Z order, and the projected time of the paper's full CMU protocol. The same
+config with the ``ideal`` observation alone runs beside them on the 2-worker executor, so
+the cost of the camera profiles is a ratio measured in one run.
 
 Each run generates the same config into a fresh folder and must give the same content hash.
 Wall time includes starting the workers (loading Anny); the per-stage times are summed over
@@ -14,6 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from dataclasses import replace
+
 import numpy as np
 
 from generators.executors import Executor
@@ -22,7 +26,7 @@ from generators.pipeline import generate
 from generators.plan import GenerateConfig
 
 CMU_PROTOCOL_SAMPLES = 104_400           # ~10 frames x 5 shapes x 2,088 AMASS CMU sequences (the paper)
-STAGES = ("body", "sampling", "ground_truth", "writing")
+STAGES = ("body", "sampling", "ground_truth", "sensors", "writing")
 
 
 def _run(config: GenerateConfig, executor: Executor) -> dict:
@@ -68,6 +72,10 @@ def run_generate_bench(config: GenerateConfig, workers: int = 2, dask: bool = Tr
     if len({r["content_hash"] for r in runs}) != 1:
         raise AssertionError(f"the executors wrote different datasets: {[r['content_hash'][:12] for r in runs]}")
     core = runs[0]["core_s_per_sample"]
-    return {"config": config.to_dict(), "runs": runs,
+    ideal = _run(replace(config, observations=("ideal",)), executors[1])
+    observations = {"profiles": list(config.observations), "executor": executors[1].describe(),
+                    "samples_per_s": runs[1]["samples_per_s"], "ideal_only_samples_per_s": ideal["samples_per_s"],
+                    "rate_ratio": runs[1]["samples_per_s"] / ideal["samples_per_s"]}
+    return {"config": config.to_dict(), "runs": runs, "ideal_only": ideal, "observations": observations,
             "cmu_protocol": {"samples": CMU_PROTOCOL_SAMPLES, "core_hours": CMU_PROTOCOL_SAMPLES * core / 3600,
                              "hours_on": {str(n): CMU_PROTOCOL_SAMPLES * core / 3600 / n for n in (1, 2, 16, 64)}}}

@@ -73,7 +73,7 @@ def new_record(name: str, data, protocol: dict) -> dict:
         "status": "failed",
         "error": None,
         "method": {"name": name},
-        "dataset": {**{k: data.dataset[k] for k in ("name", "version", "content_hash", "split")},
+        "dataset": {**{k: data.dataset[k] for k in ("name", "version", "content_hash", "split", "observation")},
                     "frames": len(data.sample_ids), "queries_per_frame": int(data.sdf.shape[1])},
         "protocol": protocol,
         "metrics": None,

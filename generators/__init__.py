@@ -17,8 +17,11 @@ PROTOCOL_HISTORY: tuple[tuple[str, frozenset[str] | None, str], ...] = (
      "leakage-free splits: procedural subjects perform several motion types and synthetic splits keep subjects "
      "whole (--split-by, recorded in the config); depth inside overlapping body parts measured to the union's "
      "boundary; content_hash covers the manifest, faces and config"),
+    ("1.4.0", None,
+     "the sensor track: every split's shards hold the observation profiles tof-1, tof-2, stereo-1 and tof-1-mono "
+     "(depth cameras with occlusion and noise, estimated keypoints with confidence) beside ideal"),
 )
-GENERATOR_VERSION = "0.4.0"
+GENERATOR_VERSION = "0.5.0"
 
 
 def protocol_version(dataset: str) -> str:

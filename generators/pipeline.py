@@ -29,6 +29,7 @@ from generators.motion.amass import LICENCE as AMASS_LICENCE
 from generators.motion.amass import SUBSETS as AMASS_SUBSETS
 from generators.motion.mocap_source import MOCAP_LICENCES
 from generators.plan import GenerateConfig, Plan, SampleSpec, make_plan
+from generators.sensors.profiles import PROFILES
 from generators.shard_builder import build_shard, worker_body
 from generators.splits import SPLITS
 from generators.storage import Storage
@@ -65,7 +66,7 @@ def _build_and_write(config: GenerateConfig, name: str, specs: list[SampleSpec],
     t = time.perf_counter()
     root.write_bytes(file, npz_bytes(arrays))
     return name, {"body": timing.body, "sampling": timing.sampling, "ground_truth": timing.ground_truth,
-                  "writing": time.perf_counter() - t, "samples": len(specs)}
+                  "sensors": timing.sensors, "writing": time.perf_counter() - t, "samples": len(specs)}
 
 
 @dataclass
@@ -84,7 +85,7 @@ def _progress(total: int, enabled: bool):
 
 
 def _run_shards(plan: Plan, todo: list[str], root: Storage, executor: Executor, progress: bool) -> dict:
-    stages = {"body": 0.0, "sampling": 0.0, "ground_truth": 0.0, "writing": 0.0, "samples": 0}
+    stages = {"body": 0.0, "sampling": 0.0, "ground_truth": 0.0, "sensors": 0.0, "writing": 0.0, "samples": 0}
     tasks = {n: (plan.config, n, plan.shards[n], root, f"shards/{n}.npz") for n in todo}
     with _progress(len(todo), progress) as bar:
         for _, (_, times) in run_tasks(executor, _build_and_write, tasks):
@@ -206,6 +207,7 @@ def _card(config, body, plan: Plan, shard_hashes: dict, stats: dict, root: Stora
         "shards": shard_hashes,
         "faces_sha256": root.sha256("faces.npy"),
         "manifest_sha256": root.sha256("manifest.parquet"),
+        "observations": {name: PROFILES[name].to_dict() for name in config.observations},
         "statistics": stats,
         "conventions": {"units": "metres", "frame": "world, z up, floor at z = 0",
                         "sdf_sign": "positive outside", "query_stratum": {"0": "near", "1": "mid", "2": "uniform"}},

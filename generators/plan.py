@@ -20,6 +20,7 @@ from generators.motion.amass import amass_files, read_amass, subset_dir
 from generators.motion.mocap_clip import MocapFileError
 from generators.motion.mocap_source import FORMATS as MOCAP_DATASETS
 from generators.motion.mocap_source import clip_files, read_clip
+from generators.sensors.profiles import PROFILES, parse_profiles
 from generators.splits import SPLIT_UNITS, SPLITS, assign_splits
 
 DATASETS = ("synthetic", *AMASS_DATASETS, *MOCAP_DATASETS)
@@ -60,6 +61,8 @@ class GenerateConfig:
     ``total_frames``, when set, replaces ``frames_per_sequence`` by ceil(total / sequences used).
     ``split_by`` is what a split keeps whole (``sequence`` or ``subject``; default
     :func:`default_split_by`); with ``subject`` the ratios count subjects.
+    ``observations`` are the observation profiles written into every split's shards
+    (:data:`generators.sensors.profiles.PROFILES`; ``ideal`` is always there).
     """
 
     dataset: str = "synthetic"
@@ -78,8 +81,10 @@ class GenerateConfig:
     smplh_dir: str | None = None
     total_frames: int | None = None
     split_by: str | None = None
+    observations: tuple[str, ...] = tuple(PROFILES)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "observations", parse_profiles(self.observations))
         if self.split_by is None:
             object.__setattr__(self, "split_by", default_split_by(self.dataset) if self.dataset in DATASETS else "sequence")
         if self.split_by not in SPLIT_UNITS:
@@ -111,6 +116,7 @@ class GenerateConfig:
     def to_dict(self) -> dict:
         d = asdict(self)
         d["split_ratios"] = list(self.split_ratios)
+        d["observations"] = list(self.observations)
         for key in ("mocap_dir", "amass_dir", "smplh_dir", "total_frames"):   # unset: the same config (and card) as before these sources
             if d[key] is None:
                 del d[key]

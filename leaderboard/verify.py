@@ -102,7 +102,7 @@ def verify_record(path: Path, data_root: Path) -> Checked:
     with np.load(npz) as z:
         stored = {k: z[k] for k in z.files}
     data = load_eval_set(Path(data_root), split=ds["split"], frames=ds["frames"], queries=ds["queries_per_frame"],
-                         seed=record["protocol"]["seed"], check=False)
+                         seed=record["protocol"]["seed"], check=False, observation=ds.get("observation", "ideal"))
     if list(stored["sample_ids"]) != data.sample_ids:
         problems.append("the frames in the predictions are not those the protocol selects from the dataset")
     elif not np.array_equal(stored["query_points"], data.query_points):

@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from baselines.base import Observation, SDFMethod
+from baselines.geometry import fill_missing_keypoints
 from baselines.posefilm.model import PELVIS, FoldedPointNet, centre_on_pelvis, parameter_count
 from baselines.posefilm.local_features import frame_cloud, local_features
 from baselines.posefilm.train import load_checkpoint, model_from_checkpoint, neighbours
@@ -90,11 +91,12 @@ class PoseFiLMMethod(SDFMethod):
     def prepare(self, obs: Observation) -> tuple:
         """``(cond, pelvis, cloud)``: the decoder's per-frame condition (FiLM parameters), the
         frame's origin and (``local``) its point cloud."""
-        kp = torch.tensor(np.asarray(obs.keypoints, np.float32), device=self.device)[None]
+        keypoints = fill_missing_keypoints(obs.keypoints)
+        kp = torch.tensor(keypoints.astype(np.float32), device=self.device)[None]
         surf = torch.tensor(np.asarray(obs.surface_points, np.float32), device=self.device)[None]
         c, _ = self._encode(*centre_on_pelvis(kp, surf)[:2])
         c = self.model.condition(c)
-        cloud = frame_cloud(obs.surface_points, obs.keypoints) if self.neighbours else None
+        cloud = frame_cloud(obs.surface_points, keypoints) if self.neighbours else None
         return c, kp[:, PELVIS:PELVIS + 1], cloud
 
     @torch.inference_mode()

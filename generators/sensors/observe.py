@@ -1,0 +1,92 @@
+"""A sample's observation under every requested profile (``docs/SENSORS.md``).
+
+The draws are keyed so that profiles that share hardware share measurements: ``tof-1``,
+``tof-2`` and ``tof-1-mono`` see the same camera-A depth frame, and the ``rgbd`` profiles the
+same estimator errors (they differ only in which joints their cameras see). Every draw comes
+from the dataset seed and the sample's identity, never from the worker or the shard.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from generators.plan import rng_for
+from generators.sensors.depth import DepthView, RayCaster, depth_view
+from generators.sensors.keypoints import ar1_state, estimate_keypoints, occluded_joints
+from generators.sensors.profiles import IDEAL, POINTS_PER_OBSERVATION, PROFILES
+from generators.sensors.rig import camera_poses, rig_draw
+
+def observation_arrays(profile: str, samples: int, points: int = POINTS_PER_OBSERVATION) -> dict[str, np.ndarray]:
+    """Empty shard arrays of one camera profile for ``samples`` samples, named ``<profile>/<array>``
+    (docs/ARCHITECTURE.md, a dataset on disk)."""
+    cameras = len(PROFILES[profile].cameras)
+    shapes = {"surface_points": ((points, 3), np.float32), "keypoints": ((32, 3), np.float32),
+              "keypoint_confidence": ((32,), np.float32), "camera_poses": ((cameras, 4, 4), np.float32),
+              "valid_pixels": ((cameras,), np.int32)}
+    return {f"{profile}/{name}": np.empty((samples,) + shape, dtype) for name, (shape, dtype) in shapes.items()}
+
+
+@dataclass(frozen=True)
+class SampleKey:
+    """Who a sample is, for its draws: the dataset seed, its sequence, shape variant, frame
+    (and the motion's frame rate, for the temporal correlation) and its id."""
+
+    seed: int
+    sequence_id: str
+    variant: int
+    frame_index: int
+    fps: float
+    sample_id: str
+
+
+def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, keypoints: np.ndarray,
+            key: SampleKey, points: int = POINTS_PER_OBSERVATION) -> dict[str, dict[str, np.ndarray]]:
+    """``{profile: arrays}`` for every camera profile in ``profiles`` (``ideal`` is the sample's
+    own area-weighted points and is not built here). Arrays: ``surface_points (points, 3)``,
+    ``keypoints (32, 3)`` (NaN where missing), ``keypoint_confidence (32,)``, ``camera_poses
+    (C, 4, 4)`` world-from-camera, ``valid_pixels (C,)``. Raises ``ValueError`` when no camera
+    of a profile measured a point (the person left the view)."""
+    draw = rig_draw(key.seed, key.sequence_id)
+    poses = camera_poses(keypoints, draw)
+    from scipy.spatial import cKDTree
+
+    caster = None
+    views: dict[tuple[str, str], DepthView] = {}
+    temporal: dict[str, np.ndarray] = {}
+    occlusion: dict[tuple, np.ndarray] = {}
+    depth_under_skin = cKDTree(vertices).query(keypoints, k=1)[0]
+    out = {}
+    for name in profiles:
+        if name == IDEAL:
+            continue
+        profile = PROFILES[name]
+        for role, model in profile.cameras:
+            if (role, model.name) not in views:
+                caster = caster or RayCaster(vertices, faces)
+                offset = rng_for(key.seed, "depth-offset", role, model.name, key.sequence_id).uniform(-1.0, 1.0)
+                views[role, model.name] = depth_view(caster, model, poses[role],
+                                                     rng_for(key.seed, "depth", role, model.name, key.sample_id), offset)
+        seen = [views[role, model.name] for role, model in profile.cameras]
+        cloud = np.concatenate([v.points for v in seen])
+        if len(cloud) == 0:
+            raise ValueError(f"sample {key.sample_id}: no camera of profile {name} measured a point of the body")
+        pick = rng_for(key.seed, "observed-points", name, key.sample_id).choice(
+            len(cloud), points, replace=len(cloud) < points)
+        est = profile.keypoints
+        if est.name not in temporal:
+            temporal[est.name] = ar1_state(rng_for(key.seed, "keypoint-error", est.name, key.sequence_id, key.variant),
+                                           key.frame_index, key.fps, est.rho, (33, 3))
+        rig = tuple(profile.cameras) + (est.occluded_radius,)
+        if rig not in occlusion:
+            occlusion[rig] = occluded_joints(depth_under_skin, keypoints, np.concatenate([v.surface for v in seen]),
+                                             est.occluded_radius)
+        occluded = occlusion[rig]
+        kp, confidence = estimate_keypoints(keypoints, est, temporal[est.name], occluded,
+                                            rng_for(key.seed, "keypoint-draws", est.name, key.sample_id))
+        out[name] = {"surface_points": cloud[pick].astype(np.float32), "keypoints": kp.astype(np.float32),
+                     "keypoint_confidence": confidence.astype(np.float32),
+                     "camera_poses": np.stack([poses[role] for role, _ in profile.cameras]).astype(np.float32),
+                     "valid_pixels": np.array([v.valid_pixels for v in seen], np.int32)}
+    return out

@@ -1,0 +1,225 @@
+"""The sensor model itself: depth noise on a plane, what one camera sees of a body, the
+keypoint estimators' error, and the observation arrays a dataset stores."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from baselines.geometry import fill_missing_keypoints
+from generators.plan import rng_for
+from generators.sensors.depth import RayCaster, depth_view, project
+from generators.sensors.keypoints import ar1_state, estimate_keypoints
+from generators.sensors.observe import SampleKey, observe
+from generators.sensors.profiles import (AZURE_NFOV, JOINT_SIGMA_MULTIPLIER, MONO, PROFILES, REALSENSE_D435, RGBD,
+                                         stereo_sigma_z, tof_sigma_z)
+from generators.sensors.rig import camera_poses, rig_draw
+
+
+def _plane(distance: float, half: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
+    """A square facing a camera at the origin that looks along +z (world = camera frame)."""
+    v = np.array([[-half, -half, distance], [half, -half, distance], [half, half, distance], [-half, half, distance]])
+    return v, np.array([[0, 2, 1], [0, 3, 2]])   # normal towards the camera (-z)
+
+
+def _axial_std(camera, distance: float) -> float:
+    vertices, faces = _plane(distance)
+    view = depth_view(RayCaster(vertices, faces), camera, np.eye(4), rng_for(0, "plane", int(distance * 10)))
+    u, v, z = project(view.points, np.eye(4), camera)
+    central = (np.abs(u - camera.cx) < 120) & (np.abs(v - camera.cy) < 120)     # incidence under 14 deg
+    assert central.sum() > 50_000
+    return float(np.std(z[central] - distance))
+
+
+@pytest.mark.parametrize("distance", [1.0, 2.0, 3.0])
+def test_tof_axial_noise_on_a_plane_matches_the_formula(distance):
+    expected = float(tof_sigma_z(np.array(distance), np.array(0.0)))   # 1.9 / 6.1 / 14 mm
+    measured = _axial_std(AZURE_NFOV, distance)
+    assert abs(measured - expected) / expected < 0.10, (measured, expected)
+
+
+@pytest.mark.parametrize("distance", [1.0, 2.0])
+def test_stereo_noise_on_a_plane_matches_the_formula(distance):
+    expected = float(stereo_sigma_z(np.array(distance), REALSENSE_D435))   # 3.6 / 14 mm
+    measured = _axial_std(REALSENSE_D435, distance)
+    assert abs(measured - expected) / expected < 0.10, (measured, expected)
+
+
+def test_depth_is_rounded_to_millimetres_and_range_limited():
+    vertices, faces = _plane(4.5)                     # past the Azure's 3.86 m
+    view = depth_view(RayCaster(vertices, faces), AZURE_NFOV, np.eye(4), rng_for(0, "far"))
+    assert view.hit_pixels > 0 and view.valid_pixels == 0
+    vertices, faces = _plane(1.5)
+    view = depth_view(RayCaster(vertices, faces), AZURE_NFOV, np.eye(4), rng_for(0, "near"))
+    z = view.points[:, 2]
+    assert np.allclose(z * 1000, np.round(z * 1000), atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def posed(anny_body):
+    from generators.motion import procedural_sequence
+
+    motion = procedural_sequence(0, 4, 0)
+    batch = anny_body.pose(motion.poses[:1], motion.trans[:1], np.zeros((1, len(anny_body.shape_labels))),
+                           np.array([np.nan]))
+    v, k = batch.vertices[0].astype(np.float64), batch.keypoints[0].astype(np.float64)
+    v[:, 2] -= v[:, 2].min()
+    k[:, 2] -= batch.vertices[0][:, 2].min()
+    return v, anny_body.faces, k
+
+
+def _seen_fraction(vertices, faces, poses, camera) -> float:
+    """Share of the body's area (20k area-weighted points) in view of at least one of the cameras."""
+    from generators.sampling import sample_surface
+
+    pts = sample_surface(vertices, faces, 20_000, np.random.default_rng(0)).points
+    caster = RayCaster(vertices, faces)
+    seen = np.zeros(len(pts), bool)
+    for pose in poses:
+        u, v, z = project(pts, pose, camera)
+        inside = (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height) & (z > camera.z_min)
+        offset = pts - pose[:3, 3]
+        distance = np.linalg.norm(offset, axis=1)
+        _, t = caster.first_hit(pose[:3, 3], offset / distance[:, None])
+        seen |= inside & (t >= distance - 2e-3)
+    return float(seen.mean())
+
+
+def test_one_view_sees_one_side_of_the_body_and_two_see_more(posed):
+    vertices, faces, keypoints = posed
+    poses = camera_poses(keypoints, rig_draw(0, "seq"))
+    one = _seen_fraction(vertices, faces, [poses["A"]], AZURE_NFOV)
+    two = _seen_fraction(vertices, faces, [poses["A"], poses["B"]], AZURE_NFOV)
+    assert 0.25 < one < 0.5, one           # one side, less what the limbs hide
+    assert one + 0.1 < two < 0.85, two
+
+
+def test_rig_places_the_person_as_the_spec_does(posed):
+    _, _, keypoints = posed
+    for s in range(20):
+        draw = rig_draw(s, "seq")
+        poses = camera_poses(keypoints, draw)
+        a, b = poses["A"][:3, 3], poses["B"][:3, 3]
+        pelvis = keypoints[0]
+        assert 0.8 <= draw.base_distance <= 1.6 and abs(draw.bearing) <= np.radians(45)
+        assert 1.8 <= a[2] <= 2.2 and 2.0 <= b[2] <= 2.4
+        assert 1.4 < np.linalg.norm((a - pelvis)[:2]) < 3.0
+        assert 1.5 < np.linalg.norm((b - pelvis)[:2]) < 2.5
+        down = np.degrees(np.arcsin(-poses["A"][2, 2]))          # the optical axis below the horizon
+        assert 5 < down < 45, down                                 # ~25 deg, by distance and jitter
+
+
+def _mpjpe(model, frames: int = 400, root_relative: bool = False) -> float:
+    truth = np.zeros((32, 3))
+    errors = []
+    for f in range(frames):
+        temporal = ar1_state(rng_for(1, "t", f), 0, 30.0, model.rho, (33, 3))
+        est, _ = estimate_keypoints(truth, model, temporal, np.zeros(32, bool), rng_for(1, "d", f))
+        e = est - truth
+        if root_relative:
+            e = e - e[0]
+        errors.append(np.linalg.norm(e, axis=1).mean())
+    return float(np.mean(errors))
+
+
+def test_keypoint_error_matches_its_model_and_lands_where_the_spec_puts_it():
+    def expected(model):      # Gaussian part: E|N(0, s^2 I3)| = s sqrt(8/pi); plus the outliers' share
+        s = np.sqrt((model.k * JOINT_SIGMA_MULTIPLIER) ** 2 + model.offset_sigma ** 2)
+        gauss = np.sqrt(8 / np.pi) * s.mean()
+        return (1 - model.outlier_rate) * gauss + model.outlier_rate * model.outlier_max / 2
+
+    rgbd, mono = _mpjpe(RGBD), _mpjpe(MONO)
+    assert abs(rgbd - expected(RGBD)) / expected(RGBD) < 0.05
+    assert abs(mono - expected(MONO)) / expected(MONO) < 0.05
+    assert 0.030 < rgbd < 0.050, rgbd               # RGB-D body tracking: ~35-40 mm
+    assert 0.050 < _mpjpe(MONO, root_relative=True) < 0.100    # MeTRAbs on 3DPW: 61.9 mm root-relative
+    assert mono > 1.5 * rgbd
+
+
+def test_keypoint_errors_are_correlated_in_time():
+    rng_a, rng_b = rng_for(0, "ar"), rng_for(0, "ar")
+    x, y = ar1_state(rng_a, 300, 30.0, 0.9, (2000,)), ar1_state(rng_b, 301, 30.0, 0.9, (2000,))
+    assert np.corrcoef(x, y)[0, 1] == pytest.approx(0.9, abs=0.04)       # consecutive frames at 30 Hz
+    assert np.std(x) == pytest.approx(1.0, abs=0.05)
+
+
+def test_occluded_joints_get_low_confidence_and_missing_ones_are_nan():
+    truth = np.zeros((32, 3))
+    occluded = np.zeros(32, bool)
+    occluded[:16] = True
+    confidences, nan_rows = [], []
+    for f in range(200):
+        est, conf = estimate_keypoints(truth, RGBD, np.zeros((33, 3)), occluded, rng_for(2, f))
+        confidences.append(conf)
+        nan_rows.append(np.isnan(est).any(axis=1))
+    conf, nan = np.array(confidences), np.array(nan_rows)
+    assert np.array_equal(nan, conf == 0)
+    assert (conf[:, 16:] == 1).all()
+    assert 0.25 < (conf[:, :16] == 0).mean() < 0.35 and set(np.unique(conf[:, :16])) == {0.0, 0.3}
+
+
+def test_observe_is_deterministic_and_shares_camera_a_across_tof_profiles(posed):
+    vertices, faces, keypoints = posed
+    key = SampleKey(0, "seq", 0, 12, 30.0, "seq-f0012-v0")
+    first = observe(tuple(PROFILES), vertices, faces, keypoints, key)
+    again = observe(tuple(PROFILES), vertices, faces, keypoints, key)
+    assert set(first) == {"tof-1", "tof-2", "stereo-1", "tof-1-mono"}
+    for name in first:
+        for k in first[name]:
+            assert np.array_equal(first[name][k], again[name][k], equal_nan=True)
+    assert first["tof-1"]["valid_pixels"][0] == first["tof-2"]["valid_pixels"][0] == first["tof-1-mono"]["valid_pixels"][0]
+    assert first["tof-2"]["camera_poses"].shape == (2, 4, 4)
+    other = observe(("tof-1",), vertices, faces, keypoints, replace(key, sample_id="seq-f0012-v1"))
+    assert not np.array_equal(other["tof-1"]["surface_points"], first["tof-1"]["surface_points"])
+    cloud = first["tof-1"]["surface_points"]
+    assert cloud.shape == (2048, 3) and np.isfinite(cloud).all()
+    # the points lie on the side camera A faces: nearer to it than the body's centre
+    a = first["tof-1"]["camera_poses"][0, :3, 3]
+    assert np.median(np.linalg.norm(cloud - a, axis=1)) < np.linalg.norm(vertices.mean(axis=0) - a)
+
+
+def test_fill_missing_keypoints_uses_the_nearest_present_ancestor(posed):
+    _, _, keypoints = posed
+    kp = keypoints.copy()
+    kp[[20, 22, 0]] = np.nan                        # left wrist, a left-hand landmark, the pelvis
+    filled = fill_missing_keypoints(kp)
+    assert np.array_equal(filled[20], kp[18]) and np.array_equal(filled[22], kp[18])
+    assert np.isfinite(filled).all()
+    with pytest.raises(ValueError):
+        fill_missing_keypoints(np.full((32, 3), np.nan))
+
+
+def test_a_dataset_stores_every_profile_and_validate_checks_them(small_dataset, tmp_path):
+    import shutil
+
+    from generators.validate import validate_dataset
+    from generators.writer import file_sha256, npz_bytes
+
+    card = json.loads((small_dataset / "dataset.json").read_text())
+    assert card["config"]["observations"] == list(PROFILES)
+    assert set(card["observations"]) == set(PROFILES)
+    shard = next(iter(card["shards"]))
+    with np.load(small_dataset / shard) as z:
+        names = set(z.files)
+        conf, kp = z["tof-1/keypoint_confidence"], z["tof-1/keypoints"]
+    for profile in ("tof-1", "tof-2", "stereo-1", "tof-1-mono"):
+        assert {f"{profile}/{a}" for a in ("surface_points", "keypoints", "keypoint_confidence", "camera_poses",
+                                            "valid_pixels")} <= names
+    assert np.array_equal(np.isnan(kp).any(axis=-1), conf == 0)
+    broken = tmp_path / "ds"
+    shutil.copytree(small_dataset, broken)
+    with np.load(broken / shard) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["tof-2/surface_points"][0, 0, 0] = np.nan
+    arrays["stereo-1/keypoint_confidence"] = arrays["stereo-1/keypoint_confidence"][:, :31]
+    (broken / shard).write_bytes(npz_bytes(arrays))
+    card["shards"][shard] = file_sha256(broken / shard)
+    from generators.writer import content_hash
+    card["content_hash"] = content_hash(card)
+    (broken / "dataset.json").write_text(json.dumps(card))
+    problems = validate_dataset(broken)
+    assert any("tof-2/surface_points holds 1 NaN" in p for p in problems), problems
+    assert any("stereo-1/keypoint_confidence has shape" in p for p in problems), problems
