@@ -91,7 +91,7 @@ def cmd_show(args) -> int:
 
     root = _dataset_arg(args)
     ids = args.sample or default_samples(root)
-    print(render_samples(root, ids, Path(args.out)))
+    print(render_samples(root, ids, Path(args.out), args.observation))
     return 0
 
 
@@ -208,7 +208,15 @@ def cmd_bench(args) -> int:
               + ", ".join(f"{h:.2f} h on {n} cores" for n, h in cmu["hours_on"].items()))
         _write_bench(args.out, {"bench": "generate", **result, "environment": environment()})
         return 0
-    raise UserError(f"unknown benchmark {args.name!r}; available: gt, posefilm, generate")
+    if args.name == "sensors":
+        from benchmark.records import environment
+        from benchmark.sensor_bench import print_sensor_bench, run_sensor_bench
+
+        result = run_sensor_bench(seed=args.seed)
+        print_sensor_bench(result)
+        _write_bench(args.out, {"bench": "sensors", **result, "environment": environment()})
+        return 0
+    raise UserError(f"unknown benchmark {args.name!r}; available: gt, posefilm, generate, sensors")
 
 
 def _params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]]:
@@ -433,6 +441,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("path", nargs="?", help=argparse.SUPPRESS)
     s.add_argument("--data", help="dataset directory DIR/<dataset>/<version> (a bare DIR also works, for one release)")
     s.add_argument("--sample", action="append", help="sample id (repeatable; default: 3 test samples)")
+    s.add_argument("--observation", help="camera profile to draw beside the body: its view pyramids, observed points "
+                                         "and estimated keypoints (default tof-2, or the first stored; 'ideal': none)")
     s.add_argument("--out", required=True, help="PNG file to write")
     s.set_defaults(func=cmd_show)
 
@@ -450,7 +460,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     b = sub.add_parser("bench", help="benchmarks that print side-by-side ratios")
     b.add_argument("name", help="gt: our ground truth vs trimesh; posefilm: PoseFiLM's time per stage; "
-                                "generate: generation throughput per executor and stage")
+                                "generate: generation throughput per executor and stage; sensors: the sensor model against its "
+                                "specification")
     b.add_argument("--sizes", default="1000,5000,20000,50000", help="query counts, comma-separated")
     b.add_argument("--seed", type=int, default=0)
     b.add_argument("--data", help="posefilm: dataset directory DIR/<dataset>/<version>")

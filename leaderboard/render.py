@@ -1,8 +1,10 @@
 """The leaderboard: ``LEADERBOARD.md`` and a static, offline HTML page with plots, from verified records.
 
-Records are grouped by dataset (name, version, content hash) and, because speed depends on
-the machine, by hardware (CPU or GPU and device): speed figures from two machines never share
-a column. Within a group, one table per track (sensor, oracle), sorted by MAE.
+Records are grouped by dataset (name, version, content hash), by observation profile (what the
+methods saw, docs/SENSORS.md) and, because speed depends on the machine, by hardware (CPU or
+GPU and device): speed figures from two machines never share a column. Within a group, one
+table per track (sensor, oracle), sorted by MAE. Then, per dataset, a robustness table: every
+sensor method's MAE, sign accuracy and missed contacts under every profile, side by side.
 """
 
 from __future__ import annotations
@@ -42,9 +44,49 @@ def hardware(record: dict) -> str:
     return f"cpu: {env.get('cpu')} ({env.get('torch_threads')} threads)"
 
 
-def dataset_label(record: dict) -> str:
+def observation_of(record: dict) -> str:
+    """The profile a record's method saw (records from before profiles saw ``ideal``)."""
+    return record["dataset"].get("observation", "ideal")
+
+
+def split_label(record: dict) -> str:
     d = record["dataset"]
     return f"{d['name']} {d['version']} {d['split']} ({d['content_hash'][:12]}), {d['frames']} x {d['queries_per_frame']}"
+
+
+def dataset_label(record: dict) -> str:
+    return f"{split_label(record)}, observed by {observation_of(record)}"
+
+
+def robustness(records: list[dict]) -> list[tuple[str, list[str], list[list[str]]]]:
+    """Per dataset split with sensor records under more than one profile: ``(split label,
+    profiles, rows)``, one row per sensor method: its name, then MAE m / sign % / missed contact
+    % under each profile (``-`` where it was not measured), ordered by its ``ideal`` MAE."""
+    from generators.sensors.profiles import PROFILES
+
+    by_split: dict[str, dict[str, dict[str, dict]]] = {}
+    for r in records:
+        if r["method"]["track"] == "sensor":
+            by_split.setdefault(split_label(r), {}).setdefault(r["method"]["name"], {})[observation_of(r)] = r
+    out = []
+    for label, methods in sorted(by_split.items()):
+        profiles = [p for p in PROFILES if any(p in seen for seen in methods.values())]
+        profiles += sorted({p for seen in methods.values() for p in seen} - set(profiles))
+        if len(profiles) < 2:
+            continue
+        order = sorted(methods, key=lambda m: min(r["metrics"]["overall"]["mae"] for r in methods[m].values())
+                       if "ideal" not in methods[m] else methods[m]["ideal"]["metrics"]["overall"]["mae"])
+        rows = []
+        for name in order:
+            cells = [name]
+            for p in profiles:
+                r = methods[name].get(p)
+                cells.append("-" if r is None else
+                             f"{r['metrics']['overall']['mae']:.4f} / {100 * r['metrics']['overall']['sign_accuracy']:.1f} / "
+                             f"{100 * r['metrics']['safety']['missed_contact_rate']:.1f}")
+            rows.append(cells)
+        out.append((label, profiles, rows))
+    return out
 
 
 def groups(records: list[dict]) -> list[Group]:
@@ -57,6 +99,13 @@ def groups(records: list[dict]) -> list[Group]:
         out.append(Group(d, h, sorted(rs, key=lambda r: r["metrics"]["overall"]["mae"]),
                          f"{ds['name']}-{ds['version']}-{ds['content_hash'][:8]}-{k}"))
     return out
+
+
+ROBUSTNESS_NOTE = ("Each cell: MAE m / sign accuracy % / missed contacts % of one sensor method under one observation "
+                   "profile (docs/SENSORS.md): ideal is whole-surface, noise-free points and exact keypoints; tof-1, "
+                   "tof-2 and stereo-1 are one or two depth cameras with occlusion and noise and RGB-D-grade "
+                   "keypoints; tof-1-mono has monocular-grade keypoints. Learned methods say in their records what "
+                   "they were trained on.")
 
 
 def _num(value, fmt: str, scale: float = 1.0) -> str:
@@ -111,6 +160,11 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], planning:
             lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(row(r, mark)[:-1])) + " |"
                       for r, mark in zip(rs, ranking_marks(rs))]
             lines.append("")
+    for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
+        lines += [f"## Robustness: {label}", "", ROBUSTNESS_NOTE, "",
+                  "| method | " + " | ".join(profiles) + " |", "|" + "---|" * (len(profiles) + 1)]
+        lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(cells)) + " |" for cells in rows]
+        lines.append("")
     for record in planning:
         lines += [f"## {planning_heading(record)}", "", planning_note(record), "", planning_table(record), ""]
     if skipped:
@@ -222,6 +276,11 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
                       for r, mark in zip(rs, ranking_marks(rs))]
             parts.append("</tbody></table>")
         parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
+    for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
+        parts.append(f"<h2>Robustness: {e(label)}</h2><p>{e(ROBUSTNESS_NOTE)}</p><table class=board><thead><tr><th>method</th>"
+                     + "".join(f"<th>{e(p)}</th>" for p in profiles) + "</tr></thead><tbody>")
+        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in cells) + "</tr>" for cells in rows]
+        parts.append("</tbody></table>")
     for record in planning:
         parts.append(f"<h2>{e(planning_heading(record))}</h2><p>{e(planning_note(record))}</p><table class=board><thead><tr>"
                      + "".join(f"<th>{e(c)}</th>" for c in PLANNING_COLUMNS) + "</tr></thead><tbody>")

@@ -14,6 +14,7 @@ from benchmark.evaluate import EvalConfig, evaluate_methods
 from benchmark.frames import load_eval_set
 from benchmark.metrics import evaluate_predictions
 from benchmark.records import validation_errors, write_result
+from generators.errors import UserError
 
 REPO = Path(__file__).resolve().parent.parent
 FAST = EvalConfig(sizes=(200,), warmup=1, runs=3, budget_s=None)
@@ -37,6 +38,21 @@ PLUGIN = textwrap.dedent('''
 
         def query(self, state, points):
             return (np.linalg.norm(points - state, axis=1) - 0.5).astype(np.float32)
+
+
+    class CameraSpy(SDFMethod):
+        """Answers the distance to the first observed point minus 0.1; fails unless it gets
+        the cameras it declared and the keypoint confidences."""
+        name = "camera-spy"
+        inputs = frozenset({"keypoints", "surface_points", "cameras"})
+
+        def prepare(self, obs):
+            if obs.cameras is None or obs.keypoint_confidence is None or obs.keypoint_confidence.shape != (32,):
+                raise RuntimeError("cameras or keypoint confidences are missing")
+            return obs.surface_points[0]
+
+        def query(self, state, points):
+            return (np.linalg.norm(points - state, axis=1) - 0.1).astype(np.float32)
 
 
     class OracleSpy(SensorSpy):
@@ -139,6 +155,28 @@ def test_frames_align_and_sensor_spy_never_sees_the_mesh(eval_set, plugin):
     assert by_name["humansdf_test_plugin:OracleSpy"].record["method"]["track"] == "oracle"
 
 
+def test_a_camera_profile_gives_its_own_points_cameras_and_confidences(small_dataset, eval_set, plugin):
+    from generators.sensors.profiles import PROFILES
+
+    tof2 = load_eval_set(small_dataset, split="test", frames=4, queries=200, seed=0, observation="tof-2")
+    assert tof2.sample_ids == eval_set.sample_ids                       # same frames and queries, other inputs
+    np.testing.assert_array_equal(tof2.query_points, eval_set.query_points)
+    assert not np.array_equal(tof2.surface_points, eval_set.surface_points)
+    assert all(len(c) == 2 for c in tof2.cameras) and eval_set.cameras == ((),) * 4
+    assert tof2.cameras[0][0].fx == PROFILES["tof-2"].cameras[0][1].fx
+    obs = tof2.observation(0, frozenset({"keypoints", "surface_points", "cameras"}))
+    assert obs.cameras[0].pose.shape == (4, 4) and not obs.cameras[0].pose.flags.writeable
+    assert obs.keypoint_confidence.shape == (32,)
+    assert tof2.observation(0, frozenset({"keypoints"})).cameras is None    # undeclared: not given
+    results = evaluate_methods(["humansdf_test_plugin:CameraSpy"], tof2, FAST)
+    assert results[0].ok, results[0].record["error"]
+    want = np.linalg.norm(tof2.query_points - tof2.surface_points[:, :1], axis=2) - 0.1
+    np.testing.assert_allclose(results[0].predictions, want, rtol=1e-5)
+    assert results[0].record["dataset"]["observation"] == "tof-2"
+    with pytest.raises(UserError, match="no observation 'sonar'"):
+        load_eval_set(small_dataset, queries=200, observation="sonar")
+
+
 def test_a_method_that_writes_into_its_inputs_fails_alone(eval_set, plugin):
     before = {k: getattr(eval_set, k).copy() for k in ("keypoints", "surface_points", "query_points", "sdf")}
     results = evaluate_methods(["humansdf_test_plugin:Recentres", "sensor-spy"], eval_set, FAST)
@@ -180,7 +218,6 @@ def test_the_budget_never_cuts_the_reference_below_three_runs(eval_set):
 def test_a_method_trained_on_the_test_split_is_refused(small_dataset, eval_set, plugin):
     import humansdf_test_plugin as mod
 
-    from generators.errors import UserError
     from generators.leakage import split_identity
 
     mod.TrainedOnTest.identity = split_identity(small_dataset, "test")

@@ -121,6 +121,26 @@ def test_leaderboard_renders_verified_records_and_skips_a_bad_one(results, small
     assert len(pngs) >= 3 and all(p.stat().st_size > 5000 for p in (tmp_path / "site").glob("*.png"))
 
 
+def test_a_robustness_table_puts_every_profile_side_by_side(results, small_dataset, tmp_path):
+    from leaderboard.build import build_leaderboard
+
+    folder = _copy(results, tmp_path)
+    data = load_eval_set(small_dataset, frames=3, queries=200, observation="tof-1")
+    for r in evaluate_methods(["aabb", "capsules19"], data, EvalConfig(timing=False)):
+        write_result(folder / "tof-1" / f"{r.name}.json", r.record, r.predictions, data)
+    built = build_leaderboard(folder, [small_dataset], tmp_path / "site", tmp_path / "LEADERBOARD.md")
+    assert not built.skipped, built.skipped
+    text = (tmp_path / "LEADERBOARD.md").read_text()
+    assert "observed by ideal: sensor track" in text and "observed by tof-1: sensor track" in text
+    table = text.split("## Robustness:")[1].split("\n## ")[0]
+    header = next(line for line in table.splitlines() if line.startswith("| method"))
+    assert header == "| method | ideal | tof-1 |"
+    row = next(line for line in table.splitlines() if line.startswith("| `capsules19`"))
+    record = json.loads((folder / "tof-1" / "capsules19.json").read_text())
+    assert f"{record['metrics']['overall']['mae']:.4f} / " in row.split("|")[3]
+    assert "| `nearest-point` |" in table and " - |" in table     # measured under ideal only
+
+
 def test_page_loads_offline_in_headless_chromium(results, small_dataset, tmp_path):
     from leaderboard.build import build_leaderboard
 

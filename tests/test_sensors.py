@@ -11,27 +11,18 @@ import pytest
 
 from baselines.geometry import fill_missing_keypoints
 from generators.plan import rng_for
-from generators.sensors.depth import RayCaster, depth_view, project
+from generators.sensors.checks import expected_mpjpe, keypoint_mpjpe, plane, plane_axial_std, seen_fraction
+from generators.sensors.depth import RayCaster, depth_view
 from generators.sensors.keypoints import ar1_state, estimate_keypoints
 from generators.sensors.observe import SampleKey, observe
-from generators.sensors.profiles import (AZURE_NFOV, JOINT_SIGMA_MULTIPLIER, MONO, PROFILES, REALSENSE_D435, RGBD,
-                                         stereo_sigma_z, tof_sigma_z)
+from generators.sensors.profiles import AZURE_NFOV, MONO, PROFILES, REALSENSE_D435, RGBD, stereo_sigma_z, tof_sigma_z
 from generators.sensors.rig import camera_poses, rig_draw
 
 
-def _plane(distance: float, half: float = 6.0) -> tuple[np.ndarray, np.ndarray]:
-    """A square facing a camera at the origin that looks along +z (world = camera frame)."""
-    v = np.array([[-half, -half, distance], [half, -half, distance], [half, half, distance], [-half, half, distance]])
-    return v, np.array([[0, 2, 1], [0, 3, 2]])   # normal towards the camera (-z)
-
-
 def _axial_std(camera, distance: float) -> float:
-    vertices, faces = _plane(distance)
-    view = depth_view(RayCaster(vertices, faces), camera, np.eye(4), rng_for(0, "plane", int(distance * 10)))
-    u, v, z = project(view.points, np.eye(4), camera)
-    central = (np.abs(u - camera.cx) < 120) & (np.abs(v - camera.cy) < 120)     # incidence under 14 deg
-    assert central.sum() > 50_000
-    return float(np.std(z[central] - distance))
+    std, pixels = plane_axial_std(camera, distance)
+    assert pixels > 50_000
+    return std
 
 
 @pytest.mark.parametrize("distance", [1.0, 2.0, 3.0])
@@ -49,10 +40,10 @@ def test_stereo_noise_on_a_plane_matches_the_formula(distance):
 
 
 def test_depth_is_rounded_to_millimetres_and_range_limited():
-    vertices, faces = _plane(4.5)                     # past the Azure's 3.86 m
+    vertices, faces = plane(4.5)                     # past the Azure's 3.86 m
     view = depth_view(RayCaster(vertices, faces), AZURE_NFOV, np.eye(4), rng_for(0, "far"))
     assert view.hit_pixels > 0 and view.valid_pixels == 0
-    vertices, faces = _plane(1.5)
+    vertices, faces = plane(1.5)
     view = depth_view(RayCaster(vertices, faces), AZURE_NFOV, np.eye(4), rng_for(0, "near"))
     z = view.points[:, 2]
     assert np.allclose(z * 1000, np.round(z * 1000), atol=1e-6)
@@ -71,28 +62,11 @@ def posed(anny_body):
     return v, anny_body.faces, k
 
 
-def _seen_fraction(vertices, faces, poses, camera) -> float:
-    """Share of the body's area (20k area-weighted points) in view of at least one of the cameras."""
-    from generators.sampling import sample_surface
-
-    pts = sample_surface(vertices, faces, 20_000, np.random.default_rng(0)).points
-    caster = RayCaster(vertices, faces)
-    seen = np.zeros(len(pts), bool)
-    for pose in poses:
-        u, v, z = project(pts, pose, camera)
-        inside = (u >= 0) & (u < camera.width) & (v >= 0) & (v < camera.height) & (z > camera.z_min)
-        offset = pts - pose[:3, 3]
-        distance = np.linalg.norm(offset, axis=1)
-        _, t = caster.first_hit(pose[:3, 3], offset / distance[:, None])
-        seen |= inside & (t >= distance - 2e-3)
-    return float(seen.mean())
-
-
 def test_one_view_sees_one_side_of_the_body_and_two_see_more(posed):
     vertices, faces, keypoints = posed
     poses = camera_poses(keypoints, rig_draw(0, "seq"))
-    one = _seen_fraction(vertices, faces, [poses["A"]], AZURE_NFOV)
-    two = _seen_fraction(vertices, faces, [poses["A"], poses["B"]], AZURE_NFOV)
+    one = seen_fraction(vertices, faces, [poses["A"]], AZURE_NFOV)
+    two = seen_fraction(vertices, faces, [poses["A"], poses["B"]], AZURE_NFOV)
     assert 0.25 < one < 0.5, one           # one side, less what the limbs hide
     assert one + 0.1 < two < 0.85, two
 
@@ -112,30 +86,12 @@ def test_rig_places_the_person_as_the_spec_does(posed):
         assert 5 < down < 45, down                                 # ~25 deg, by distance and jitter
 
 
-def _mpjpe(model, frames: int = 400, root_relative: bool = False) -> float:
-    truth = np.zeros((32, 3))
-    errors = []
-    for f in range(frames):
-        temporal = ar1_state(rng_for(1, "t", f), 0, 30.0, model.rho, (33, 3))
-        est, _ = estimate_keypoints(truth, model, temporal, np.zeros(32, bool), rng_for(1, "d", f))
-        e = est - truth
-        if root_relative:
-            e = e - e[0]
-        errors.append(np.linalg.norm(e, axis=1).mean())
-    return float(np.mean(errors))
-
-
 def test_keypoint_error_matches_its_model_and_lands_where_the_spec_puts_it():
-    def expected(model):      # Gaussian part: E|N(0, s^2 I3)| = s sqrt(8/pi); plus the outliers' share
-        s = np.sqrt((model.k * JOINT_SIGMA_MULTIPLIER) ** 2 + model.offset_sigma ** 2)
-        gauss = np.sqrt(8 / np.pi) * s.mean()
-        return (1 - model.outlier_rate) * gauss + model.outlier_rate * model.outlier_max / 2
-
-    rgbd, mono = _mpjpe(RGBD), _mpjpe(MONO)
-    assert abs(rgbd - expected(RGBD)) / expected(RGBD) < 0.05
-    assert abs(mono - expected(MONO)) / expected(MONO) < 0.05
+    rgbd, mono = keypoint_mpjpe(RGBD), keypoint_mpjpe(MONO)
+    assert abs(rgbd - expected_mpjpe(RGBD)) / expected_mpjpe(RGBD) < 0.05
+    assert abs(mono - expected_mpjpe(MONO)) / expected_mpjpe(MONO) < 0.05
     assert 0.030 < rgbd < 0.050, rgbd               # RGB-D body tracking: ~35-40 mm
-    assert 0.050 < _mpjpe(MONO, root_relative=True) < 0.100    # MeTRAbs on 3DPW: 61.9 mm root-relative
+    assert 0.050 < keypoint_mpjpe(MONO, root_relative=True) < 0.100    # MeTRAbs on 3DPW: 61.9 mm root-relative
     assert mono > 1.5 * rgbd
 
 

@@ -19,15 +19,14 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from baselines.geometry import fill_missing_keypoints
 from baselines.nearest_point import winding_number
 from baselines.posefilm.local_features import frame_cloud, local_features
 from generators.errors import UserError
 from generators.plan import rng_for
 from generators.render import require_dataset
 from generators.sampling import UNIFORM
-
-ARRAYS = ("keypoints", "surface_points", "query_points", "sdf", "query_stratum")
-
+from generators.sensors.profiles import IDEAL
 
 class ShardSamples(torch.utils.data.Dataset):
     """The samples of one split.
@@ -40,10 +39,13 @@ class ShardSamples(torch.utils.data.Dataset):
         uniform_only: draw only from the uniform stratum (the "w/o stratified sampling" ablation).
         cache_shards: how many decoded shards stay in memory.
         neighbours: k of the local features (the ``local`` variant); 0 for none.
+        observation: the observation profile whose keypoints and surface points the model sees
+            (docs/SENSORS.md; default ``ideal``); missing keypoints are put at their nearest present
+            ancestor (:func:`baselines.geometry.fill_missing_keypoints`), as the method does.
     """
 
     def __init__(self, root: Path, split: str, queries: int, seed: int = 0, uniform_only: bool = False,
-                 cache_shards: int = 8, neighbours: int = 0) -> None:
+                 cache_shards: int = 8, neighbours: int = 0, observation: str = IDEAL) -> None:
         import pyarrow.parquet as pq
 
         self.root = require_dataset(Path(root))
@@ -54,6 +56,10 @@ class ShardSamples(torch.utils.data.Dataset):
         self.cache_shards, self.neighbours = cache_shards, neighbours
         self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
         self.epoch = 0
+        profiles = self.card["config"].get("observations", [IDEAL])
+        if observation not in profiles:
+            raise UserError(f"{self.root} holds no observation {observation!r}; it holds: {', '.join(profiles)}")
+        self.observed = {k: k if observation == IDEAL else f"{observation}/{k}" for k in ("keypoints", "surface_points")}
         stored = self.card["config"]["queries"]
         if queries > stored:
             raise UserError(f"{queries} queries per sample asked, the dataset stores {stored}")
@@ -71,7 +77,10 @@ class ShardSamples(torch.utils.data.Dataset):
             self._cache.move_to_end(name)
             return self._cache[name]
         with np.load(self.root / "shards" / f"{name}.npz") as z:
-            arrays = {k: z[k] for k in ARRAYS}
+            arrays = {k: z[k] for k in ("query_points", "sdf", "query_stratum")}
+            arrays.update({k: z[stored] for k, stored in self.observed.items()})
+        if np.isnan(arrays["keypoints"]).any():
+            arrays["keypoints"] = np.stack([fill_missing_keypoints(k) for k in arrays["keypoints"]]).astype(np.float32)
         if self.neighbours:                         # per row: (point cloud, winding numbers), built on first use
             arrays["clouds"] = [None] * len(arrays["sdf"])
         self._cache[name] = arrays

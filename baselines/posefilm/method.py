@@ -60,7 +60,7 @@ class PoseFiLMMethod(SDFMethod):
         path = resolve_checkpoint(checkpoint)
         ckpt = load_checkpoint(path)
         self.model = model_from_checkpoint(ckpt, path).to(device)
-        self._training_data = dict(ckpt["dataset"])
+        self._training_data = {"observation": "ideal", **ckpt["dataset"]}   # checkpoints before profiles saw ideal
         self._parameters = parameter_count(self.model)
         self.model.pointnet = FoldedPointNet(self.model.pointnet).to(device)
         self._encode, self._decode = self.model.encode, self._decode_eager
@@ -74,6 +74,8 @@ class PoseFiLMMethod(SDFMethod):
         return self._parameters
 
     def training_data(self) -> dict:
+        """The checkpoint's training split (:func:`generators.leakage.split_identity`) and the
+        observation profile it trained on."""
         return self._training_data
 
     def _autocast(self):

@@ -30,6 +30,7 @@ from baselines.posefilm.local_features import frame_cloud, local_features
 from baselines.posefilm.losses import LossWeights, training_loss
 from baselines.posefilm.model import ModelConfig, PoseFiLM, centre_on_pelvis, parameter_count
 from generators.errors import UserError
+from baselines.geometry import fill_missing_keypoints
 from generators.leakage import split_identity
 from generators.plan import rng_for
 from generators.writer import atomic_write, write_json
@@ -43,7 +44,8 @@ LOG_COLUMNS = ("epoch", "step", "lr", "loss", "sdf", "sign", "chamfer", "latent"
 class TrainConfig:
     """Everything that decides a training run (the paper's settings by default; ``configs/``
     holds them and a CPU budget). ``queries`` is P, the queries drawn per sample per step;
-    ``max_minutes`` ends training after the epoch that passes it."""
+    ``max_minutes`` ends training after the epoch that passes it; ``observation`` is the
+    profile whose inputs the model trains and validates on (docs/SENSORS.md)."""
 
     model: ModelConfig = field(default_factory=ModelConfig)
     loss: LossWeights = field(default_factory=LossWeights)
@@ -65,6 +67,7 @@ class TrainConfig:
     amp: bool = False
     cache_shards: int = 64
     max_minutes: float | None = None
+    observation: str = "ideal"
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
@@ -190,15 +193,16 @@ def neighbours(model: ModelConfig) -> int:
 def validation_batches(val, config: TrainConfig) -> list[dict]:
     """The fixed validation frames and queries as batches (with local features where the model takes them)."""
     k = neighbours(config.model)
+    keypoints = np.stack([fill_missing_keypoints(kp) for kp in val.keypoints]).astype(np.float32)
     batches = []
     for b in range(0, len(val.sample_ids), config.batch_size):
         sl = slice(b, b + config.batch_size)
-        batch = {k: torch.tensor(a[sl]) for k, a in (("keypoints", val.keypoints), ("surface", val.surface_points),
+        batch = {k: torch.tensor(a[sl]) for k, a in (("keypoints", keypoints), ("surface", val.surface_points),
                                                       ("queries", val.query_points), ("sdf", val.sdf))}
         if k:
             batch["local"] = torch.from_numpy(np.stack([
                 local_features(frame_cloud(s, kp), q, k)
-                for s, kp, q in zip(val.surface_points[sl], val.keypoints[sl], val.query_points[sl])]))
+                for s, kp, q in zip(val.surface_points[sl], keypoints[sl], val.query_points[sl])]))
         batches.append(batch)
     return batches
 
@@ -252,12 +256,12 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
     if last.exists() and not resume:
         raise UserError(f"{run} already holds a training run; pass --resume to continue it or choose another --out")
     train_set = ShardSamples(data_root, "train", config.queries, config.seed, config.uniform_only, config.cache_shards,
-                             neighbours(config.model))
+                             neighbours(config.model), config.observation)
     if len(train_set) < config.batch_size:
         raise UserError(f"{data_root} has {len(train_set)} train samples, fewer than one batch of {config.batch_size}; "
                         "generate more (--sequences) or lower batch_size in the config")
     val = validation_batches(load_eval_set(data_root, split="val", frames=config.val_frames, queries=config.val_queries,
-                                           seed=config.seed, check=False), config)
+                                           seed=config.seed, check=False, observation=config.observation), config)
     device = ranks.device(config.device)
     if ranks.main:
         run.mkdir(parents=True, exist_ok=True)
@@ -268,7 +272,7 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
         global_batchnorm(model, device)
         step_module = DistributedDataParallel(step_module, device_ids=[ranks.local_rank] if device != "cpu" else None)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    dataset = split_identity(data_root, "train")
+    dataset = {**split_identity(data_root, "train"), "observation": config.observation}
     state = {"epoch": 0, "step": 0, "history": [], "best": None, "stale": 0, "seconds": 0.0}
     if resume and last.exists():
         ckpt = load_checkpoint(last)
