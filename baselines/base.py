@@ -35,6 +35,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from generators.sensors.profiles import CameraModel
+
 INPUTS = frozenset({"keypoints", "surface_points", "cameras", "mesh"})
 DEVICES = ("cpu", "cuda")
 
@@ -50,19 +52,13 @@ class Mesh:
 @dataclass(frozen=True)
 class Camera:
     """A depth camera that took part in an observation: ``pose (4, 4)`` world-from-camera
-    (OpenCV axes: x right, y down, z along the optical axis), pinhole intrinsics in pixels and
-    its range ``z_min..z_max`` metres. Every point on the ray from the camera centre to a
-    measured point is outside the body (free space)."""
+    (OpenCV axes: x right, y down, z along the optical axis) and ``model``, its pinhole
+    intrinsics in pixels and range in metres (:class:`generators.sensors.profiles.CameraModel`).
+    Every point on the ray from the camera centre to a measured point is outside the body
+    (free space)."""
 
     pose: np.ndarray
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    z_min: float
-    z_max: float
+    model: CameraModel
 
 
 @dataclass(frozen=True)
@@ -98,11 +94,7 @@ class Observation:
                    surface_points=read_only(surface_points) if "surface_points" in inputs else None,
                    mesh=Mesh(read_only(mesh.vertices), read_only(mesh.faces)) if "mesh" in inputs and mesh else None,
                    keypoint_confidence=read_only(keypoint_confidence) if "keypoints" in inputs else None,
-                   cameras=tuple(Camera(read_only(c.pose), *(getattr(c, k) for k in CAMERA_FIELDS)) for c in cameras)
-                   if "cameras" in inputs else None)
-
-
-CAMERA_FIELDS = ("width", "height", "fx", "fy", "cx", "cy", "z_min", "z_max")
+                   cameras=tuple(Camera(read_only(c.pose), c.model) for c in cameras) if "cameras" in inputs else None)
 
 
 def read_only(array: np.ndarray | None) -> np.ndarray | None:

@@ -14,12 +14,12 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import CAMERA_FIELDS, Camera, Mesh, Observation, read_only
+from baselines.base import Camera, Mesh, Observation, read_only
 from generators.errors import UserError
 from generators.plan import rng_for
 from generators.render import require_dataset
 from generators.leakage import identity_of
-from generators.sensors.profiles import IDEAL
+from generators.sensors.profiles import IDEAL, CameraModel
 from generators.sampling import SurfaceSampler, sample_queries, stratum_counts
 from generators.validate import validate_dataset
 
@@ -101,8 +101,7 @@ def subsample_queries(stratum: np.ndarray, count: int, rng: np.random.Generator)
 def _cameras(card: dict, observation: str, poses: np.ndarray) -> tuple[Camera, ...]:
     """The cameras of one frame: the profile's models (from the card) at the frame's ``poses (C, 4, 4)``."""
     models = card["observations"][observation]["cameras"]
-    return tuple(Camera(read_only(pose.astype(np.float64)), *(m[k] for k in CAMERA_FIELDS))
-                 for pose, m in zip(poses, models))
+    return tuple(Camera(read_only(pose.astype(np.float64)), CameraModel.from_dict(m)) for pose, m in zip(poses, models))
 
 
 def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: int = 1000, seed: int = 0,

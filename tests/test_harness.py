@@ -163,7 +163,7 @@ def test_a_camera_profile_gives_its_own_points_cameras_and_confidences(small_dat
     np.testing.assert_array_equal(tof2.query_points, eval_set.query_points)
     assert not np.array_equal(tof2.surface_points, eval_set.surface_points)
     assert all(len(c) == 2 for c in tof2.cameras) and eval_set.cameras == ((),) * 4
-    assert tof2.cameras[0][0].fx == PROFILES["tof-2"].cameras[0][1].fx
+    assert tof2.cameras[0][0].model == PROFILES["tof-2"].cameras[0][1]
     obs = tof2.observation(0, frozenset({"keypoints", "surface_points", "cameras"}))
     assert obs.cameras[0].pose.shape == (4, 4) and not obs.cameras[0].pose.flags.writeable
     assert obs.keypoint_confidence.shape == (32,)

@@ -8,7 +8,7 @@ the protocol: results under one name compare across releases.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -36,8 +36,12 @@ class CameraModel:
     baseline: float = 0.0
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("name", "kind", "width", "height", "fx", "fy", "cx", "cy",
-                                               "z_min", "z_max", "baseline")}
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CameraModel":
+        """The model a dataset card describes (other keys, such as the camera's rig role, ignored)."""
+        return cls(**{f.name: d[f.name] for f in fields(cls)})
 
 
 # Azure Kinect DK, NFOV unbinned: 640 x 576, 75 x 65 deg, 0.5-3.86 m (Microsoft hardware specification).
