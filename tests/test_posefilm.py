@@ -90,6 +90,26 @@ def test_one_training_step_lowers_the_loss(small_dataset):
     assert float(after.detach()) < float(before.detach())
 
 
+def test_training_reads_the_observation_profile_it_is_told(small_dataset, tmp_path):
+    from baselines.posefilm.data import ShardSamples
+    from baselines.posefilm.method import PoseFiLMMethod
+    from baselines.posefilm.train import train
+
+    ideal = ShardSamples(small_dataset, "train", 64, seed=0)
+    tof1 = ShardSamples(small_dataset, "train", 64, seed=0, observation="tof-1")
+    name, row = tof1.index[0]
+    with np.load(small_dataset / "shards" / f"{name}.npz") as z:
+        stored = z["tof-1/surface_points"][row]
+    assert torch.equal(tof1[0]["surface"], torch.from_numpy(stored))
+    assert not torch.equal(tof1[0]["surface"], ideal[0]["surface"])
+    assert all(torch.isfinite(tof1[i]["keypoints"]).all() for i in range(len(tof1)))    # missing joints filled
+    with pytest.raises(UserError, match="no observation 'lidar'"):
+        ShardSamples(small_dataset, "train", 64, observation="lidar")
+    summary = train(small_dataset, tmp_path / "run", _tiny(observation="tof-1"), progress=False)
+    method = PoseFiLMMethod(checkpoint=str(tmp_path / "run" / "best.pt"))
+    assert method.training_data()["observation"] == "tof-1" and summary["epochs"] >= 1
+
+
 def test_resume_continues_identically(small_dataset, tmp_path):
     from baselines.posefilm.train import load_checkpoint, train
 
