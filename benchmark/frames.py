@@ -98,12 +98,6 @@ def subsample_queries(stratum: np.ndarray, count: int, rng: np.random.Generator)
     return np.sort(np.concatenate(picks))
 
 
-def _cameras(card: dict, observation: str, poses: np.ndarray) -> tuple[Camera, ...]:
-    """The cameras of one frame: the profile's models (from the card) at the frame's ``poses (C, 4, 4)``."""
-    models = card["observations"][observation]["cameras"]
-    return tuple(Camera(read_only(pose.astype(np.float64)), CameraModel.from_dict(m)) for pose, m in zip(poses, models))
-
-
 def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: int = 1000, seed: int = 0,
                   check: bool = True, observation: str = IDEAL) -> EvalSet:
     """``frames`` samples of ``split`` chosen by ``seed`` (all of them if the split has fewer),
@@ -162,8 +156,10 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
     has_mesh = len(parts["vertices"]) == len(order)
     arrays = {k: read_only(np.stack(v)) for k, v in parts.items() if v and (k != "vertices" or has_mesh)}
     confidence = arrays.get("keypoint_confidence", read_only(np.ones(arrays["keypoints"].shape[:2], np.float32)))
-    cameras = tuple(_cameras(card, observation, arrays["camera_poses"][f]) if "camera_poses" in arrays else ()
-                    for f in range(len(order)))
+    models = [CameraModel.from_dict(m) for m in card["observations"][observation]["cameras"]] \
+        if "camera_poses" in arrays else []
+    cameras = tuple(tuple(Camera(read_only(pose.astype(np.float64)), model) for pose, model in
+                          zip(arrays["camera_poses"][f], models)) if models else () for f in range(len(order)))
     return EvalSet(
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
                  "split": split, "observation": observation},

@@ -43,13 +43,10 @@ def default_samples(root: Path, count: int = 3) -> list[str]:
     return (ids or m["sample_id"])[:count]
 
 
-def default_observation(root: Path) -> str | None:
-    """The camera profile ``show`` draws when none is named: ``tof-2`` if stored, else the first
-    stored camera profile (``None`` for a dataset of ``ideal`` alone)."""
-    import json
-
-    stored = [p for p in json.loads((Path(root) / "dataset.json").read_text())["config"].get("observations", [])
-              if p != "ideal"]
+def default_observation(card: dict) -> str | None:
+    """The camera profile ``show`` draws when none is named, from the dataset ``card``: ``tof-2``
+    if stored, else the first stored camera profile (``None`` for a dataset of ``ideal`` alone)."""
+    stored = [p for p in card["config"].get("observations", []) if p != "ideal"]
     return "tof-2" if "tof-2" in stored else (stored[0] if stored else None)
 
 
@@ -108,7 +105,7 @@ def render_samples(root: Path, sample_ids: list[str], out: Path, observation: st
 
     root = require_dataset(root)
     card = json.loads((root / "dataset.json").read_text())
-    observation = observation or default_observation(root)
+    observation = observation or default_observation(card)
     if observation == "ideal":
         observation = None
     if observation and observation not in card["config"].get("observations", []):

@@ -74,8 +74,11 @@ def robustness(records: list[dict]) -> list[tuple[str, list[str], list[list[str]
         profiles += sorted({p for seen in methods.values() for p in seen} - set(profiles))
         if len(profiles) < 2:
             continue
-        order = sorted(methods, key=lambda m: min(r["metrics"]["overall"]["mae"] for r in methods[m].values())
-                       if "ideal" not in methods[m] else methods[m]["ideal"]["metrics"]["overall"]["mae"])
+        def rank(name: str) -> float:      # the ideal MAE; the best MAE of a method never seen under ideal
+            seen = methods[name]
+            return min(r["metrics"]["overall"]["mae"] for r in ([seen["ideal"]] if "ideal" in seen else seen.values()))
+
+        order = sorted(methods, key=rank)
         rows = []
         for name in order:
             cells = [name]

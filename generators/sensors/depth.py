@@ -33,7 +33,9 @@ class RayCaster:
         import trimesh
         from trimesh.ray.ray_pyembree import RayMeshIntersector
 
-        self.triangles = np.asarray(vertices, np.float64)[faces]
+        self.vertices = np.asarray(vertices, np.float64)
+        self.faces = np.asarray(faces)
+        self.triangles = self.vertices[self.faces]
         cross = np.cross(self.triangles[:, 1] - self.triangles[:, 0], self.triangles[:, 2] - self.triangles[:, 0])
         self.normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-20)[:, None]
         self._intersector = RayMeshIntersector(trimesh.Trimesh(vertices, faces, process=False))
@@ -124,10 +126,9 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     per camera and sequence by the caller. Draws from ``rng`` in a fixed order, so the view is a
     pure function of its inputs.
     """
-    tri = caster.triangles
-    u, v, z = project(tri.reshape(-1, 3), pose, camera)
-    in_front = (z.reshape(-1, 3) > 1e-3).all(axis=1)
-    cells = candidate_cells(np.stack([u, v], axis=1).reshape(-1, 3, 2)[in_front], camera)
+    u, v, z = project(caster.vertices, pose, camera)
+    in_front = (z[caster.faces] > 1e-3).all(axis=1)
+    cells = candidate_cells(np.stack([u, v], axis=1)[caster.faces][in_front], camera)
     if not cells.any():
         return DepthView(np.empty((0, 3)), np.empty((0, 3)), 0, 0)
     rows, cols = np.nonzero(cells)
@@ -138,10 +139,11 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     directions, per_depth = _rays(camera, pose, pu, pv)
     depth = _background_depth(camera, pose, directions, per_depth)
     cast = cells[(pv // CELL_PX).astype(np.int64), (pu // CELL_PX).astype(np.int64)]
+    cast_face, cast_t = caster.first_hit(pose[:3, 3], directions[cast])
     face = np.full(len(pu), -1, np.int64)
-    face[cast], t = caster.first_hit(pose[:3, 3], directions[cast])
+    face[cast] = cast_face
     hit_t = np.full(len(pu), np.inf)
-    hit_t[cast] = t
+    hit_t[cast] = cast_t
     hit = face >= 0
     depth[hit] = hit_t[hit] / per_depth[hit]
     jump, far = _jumps(depth.reshape(r1 - r0, c1 - c0))

@@ -17,15 +17,15 @@ from generators.sensors.depth import DepthView, RayCaster, depth_view
 from generators.sensors.keypoints import ar1_state, estimate_keypoints, occluded_joints
 from generators.sensors.profiles import IDEAL, POINTS_PER_OBSERVATION, PROFILES
 from generators.sensors.rig import camera_poses, rig_draw
+from schemas import load_schema
+
 
 def observation_arrays(profile: str, samples: int, points: int = POINTS_PER_OBSERVATION) -> dict[str, np.ndarray]:
-    """Empty shard arrays of one camera profile for ``samples`` samples, named ``<profile>/<array>``
-    (docs/ARCHITECTURE.md, a dataset on disk)."""
-    cameras = len(PROFILES[profile].cameras)
-    shapes = {"surface_points": ((points, 3), np.float32), "keypoints": ((32, 3), np.float32),
-              "keypoint_confidence": ((32,), np.float32), "camera_poses": ((cameras, 4, 4), np.float32),
-              "valid_pixels": ((cameras,), np.int32)}
-    return {f"{profile}/{name}": np.empty((samples,) + shape, dtype) for name, (shape, dtype) in shapes.items()}
+    """Empty shard arrays of one camera profile for ``samples`` samples, named ``<profile>/<array>``,
+    with the shapes and dtypes of ``schemas/shard.schema.json`` (``observation_arrays``)."""
+    sizes = {"n": samples, "S": points, "C": len(PROFILES[profile].cameras)}
+    return {f"{profile}/{name}": np.empty(tuple(sizes.get(d, d) for d in spec["shape"]), spec["dtype"])
+            for name, spec in load_schema("shard")["observation_arrays"].items()}
 
 
 @dataclass(frozen=True)
@@ -48,10 +48,9 @@ def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, 
     ``keypoints (32, 3)`` (NaN where missing), ``keypoint_confidence (32,)``, ``camera_poses
     (C, 4, 4)`` world-from-camera, ``valid_pixels (C,)``. Raises ``ValueError`` when no camera
     of a profile measured a point (the person left the view)."""
-    draw = rig_draw(key.seed, key.sequence_id)
-    poses = camera_poses(keypoints, draw)
     from scipy.spatial import cKDTree
 
+    poses = camera_poses(keypoints, rig_draw(key.seed, key.sequence_id))
     caster = None
     views: dict[tuple[str, str], DepthView] = {}
     temporal: dict[str, np.ndarray] = {}
