@@ -356,10 +356,22 @@ def cmd_leaderboard(args) -> int:
     return 1 if built.skipped else 0
 
 
+def _read_config(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UserError(f"config file {path} does not exist") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"config file {path} is not valid JSON: {exc}") from None
+
+
 def cmd_train(args) -> int:
     from baselines.posefilm.train import TrainConfig, train
 
-    config = TrainConfig.from_file(Path(args.config)) if args.config else TrainConfig()
+    raw = _read_config(Path(args.config)) if args.config else {}
+    if isinstance(raw, dict) and raw.get("method") == "skelshell":
+        return _train_skelshell(args, raw)
+    config = TrainConfig.from_dict(raw)
     record = train(Path(args.data), Path(args.out), config, resume=args.resume, progress=not args.quiet,
                    log=lambda msg: print(msg, file=sys.stderr))
     if os.environ.get("RANK", "0") != "0":        # under torchrun, rank 0 reports
@@ -369,6 +381,44 @@ def cmd_train(args) -> int:
           f"{best.get('epoch')}: val MAE {best.get('val_mae', float('nan')):.4f} m, sign "
           f"{100 * best.get('val_sign_accuracy', float('nan')):.1f}%", file=sys.stderr)
     print(Path(args.out) / "best.pt")
+    return 0
+
+
+def _train_skelshell(args, raw: dict) -> int:
+    from baselines.skelshell.train import SkelShellConfig, train
+
+    record = train(Path(args.data), Path(args.out), SkelShellConfig.from_dict(raw), resume=args.resume,
+                   log=lambda msg: None if args.quiet else print(msg, file=sys.stderr))
+    best = record["best"] or {}
+    print(f"{record['epochs']} epochs, {record['steps']} steps in {record['seconds'] / 60:.1f} min; best epoch "
+          f"{best.get('epoch')}: val MAE {best.get('val_mae', float('nan')):.4f} m, sign "
+          f"{100 * best.get('val_sign_accuracy', float('nan')):.1f}%, missed contacts "
+          f"{100 * best.get('val_missed_contact_rate', float('nan')):.1f}%", file=sys.stderr)
+    print(Path(args.out) / "best.pt")
+    return 0
+
+
+def cmd_curves(args) -> int:
+    from leaderboard.curves import extrapolate, plot_curves, read_curve
+
+    curves = []
+    for item in args.training:
+        path, _, label = item.partition("=")
+        try:
+            curves.append(read_curve(Path(path), label or None))
+        except FileNotFoundError:
+            raise UserError(f"{path} does not exist (python cli.py train writes RUN_DIR/training.json)") from None
+        except (ValueError, KeyError, json.JSONDecodeError) as exc:
+            raise UserError(f"{path} is not a training record: {exc}") from None
+    fits = {c.label: extrapolate(c) for c in curves}
+    for label, fit in fits.items():
+        reach = (fit["queries"] or {}).get("at_target")
+        print(f"{label}: final val MAE {fit['final_val_mae']:.4f} m; "
+              + (f"the power-law fit reaches {fit['target_mae']} m at {reach:.3g} queries seen" if reach else
+                 "the fit does not reach the target"), file=sys.stderr)
+    if args.json:
+        _write_bench(args.json, fits)
+    print(plot_curves(curves, Path(args.out)))
     return 0
 
 
@@ -506,13 +556,20 @@ def build_parser() -> argparse.ArgumentParser:
     lb.add_argument("--markdown", help="where LEADERBOARD.md goes (default OUT/LEADERBOARD.md)")
     lb.set_defaults(func=cmd_leaderboard)
 
-    t = sub.add_parser("train", help="train PoseFiLM (resumable; best.pt, last.pt, log.csv, training.json)")
+    t = sub.add_parser("train", help="train PoseFiLM or SkelShell (\"method\": \"skelshell\" in the config; resumable: "
+                                     "best.pt, last.pt, log.csv, training.json)")
     t.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version> (train and val splits)")
     t.add_argument("--config", help="JSON training config (configs/*.json); default: the paper's settings")
     t.add_argument("--out", required=True, help="run directory")
     t.add_argument("--resume", action="store_true", help="continue the run in --out after its last epoch")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train, on_interrupt="RUN_DIR/last.pt holds the last finished epoch; rerun with --resume")
+
+    c = sub.add_parser("curves", help="learning curves: validation MAE against training compute, from training.json records")
+    c.add_argument("--training", nargs="+", required=True, help="training.json files, each optionally =LABEL")
+    c.add_argument("--out", required=True, help="PNG to write")
+    c.add_argument("--json", help="also write the power-law fits (where each curve would reach the paper's MAE)")
+    c.set_defaults(func=cmd_curves)
 
     x = sub.add_parser("export", help="export a PoseFiLM checkpoint: fp16 weights to ship, TorchScript or ONNX")
     x.add_argument("--checkpoint", required=True, help="a checkpoint path (RUN_DIR/best.pt) or a shipped name")

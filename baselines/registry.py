@@ -42,14 +42,17 @@ BUILTIN = {s.name: s for s in (
     MethodSpec("posefilm", "baselines.posefilm.method:PoseFiLMMethod"),
     MethodSpec("posefilm-bf16", "baselines.posefilm.method:PoseFiLMMethod", {"precision": "bf16"}),
     MethodSpec("posefilm-fast", "baselines.posefilm.method:PoseFiLMMethod", {"precision": "bf16", "compiled": True}),
-    # the ablations and our local variant, all trained for 20 epochs (configs/ablation/, configs/cpu-local.json)
-    MethodSpec("posefilm-20ep", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-20ep.pt"}),
-    MethodSpec("posefilm-no-film", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-no-film-20ep.pt"}),
+    # the paper's loss read literally, and the ablations, all at the budget of configs/cpu.json
+    MethodSpec("posefilm-literal", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-literal.pt"}),
+    MethodSpec("posefilm-no-film", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-no-film.pt"}),
     MethodSpec("posefilm-no-keypoint-encoder", "baselines.posefilm.method:PoseFiLMMethod",
-               {"checkpoint": "posefilm-no-keypoint-encoder-20ep.pt"}),
+               {"checkpoint": "posefilm-no-keypoint-encoder.pt"}),
     MethodSpec("posefilm-uniform-only", "baselines.posefilm.method:PoseFiLMMethod",
-               {"checkpoint": "posefilm-uniform-only-20ep.pt"}),
-    MethodSpec("posefilm-local", "baselines.posefilm.method:PoseFiLMMethod", {"checkpoint": "posefilm-local-20ep.pt"}),
+               {"checkpoint": "posefilm-uniform-only.pt"}),
+    # ours, one checkpoint per observation profile (configs/skelshell-*.json)
+    MethodSpec("skelshell", "baselines.skelshell.method:SkelShell", {"checkpoint": "skelshell-ideal.pt"}),
+    MethodSpec("skelshell-tof1", "baselines.skelshell.method:SkelShell", {"checkpoint": "skelshell-tof1.pt"}),
+    MethodSpec("skelshell-tof2", "baselines.skelshell.method:SkelShell", {"checkpoint": "skelshell-tof2.pt"}),
 )}
 
 

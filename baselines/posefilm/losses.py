@@ -10,12 +10,22 @@ import torch.nn.functional as F
 from scipy.spatial import cKDTree
 
 
+SDF_REDUCTIONS = ("sample_sum", "mean")
+
+
 @dataclass(frozen=True)
 class LossWeights:
-    """1.0 MSE(sdf) + 0.1 sign BCE + 0.5 Chamfer + reg * ||z||^2. The paper gives no value for the
+    """1.0 SDF term + 0.1 sign BCE + 0.5 Chamfer + reg * ||z||^2. The paper gives no value for the
     latent regulariser; 1e-4 is ours. The sign term sees points with |gt| < ``sign_band`` m,
-    its logits are ``sign_scale`` * f. ``sdf_norm="l1"`` (ours) replaces the MSE by the mean
-    absolute error, the benchmark's own metric."""
+    its logits are ``sign_scale`` * f. ``sdf_norm="l1"`` (ours) replaces the squared error by
+    the absolute error, the benchmark's own metric.
+
+    ``sdf_reduction`` reads the paper's garbled normaliser of the SDF term: ``"sample_sum"``
+    (the default) sums the error over each sample's P queries and averages over the batch;
+    ``"mean"`` (the paper read literally) averages over all queries. With the mean, the sign
+    term's pull outweighs the SDF term's near the surface and the optimum of a query at
+    0 < g < ``sign_band`` is f - g = N / (2 N_band) * sigmoid(-scale * f), 12-17 cm off the
+    surface; the per-sample sum divides that bias by P (README, *PoseFiLM*)."""
 
     sdf: float = 1.0
     sign: float = 0.1
@@ -24,10 +34,13 @@ class LossWeights:
     sign_band: float = 0.05
     sign_scale: float = 10.0
     sdf_norm: str = "l2"
+    sdf_reduction: str = "sample_sum"
 
     def __post_init__(self) -> None:
         if self.sdf_norm not in ("l2", "l1"):
-            raise ValueError(f"sdf_norm must be 'l2' (the paper's MSE) or 'l1', got {self.sdf_norm!r}")
+            raise ValueError(f"sdf_norm must be 'l2' (the paper's squared error) or 'l1', got {self.sdf_norm!r}")
+        if self.sdf_reduction not in SDF_REDUCTIONS:
+            raise ValueError(f"sdf_reduction must be one of {', '.join(SDF_REDUCTIONS)}, got {self.sdf_reduction!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -72,11 +85,19 @@ def chamfer(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return (a - nearest_b).square().sum(-1).mean() + (b - nearest_a).square().sum(-1).mean()
 
 
+def sdf_loss(pred: torch.Tensor, gt: torch.Tensor, norm: str, reduction: str) -> torch.Tensor:
+    """The SDF term over predictions ``pred`` and ground truth ``gt`` ``(B, P)`` (metres):
+    squared (``"l2"``) or absolute (``"l1"``) error, summed over each sample's P queries and
+    averaged over the B samples (``"sample_sum"``) or averaged over all B x P (``"mean"``)."""
+    err = (pred - gt).square() if norm == "l2" else (pred - gt).abs()
+    return err.sum(dim=-1).mean() if reduction == "sample_sum" else err.mean()
+
+
 def training_loss(pred: torch.Tensor, gt: torch.Tensor, aux: torch.Tensor, surface: torch.Tensor, z: torch.Tensor,
                   w: LossWeights, sign_count: float | None = None) -> tuple[torch.Tensor, dict[str, float]]:
     """The weighted sum and its terms (as floats, for the log); ``sign_count``: see :func:`sign_loss`."""
     terms = {
-        "sdf": F.mse_loss(pred, gt) if w.sdf_norm == "l2" else F.l1_loss(pred, gt),
+        "sdf": sdf_loss(pred, gt, w.sdf_norm, w.sdf_reduction),
         "sign": sign_loss(pred, gt, w.sign_band, w.sign_scale, sign_count),
         "chamfer": chamfer(aux, surface),
         "latent": z.square().sum(dim=1).mean(),

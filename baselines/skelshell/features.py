@@ -1,0 +1,257 @@
+"""Per-query features of SkelShell (ours): what a keypoint body prior, the nearest observed
+surface points and the cameras' free space say about a point. Pure numpy, float32.
+
+``frame_state`` runs once per frame (the method's ``prepare``): the 19 capsules of the
+keypoint skeleton with radii from the stature (:mod:`baselines.capsules`), a body frame
+(forward, left, up), a KD-tree over the observed points and, per camera, a coarse depth map
+(the nearest observed point per ``CELL_PX`` x ``CELL_PX`` pixel cell). ``query_features``
+then gives, per point ``x``:
+
+* the capsule prior: the SDF of the nearest and second-nearest capsule, the nearest one's
+  index (one-hot), axial position, radius, the lower confidence of its two keypoints, and the
+  direction ``u`` from its axis to ``x`` in the body frame;
+* what the observed points say of that capsule (``prepare`` assigns each point to the capsule
+  whose surface is nearest): how far beyond its surface they lie on average (clipped to
+  +-``FIT_CLIP``), the mean of that excess along each point's direction from the axis (where
+  the estimated keypoints put the axis off, in the body frame), and how many points it got,
+  so the side no camera sees is corrected by what the seen side shows;
+* the ``k`` nearest observed points: distances, offsets ``x - p`` in the body frame and along
+  ``u``, and the distance of ``x`` to the plane through the three nearest (its normal turned
+  along ``u``), so a small network can tell the tangent-plane distance and the side;
+* the cameras' free space: ``x``'s depth minus the cell's nearest observed depth (most
+  negative over the cameras: in front of the measured surface means outside), whether some
+  camera sees ``x``'s cell empty (its ray met no person), and whether there are cameras at all.
+
+Lengths are decimetres (metres x ``SCALE``). The features are translation- and
+heading-invariant: offsets are expressed in the body frame.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pykdtree
+from pykdtree.kdtree import KDTree
+
+from baselines.base import Observation
+from baselines.capsules import RADIUS_FRACTIONS
+from baselines.geometry import L_HIP, NECK, PELVIS, R_HIP, BODY_SEGMENTS, fill_missing_keypoints, skeleton, stature
+
+SCALE = 10.0
+CELL_PX = 10            # depth-map cell, pixels
+FREE_CLIP = 0.5         # m, the free-space depth difference is clipped to +-FREE_CLIP
+FIT_STRIDE = 4         # capsule_fit uses every FIT_STRIDE-th observed point
+FIT_CLIP = 0.05         # m, a point's excess over its capsule's surface is clipped to +-FIT_CLIP
+CAPSULES = len(BODY_SEGMENTS)
+_ENDS = np.asarray(BODY_SEGMENTS)
+
+
+def single_threaded_kdtree() -> None:
+    """Run pykdtree's queries on one thread. It parallelises them with its own OpenMP runtime,
+    whose threads spin after each query and starve numpy's BLAS threads in the network that
+    follows (measured: 8.6 ms -> 4.3 ms for 1K queries on 2 cores). The runtime is pykdtree's
+    private copy of libgomp, so nothing else is affected; without one, nothing is changed."""
+    for lib in sorted((Path(pykdtree.__file__).parent.parent / "pykdtree.libs").glob("libgomp*")):
+        ctypes.CDLL(str(lib)).omp_set_num_threads(1)
+
+
+def query_feature_count(k: int) -> int:
+    """Per-query features with ``k`` nearest points: 2 capsule SDFs, axial t, u (3); k distances,
+    3k offsets, k offsets along u, plane distance, |n . u|; free-space depth difference, empty cell."""
+    return 2 + 1 + 3 + 5 * k + 2 + 2
+
+
+CAPSULE_FEATURES = CAPSULES + 1 + 1 + 5 + 1
+"""Per-capsule features, the same for every query that capsule is nearest to: one-hot (19),
+radius, confidence, the observed excess, its direction (3) and point share, cameras present."""
+
+
+def feature_count(k: int) -> int:
+    """All features of a query: :func:`query_feature_count` then :data:`CAPSULE_FEATURES`."""
+    return query_feature_count(k) + CAPSULE_FEATURES
+
+
+@dataclass(frozen=True)
+class QueryFeatures:
+    """``values (N, query_feature_count(k))`` float32, ``capsule (N,)`` the nearest capsule's
+    index (its row of :func:`capsule_table`), and the two estimates the network corrects (metres):
+    ``nearest (N,)`` the distance to the nearest observed point, ``prior (N,)`` the capsule SDF."""
+
+    values: np.ndarray
+    capsule: np.ndarray
+    nearest: np.ndarray
+    prior: np.ndarray
+
+    def full(self, table: np.ndarray) -> np.ndarray:
+        """``(N, feature_count(k))``: the per-query values followed by their capsule's row of ``table``."""
+        return np.concatenate([self.values, table[self.capsule]], axis=1)
+
+
+@dataclass(frozen=True)
+class DepthMap:
+    """One camera's coarse depth map: ``rotation (3, 3)`` and ``centre (3,)`` (world from camera,
+    OpenCV axes), intrinsics, and ``depth (rows, cols)`` the nearest observed depth per cell
+    (metres along the optical axis; ``inf`` where no observed point falls)."""
+
+    rotation: np.ndarray
+    centre: np.ndarray
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    z_min: float
+    z_max: float
+    depth: np.ndarray
+
+    def lookup(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(N,)`` depth of ``points`` (N, 3) minus their cell's observed depth (``-inf`` where
+        the cell is empty: the camera saw past the point; ``+inf`` where the point is outside the
+        view or the range: no evidence) and ``(N,)`` bool: the cell is in view, in range and empty."""
+        local = (points - self.centre) @ self.rotation
+        z = local[:, 2]
+        rows, cols = self.depth.shape
+        with np.errstate(divide="ignore", invalid="ignore"):
+            col = np.floor((self.fx * local[:, 0] / z + self.cx) / CELL_PX)
+            row = np.floor((self.fy * local[:, 1] / z + self.cy) / CELL_PX)
+        inside = (z > self.z_min) & (z < self.z_max) & (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
+        cell = np.where(inside, row * cols + col, 0).astype(np.int64)
+        observed = self.depth.reshape(-1)[cell]
+        return np.where(inside, z - observed, np.inf), inside & ~np.isfinite(observed)
+
+
+def depth_map(points: np.ndarray, pose: np.ndarray, model) -> DepthMap:
+    """The coarse depth map of ``points (N, 3)`` as the camera at ``pose`` (4, 4) with intrinsics
+    ``model`` (:class:`generators.sensors.profiles.CameraModel`) sees them."""
+    rotation, centre = pose[:3, :3].astype(np.float32), pose[:3, 3].astype(np.float32)
+    rows, cols = -(-model.height // CELL_PX), -(-model.width // CELL_PX)
+    local = (points - centre) @ rotation
+    z = local[:, 2]
+    front = z > 1e-6
+    col = np.floor((model.fx * local[front, 0] / z[front] + model.cx) / CELL_PX).astype(np.int64)
+    row = np.floor((model.fy * local[front, 1] / z[front] + model.cy) / CELL_PX).astype(np.int64)
+    keep = (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
+    depth = np.full(rows * cols, np.inf, np.float32)
+    np.minimum.at(depth, row[keep] * cols + col[keep], z[front][keep])
+    return DepthMap(rotation, centre, model.fx, model.fy, model.cx, model.cy, model.z_min, model.z_max,
+                    depth.reshape(rows, cols))
+
+
+@dataclass(frozen=True)
+class FrameState:
+    """What ``prepare`` keeps of a frame (metres, world frame): capsule starts ``a (19, 3)``,
+    directions ``ab (19, 3)``, ``radii (19,)``, end confidences ``confidence (19,)``, the body
+    frame ``frame (3, 3)`` (rows: forward, left, up), per capsule ``fit (19, 5)`` what the
+    observed points say of it (mean excess, its direction in the body frame, point share), the
+    observed ``points (S, 3)`` and their ``tree``, and one :class:`DepthMap` per camera."""
+
+    a: np.ndarray
+    ab: np.ndarray
+    radii: np.ndarray
+    confidence: np.ndarray
+    frame: np.ndarray
+    fit: np.ndarray
+    points: np.ndarray
+    tree: KDTree
+    depth_maps: tuple[DepthMap, ...]
+
+
+def capsule_distances(x: np.ndarray, a: np.ndarray, ab: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, ...]:
+    """For points ``x (N, 3)`` and capsules ``a, ab (K, 3)``, ``radii (K,)``: the SDF to each
+    capsule ``(N, K)``, the nearest capsule ``j (N,)``, its SDF ``(N,)`` and the unit direction
+    from its axis to the point ``(N, 3)``, and the axial position on it ``(N,)``."""
+    ab2 = np.maximum((ab * ab).sum(1), 1e-12)
+    xa = x @ ab.T - (a * ab).sum(1)
+    t = np.clip(xa / ab2, 0.0, 1.0)
+    xa2 = (x * x).sum(1)[:, None] - 2 * x @ a.T + (a * a).sum(1)
+    sdf = np.sqrt(np.maximum(xa2 - 2 * t * xa + t * t * ab2, 0.0)) - radii
+    j = sdf.argmin(1)
+    rows = np.arange(len(x))
+    tj = t[rows, j]
+    radial = x - (a[j] + tj[:, None] * ab[j])
+    u = radial / np.maximum(np.linalg.norm(radial, axis=1, keepdims=True), 1e-6)
+    return sdf, j, sdf[rows, j], u, tj
+
+
+def capsule_fit(points: np.ndarray, a: np.ndarray, ab: np.ndarray, radii: np.ndarray, frame: np.ndarray) -> np.ndarray:
+    """``(K, 5)`` per capsule: the mean excess of its observed points over its surface (each
+    clipped to +-``FIT_CLIP``; metres), the mean of excess x direction from the axis in the
+    body frame (3), and its share of the points x K; every ``FIT_STRIDE``-th point is used."""
+    _, j, excess, u, _ = capsule_distances(points[::FIT_STRIDE], a, ab, radii)
+    excess = np.clip(excess, -FIT_CLIP, FIT_CLIP)
+    count = np.bincount(j, minlength=len(a)).astype(np.float32)
+    per = np.maximum(count, 1.0)
+    moved = (u * excess[:, None]) @ frame.T
+    out = [np.bincount(j, excess, len(a)) / per] + [np.bincount(j, moved[:, c], len(a)) / per for c in range(3)]
+    return np.stack(out + [count * len(a) / max(len(j), 1)], axis=1).astype(np.float32)
+
+
+def body_frame(keypoints: np.ndarray) -> np.ndarray:
+    """``(3, 3)`` rows forward, left, up of the body: up along pelvis -> neck, left along the
+    right hip -> left hip line made orthogonal to up."""
+    up = keypoints[NECK] - keypoints[PELVIS]
+    up = up / max(np.linalg.norm(up), 1e-9)
+    left = keypoints[L_HIP] - keypoints[R_HIP]
+    left = left - (left @ up) * up
+    left = left / max(np.linalg.norm(left), 1e-9)
+    return np.stack([np.cross(left, up), left, up])
+
+
+def frame_state(obs: Observation) -> FrameState:
+    """Once per frame: the capsules, body frame, KD-tree and depth maps of ``obs`` (its
+    keypoints, confidences, surface points and cameras; missing keypoints are put at their
+    nearest present ancestor)."""
+    keypoints = fill_missing_keypoints(obs.keypoints)
+    a, b = skeleton(keypoints)
+    confidence = np.ones(len(keypoints), np.float32) if obs.keypoint_confidence is None \
+        else np.asarray(obs.keypoint_confidence, np.float32)
+    points = np.ascontiguousarray(obs.surface_points, dtype=np.float32)
+    maps = tuple(depth_map(points, c.pose, c.model) for c in (obs.cameras or ()))
+    a, ab = a.astype(np.float32), (b - a).astype(np.float32)
+    radii = (RADIUS_FRACTIONS * stature(keypoints)).astype(np.float32)
+    frame = body_frame(keypoints).astype(np.float32)
+    return FrameState(a, ab, radii, np.minimum(confidence[_ENDS[:, 0]], confidence[_ENDS[:, 1]]), frame,
+                      capsule_fit(points, a, ab, radii, frame), points, KDTree(points), maps)
+
+
+def capsule_table(state: FrameState) -> np.ndarray:
+    """``(19, CAPSULE_FEATURES)`` float32: each capsule's one-hot, radius, confidence, fit and
+    whether there are cameras (lengths x ``SCALE``)."""
+    cams = np.full((CAPSULES, 1), float(bool(state.depth_maps)), np.float32)
+    return np.concatenate([np.eye(CAPSULES, dtype=np.float32), SCALE * state.radii[:, None], state.confidence[:, None],
+                           SCALE * state.fit[:, :4], state.fit[:, 4:], cams], axis=1)
+
+
+def query_features(state: FrameState, points: np.ndarray, k: int) -> QueryFeatures:
+    """The features of ``points (N, 3)`` (metres, world frame) with ``k`` nearest observed points."""
+    x = np.asarray(points, np.float32)
+    n = len(x)
+    sdf, j, s1, u, tj = capsule_distances(x, state.a, state.ab, state.radii)
+    sdf[np.arange(n), j] = np.inf
+    s2 = sdf.min(1)
+    dist, idx = state.tree.query(x, k=k)
+    dist, idx = dist.reshape(n, k).astype(np.float32), idx.reshape(n, k).astype(np.int64)
+    near = state.points[idx]
+    offsets = x[:, None, :] - near
+    along = np.einsum("nkd,nd->nk", offsets, u)
+    if k >= 3:
+        normal = np.cross(near[:, 1] - near[:, 0], near[:, 2] - near[:, 0])
+        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
+        facing = np.einsum("nd,nd->n", normal, u)
+        plane = np.einsum("nd,nd->n", offsets[:, 0], normal) * np.where(facing < 0, -1.0, 1.0).astype(np.float32)
+        tilt = np.abs(facing)
+    else:
+        plane, tilt = along[:, 0], np.zeros(n, np.float32)
+    if state.depth_maps:
+        looks = [m.lookup(x) for m in state.depth_maps]
+        free = np.clip(np.min([d for d, _ in looks], axis=0), -FREE_CLIP, FREE_CLIP)
+        empty = np.any([e for _, e in looks], axis=0).astype(np.float32)
+    else:
+        free = empty = np.zeros(n, np.float32)
+    values = np.concatenate([
+        SCALE * s1[:, None], SCALE * s2[:, None], tj[:, None], u @ state.frame.T,
+        SCALE * dist, SCALE * (offsets @ state.frame.T).reshape(n, 3 * k), SCALE * along,
+        SCALE * plane[:, None], tilt[:, None], SCALE * free[:, None], empty[:, None]], axis=1).astype(np.float32)
+    return QueryFeatures(values, j, dist[:, 0], s1)

@@ -1,0 +1,67 @@
+"""``skelshell`` (ours): a keypoint capsule prior, the nearest observed surface points and the
+cameras' free space, blended and corrected per query by a small trained network (sensor track).
+
+``prepare`` builds the frame's capsules, body frame, KD-tree and depth maps
+(:func:`baselines.skelshell.features.frame_state`) and multiplies the per-capsule features into
+the network's first layer once; ``query`` computes each point's features and runs the folded
+network in numpy (:class:`baselines.skelshell.model.FoldedNet`). One checkpoint per observation
+profile: the registry's ``skelshell`` is trained on ``ideal``, ``skelshell-tof1`` on ``tof-1``,
+``skelshell-tof2`` on ``tof-2``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from baselines.base import Observation, SDFMethod
+from baselines.skelshell.features import capsule_table, frame_state, query_features, single_threaded_kdtree
+from baselines.skelshell.model import FoldedNet, parameter_count
+from baselines.skelshell.train import INPUTS, load_checkpoint, model_from_checkpoint
+from generators.errors import UserError
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+
+
+def resolve_checkpoint(name: str) -> Path:
+    """A path, or the name of a checkpoint shipped in ``baselines/skelshell/weights/``."""
+    path = Path(name)
+    if not path.exists() and (WEIGHTS_DIR / name).exists():
+        path = WEIGHTS_DIR / name
+    if not path.exists():
+        raise UserError(f"SkelShell checkpoint {name} not found (shipped ones: "
+                        f"{', '.join(p.name for p in sorted(WEIGHTS_DIR.glob('*.pt'))) or 'none'}); "
+                        "pass --param checkpoint=PATH (python cli.py train writes RUN_DIR/best.pt)")
+    return path
+
+
+class SkelShell(SDFMethod):
+    """SkelShell from a checkpoint (``--param checkpoint=PATH`` or a shipped name)."""
+
+    name = "skelshell"
+    inputs = INPUTS
+
+    def __init__(self, checkpoint: str = "skelshell-ideal.pt", device: str = "cpu") -> None:
+        super().__init__(device)
+        self.checkpoint = checkpoint
+        ckpt = load_checkpoint(resolve_checkpoint(checkpoint))
+        model = model_from_checkpoint(ckpt)
+        self.neighbours = model.config.neighbours
+        self._net, self._parameters, self._training_data = FoldedNet(model), parameter_count(model), ckpt["dataset"]
+        single_threaded_kdtree()
+
+    def parameter_count(self) -> int:
+        return self._parameters
+
+    def training_data(self) -> dict:
+        """The checkpoint's training split and the observation profile it trained on."""
+        return self._training_data
+
+    def prepare(self, obs: Observation):
+        state = frame_state(obs)
+        return state, self._net.frame_bias(capsule_table(state))
+
+    def query(self, state, points: np.ndarray) -> np.ndarray:
+        frame, bias = state
+        return self._net(query_features(frame, points, self.neighbours), bias)

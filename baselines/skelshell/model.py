@@ -1,0 +1,115 @@
+"""The SkelShell network: a small per-query MLP over :mod:`baselines.skelshell.features` that
+blends and corrects two estimates of the SDF.
+
+Its four outputs ``(m, w, r_a, r_b)`` give
+
+    f = sigmoid(w) * (tanh(m) * d_nearest + r_a) + (1 - sigmoid(w)) * (s_capsule + r_b)
+
+(metres): where the observed points are close and trusted, the distance to the nearest one,
+signed by ``tanh(m)`` and corrected towards the tangent plane by ``r_a``; where they are not
+(the side no camera sees), the capsule prior corrected by ``r_b``. ``r_a, r_b`` are predicted
+in decimetres. The input is standardised by the training set's mean and spread (buffers).
+
+Training runs the torch module on full feature rows; inference runs :class:`FoldedNet`, the
+same function in numpy with the standardisation folded into the first layer and that layer
+split: the per-capsule features (:func:`baselines.skelshell.features.capsule_table`) are
+multiplied once per frame into a bias per capsule, so a query pays only for its own features.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+from torch import nn
+
+from baselines.skelshell.features import SCALE, QueryFeatures, feature_count, query_feature_count
+
+
+@dataclass(frozen=True)
+class NetConfig:
+    """``neighbours`` k of the features, ``hidden`` widths of the MLP's layers."""
+
+    neighbours: int = 4
+    hidden: tuple[int, ...] = (64, 64)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "hidden", tuple(self.hidden))
+        if self.neighbours < 1 or not self.hidden:
+            raise ValueError("neighbours must be >= 1 and hidden must list at least one width")
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "hidden": list(self.hidden)}
+
+
+class SkelShellNet(nn.Module):
+    """``forward(features (N, F), nearest (N,), capsule (N,)) -> (N,)`` SDF in metres."""
+
+    def __init__(self, config: NetConfig) -> None:
+        super().__init__()
+        self.config = config
+        sizes = [feature_count(config.neighbours), *config.hidden]
+        layers: list[nn.Module] = []
+        for a, b in zip(sizes, sizes[1:]):
+            layers += [nn.Linear(a, b), nn.ReLU()]
+        self.body = nn.Sequential(*layers)
+        self.head = nn.Linear(sizes[-1], 4)
+        nn.init.zeros_(self.head.weight)
+        with torch.no_grad():
+            self.head.bias.copy_(torch.tensor([0.0, -2.0, 0.0, 0.0]))   # start from the capsule prior
+        self.register_buffer("mean", torch.zeros(sizes[0]))
+        self.register_buffer("scale", torch.ones(sizes[0]))
+
+    def set_normalisation(self, features: torch.Tensor) -> None:
+        """Standardise inputs by the mean and spread of ``features (M, F)`` (constant columns keep scale 1)."""
+        std = features.std(dim=0)
+        self.mean.copy_(features.mean(dim=0))
+        self.scale.copy_(torch.where(std > 1e-6, 1.0 / std, torch.ones_like(std)))
+
+    def forward(self, features: torch.Tensor, nearest: torch.Tensor, capsule: torch.Tensor) -> torch.Tensor:
+        return blend(self.head(self.body((features - self.mean) * self.scale)), nearest, capsule)
+
+
+def blend(out, nearest, capsule):
+    """The SDF (metres) from the head's outputs ``(N, 4)`` and the two estimates ``(N,)``
+    (torch tensors or numpy arrays alike)."""
+    xp = torch if isinstance(out, torch.Tensor) else np
+    m, w, ra, rb = (out[:, c] for c in range(4))
+    gate = 1 / (1 + xp.exp(-w))
+    return gate * (xp.tanh(m) * nearest + ra / SCALE) + (1 - gate) * (capsule + rb / SCALE)
+
+
+class FoldedNet:
+    """:class:`SkelShellNet` for inference, in numpy float32: ``frame_bias(table)`` once per
+    frame, then ``__call__(features, bias)`` per batch of queries."""
+
+    def __init__(self, model: SkelShellNet) -> None:
+        layers = [m for m in model.body if isinstance(m, nn.Linear)] + [model.head]
+        w = [l.weight.detach().numpy().T.astype(np.float32) for l in layers]
+        b = [l.bias.detach().numpy().astype(np.float32) for l in layers]
+        mean, scale = model.mean.numpy().astype(np.float32), model.scale.numpy().astype(np.float32)
+        first = scale[:, None] * w[0]
+        nq = query_feature_count(model.config.neighbours)
+        self.query_weight, self.capsule_weight = np.ascontiguousarray(first[:nq]), np.ascontiguousarray(first[nq:])
+        self.first_bias = b[0] - mean @ first
+        self.weights, self.biases = w[1:], b[1:]
+
+    def frame_bias(self, table: np.ndarray) -> np.ndarray:
+        """``(19, H)`` the first layer's bias for queries nearest to each capsule."""
+        return table @ self.capsule_weight + self.first_bias
+
+    def __call__(self, q: QueryFeatures, bias: np.ndarray) -> np.ndarray:
+        h = q.values @ self.query_weight
+        h += bias[q.capsule]
+        np.maximum(h, 0.0, out=h)
+        for w, b in zip(self.weights[:-1], self.biases[:-1]):
+            h = h @ w
+            h += b
+            np.maximum(h, 0.0, out=h)
+        out = h @ self.weights[-1] + self.biases[-1]
+        return blend(out, q.nearest, q.prior).astype(np.float32)
+
+
+def parameter_count(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

@@ -1,0 +1,252 @@
+"""Training SkelShell: per-query features computed once from the train split (the method's own
+``prepare`` and feature code), then the small network fitted to them with AdamW and a cosine
+schedule; validation every epoch on fixed val frames; ``best.pt`` (lowest val MAE) and
+``last.pt`` (everything to resume) written atomically after every epoch, with ``log.csv`` and
+``training.json``. Kill it and rerun with ``--resume``: the features are recomputed (they are
+deterministic) and training continues after the last finished epoch, in the same order.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from baselines.skelshell.features import capsule_table, frame_state, query_features
+from baselines.skelshell.model import NetConfig, SkelShellNet, parameter_count
+from generators.errors import UserError
+from generators.leakage import split_identity
+from generators.plan import rng_for
+from generators.writer import atomic_write, write_json
+
+CHECKPOINT_FORMAT = "humansdf-skelshell/1"
+INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
+LOG_COLUMNS = ("epoch", "step", "lr", "loss", "val_mae", "val_sign_accuracy", "val_missed_contact_rate",
+               "samples_seen", "queries_seen", "seconds")
+
+
+@dataclass(frozen=True)
+class SkelShellConfig:
+    """Everything that decides a run. ``queries`` per train sample (drawn per stratum share by
+    ``seed``) of ``train_frames`` samples (all when ``None``); ``miss_weight`` adds that multiple of the overshoot ``max(0, f - g)`` at inside
+    points (g < 0) to the L1 loss, trading distance for fewer missed contacts; ``observation``
+    is the profile the model sees (docs/SENSORS.md); ``max_minutes`` ends training after the
+    epoch that passes it. ``method`` names this trainer in a config file."""
+
+    net: NetConfig = field(default_factory=NetConfig)
+    observation: str = "ideal"
+    queries: int = 2048
+    train_frames: int | None = None
+    epochs: int = 20
+    batch_size: int = 8192
+    lr: float = 2e-3
+    weight_decay: float = 1e-5
+    min_lr: float = 1e-5
+    miss_weight: float = 0.0
+    val_frames: int = 100
+    val_queries: int = 1000
+    seed: int = 0
+    max_minutes: float | None = None
+    method: str = "skelshell"
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "SkelShellConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise UserError(f"unknown SkelShell config keys: {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+        d = dict(d)
+        try:
+            if "net" in d:
+                d["net"] = NetConfig(**d["net"])
+            return cls(**d)
+        except (TypeError, ValueError) as exc:
+            raise UserError(f"bad SkelShell config: {exc}") from None
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "net": self.net.to_dict()}
+
+
+@dataclass(frozen=True)
+class FeatureTable:
+    """Rows of one split: ``features (M, F)``, ``nearest (M,)``, ``capsule (M,)``, ``sdf (M,)`` float32."""
+
+    features: np.ndarray
+    nearest: np.ndarray
+    capsule: np.ndarray
+    sdf: np.ndarray
+
+
+def feature_table(data, k: int) -> FeatureTable:
+    """The features of every frame and query of an :class:`benchmark.frames.EvalSet`, each frame
+    seen as the method sees it (:meth:`EvalSet.observation` with :data:`INPUTS`)."""
+    features, nearest, prior = [], [], []
+    for i in range(len(data.sample_ids)):
+        state = frame_state(data.observation(i, INPUTS))
+        q = query_features(state, data.query_points[i], k)
+        features.append(q.full(capsule_table(state)))
+        nearest.append(q.nearest)
+        prior.append(q.prior)
+    return FeatureTable(np.concatenate(features), np.concatenate(nearest), np.concatenate(prior),
+                        np.array(data.sdf, np.float32).reshape(-1))
+
+
+def split_size(root: Path, split: str) -> int:
+    """How many samples the split ``split`` of the dataset at ``root`` holds."""
+    import pyarrow.parquet as pq
+
+    return pq.read_table(Path(root) / "manifest.parquet", columns=["split"]).column("split").to_pylist().count(split)
+
+
+def learning_rate(step: int, total: int, config: SkelShellConfig) -> float:
+    """Cosine from ``lr`` to ``min_lr`` over ``total`` steps (a 2 % linear warm-up first)."""
+    warm = max(1, total // 50)
+    if step < warm:
+        return config.lr * (step + 1) / warm
+    t = min(1.0, (step - warm) / max(1, total - warm))
+    return config.min_lr + 0.5 * (config.lr - config.min_lr) * (1 + math.cos(math.pi * t))
+
+
+def loss_of(pred: torch.Tensor, gt: torch.Tensor, miss_weight: float) -> torch.Tensor:
+    """Mean |f - g| plus ``miss_weight`` x mean overshoot at inside points."""
+    loss = (pred - gt).abs().mean()
+    if miss_weight:
+        loss = loss + miss_weight * (torch.relu(pred - gt) * (gt < 0)).mean()
+    return loss
+
+
+@torch.no_grad()
+def predict(model: SkelShellNet, table: FeatureTable, batch: int = 65536) -> np.ndarray:
+    out = [model(*(torch.from_numpy(a[b:b + batch]) for a in (table.features, table.nearest, table.capsule)))
+           for b in range(0, len(table.sdf), batch)]
+    return torch.cat(out).numpy()
+
+
+def _save(path: Path, obj: dict) -> None:
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    atomic_write(path, buffer.getvalue())
+
+
+def load_checkpoint(path: Path) -> dict:
+    """A SkelShell checkpoint; a clear error for a missing, unreadable or foreign file."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise UserError(f"checkpoint {path} does not exist") from None
+    except Exception as exc:      # torch raises many types for truncated or foreign files
+        raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc})") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise UserError(f"{path} is not a SkelShell checkpoint (expected format {CHECKPOINT_FORMAT!r})")
+    return ckpt
+
+
+def model_from_checkpoint(ckpt: dict) -> SkelShellNet:
+    model = SkelShellNet(NetConfig(**ckpt["net_config"]))
+    model.load_state_dict({k: v.float() for k, v in ckpt["state_dict"].items()})
+    return model.eval()
+
+
+def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = False,
+          log: Callable[[str], None] = lambda _: None) -> dict:
+    """Train on ``data_root``'s train split, validate on its val split; returns the training record."""
+    from benchmark.frames import load_eval_set
+    from benchmark.metrics import accuracy, safety
+
+    run, last = Path(run), Path(run) / "last.pt"
+    if last.exists() and not resume:
+        raise UserError(f"{run} already holds a training run; pass --resume to continue it or choose another --out")
+    started = time.perf_counter()
+    frames = config.train_frames or split_size(data_root, "train")
+    train_set = load_eval_set(data_root, "train", frames=frames, queries=config.queries, seed=config.seed,
+                              check=False, observation=config.observation)
+    val_set = load_eval_set(data_root, "val", frames=config.val_frames, queries=config.val_queries, seed=config.seed,
+                            check=False, observation=config.observation)
+    k = config.net.neighbours
+    table, val = feature_table(train_set, k), feature_table(val_set, k)
+    feature_seconds = time.perf_counter() - started
+    log(f"features of {len(train_set.sample_ids)} train frames x {config.queries} queries in {feature_seconds:.0f} s")
+    torch.manual_seed(config.seed)
+    model = SkelShellNet(config.net)
+    model.set_normalisation(torch.from_numpy(table.features[::7]))
+    optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    dataset = {**split_identity(data_root, "train"), "observation": config.observation}
+    state = {"epoch": 0, "step": 0, "history": [], "best": None, "seconds": 0.0}
+    if resume and last.exists():
+        ckpt = load_checkpoint(last)
+        if ckpt["train_config"] != json.loads(json.dumps(config.to_dict())):
+            raise UserError(f"{last} was trained with another config; resume with the same --config")
+        if ckpt["dataset"]["content_hash"] != dataset["content_hash"]:
+            raise UserError(f"{last} was trained on another dataset")
+        model.load_state_dict(ckpt["state_dict"])
+        optimiser.load_state_dict(ckpt["optimizer"])
+        state = ckpt["state"]
+        log(f"resuming {run} after epoch {state['epoch']}")
+    run.mkdir(parents=True, exist_ok=True)
+    rows, steps_per_epoch = len(table.sdf), len(table.sdf) // config.batch_size
+    tensors = [torch.from_numpy(a) for a in (table.features, table.nearest, table.capsule, table.sdf)]
+    clock = time.perf_counter() - state["seconds"]
+
+    def checkpoint(full: bool) -> dict:
+        return {"format": CHECKPOINT_FORMAT, "net_config": config.net.to_dict(),
+                "train_config": json.loads(json.dumps(config.to_dict())), "dataset": dataset,
+                "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
+                **({"optimizer": optimiser.state_dict(), "state": state} if full else {})}
+
+    while state["epoch"] < config.epochs:
+        order = torch.from_numpy(rng_for(config.seed, "skelshell-order", state["epoch"]).permutation(rows))
+        total = 0.0
+        model.train()
+        for b in range(steps_per_epoch):
+            pick = order[b * config.batch_size:(b + 1) * config.batch_size]
+            lr = learning_rate(state["step"], config.epochs * steps_per_epoch, config)
+            for group in optimiser.param_groups:
+                group["lr"] = lr
+            x, d, s, g = (t[pick] for t in tensors)
+            loss = loss_of(model(x, d, s), g, config.miss_weight)
+            if not torch.isfinite(loss):
+                raise UserError(f"loss became {float(loss)} at step {state['step']}; {last} holds the last good epoch")
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()
+            optimiser.step()
+            state["step"] += 1
+            total += float(loss.detach())
+        model.eval()
+        pred = predict(model, val)
+        acc, safe = accuracy(pred, val.sdf), safety(pred, val.sdf)
+        state["epoch"] += 1
+        state["seconds"] = time.perf_counter() - clock
+        row = {"epoch": state["epoch"], "step": state["step"], "lr": lr, "loss": total / steps_per_epoch,
+               "val_mae": acc["mae"], "val_sign_accuracy": acc["sign_accuracy"],
+               "val_missed_contact_rate": safe["missed_contact_rate"],
+               "samples_seen": state["step"] * config.batch_size / config.queries,
+               "queries_seen": state["step"] * config.batch_size, "seconds": state["seconds"] + feature_seconds}
+        state["history"].append(row)
+        if state["best"] is None or row["val_mae"] < state["best"]["val_mae"]:
+            state["best"] = {k: row[k] for k in ("epoch", "val_mae", "val_sign_accuracy", "val_missed_contact_rate")}
+            _save(run / "best.pt", checkpoint(full=False))
+        _save(last, checkpoint(full=True))
+        out = io.StringIO()
+        writer = csv.DictWriter(out, fieldnames=LOG_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(state["history"])
+        atomic_write(run / "log.csv", out.getvalue().encode())
+        log(f"epoch {state['epoch']}: loss {row['loss']:.5f}, val MAE {row['val_mae']:.4f} m, sign "
+            f"{100 * row['val_sign_accuracy']:.2f} %, missed {100 * row['val_missed_contact_rate']:.2f} %")
+        if config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes:
+            log(f"stopping after epoch {state['epoch']}: the {config.max_minutes} min budget is spent")
+            break
+    record = {"config": config.to_dict(), "dataset": dataset, "parameter_count": parameter_count(model),
+              "epochs": state["epoch"], "steps": state["step"], "seconds": state["seconds"] + feature_seconds,
+              "feature_seconds": feature_seconds, "best": state["best"], "torch": torch.__version__,
+              "threads": torch.get_num_threads(), "history": state["history"]}
+    write_json(run / "training.json", record)
+    return record
