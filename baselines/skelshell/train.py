@@ -39,7 +39,8 @@ class SkelShellConfig:
     ``seed``) of ``train_frames`` samples (all when ``None``); ``miss_weight`` adds that multiple of the overshoot ``max(0, f - g)`` at inside
     points (g < 0) to the L1 loss, trading distance for fewer missed contacts; ``observation``
     is the profile the model sees (docs/SENSORS.md); ``max_minutes`` ends training after the
-    epoch that passes it. ``method`` names this trainer in a config file."""
+    epoch that passes it; ``device`` ``"cuda"`` fits the network on a GPU (the features are
+    computed on the CPU either way). ``method`` names this trainer in a config file."""
 
     net: NetConfig = field(default_factory=NetConfig)
     observation: str = "ideal"
@@ -54,6 +55,7 @@ class SkelShellConfig:
     val_frames: int = 100
     val_queries: int = 1000
     seed: int = 0
+    device: str = "cpu"
     max_minutes: float | None = None
     method: str = "skelshell"
 
@@ -125,9 +127,10 @@ def loss_of(pred: torch.Tensor, gt: torch.Tensor, miss_weight: float) -> torch.T
 
 @torch.no_grad()
 def predict(model: SkelShellNet, table: FeatureTable, batch: int = 65536) -> np.ndarray:
-    out = [model(*(torch.from_numpy(a[b:b + batch]) for a in (table.features, table.nearest, table.capsule)))
+    device = model.mean.device
+    out = [model(*(torch.from_numpy(a[b:b + batch]).to(device) for a in (table.features, table.nearest, table.capsule)))
            for b in range(0, len(table.sdf), batch)]
-    return torch.cat(out).numpy()
+    return torch.cat(out).cpu().numpy()
 
 
 def _save(path: Path, obj: dict) -> None:
@@ -162,6 +165,8 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
     from benchmark.metrics import accuracy, safety
 
     run, last = Path(run), Path(run) / "last.pt"
+    if config.device == "cuda" and not torch.cuda.is_available():
+        raise UserError("device cuda: no CUDA GPU is visible to torch; set \"device\": \"cpu\" in the config")
     if last.exists() and not resume:
         raise UserError(f"{run} already holds a training run; pass --resume to continue it or choose another --out")
     started = time.perf_counter()
@@ -177,6 +182,7 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
     torch.manual_seed(config.seed)
     model = SkelShellNet(config.net)
     model.set_normalisation(torch.from_numpy(table.features[::7]))
+    model.to(config.device)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     dataset = {**split_identity(data_root, "train"), "observation": config.observation}
     state = {"epoch": 0, "step": 0, "history": [], "best": None, "seconds": 0.0}
@@ -192,17 +198,17 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
         log(f"resuming {run} after epoch {state['epoch']}")
     run.mkdir(parents=True, exist_ok=True)
     rows, steps_per_epoch = len(table.sdf), len(table.sdf) // config.batch_size
-    tensors = [torch.from_numpy(a) for a in (table.features, table.nearest, table.capsule, table.sdf)]
+    tensors = [torch.from_numpy(a).to(config.device) for a in (table.features, table.nearest, table.capsule, table.sdf)]
     clock = time.perf_counter() - state["seconds"]
 
     def checkpoint(full: bool) -> dict:
         return {"format": CHECKPOINT_FORMAT, "net_config": config.net.to_dict(),
                 "train_config": json.loads(json.dumps(config.to_dict())), "dataset": dataset,
-                "state_dict": {k: v.detach().clone() for k, v in model.state_dict().items()},
+                "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
                 **({"optimizer": optimiser.state_dict(), "state": state} if full else {})}
 
     while state["epoch"] < config.epochs:
-        order = torch.from_numpy(rng_for(config.seed, "skelshell-order", state["epoch"]).permutation(rows))
+        order = torch.from_numpy(rng_for(config.seed, "skelshell-order", state["epoch"]).permutation(rows)).to(config.device)
         total = 0.0
         model.train()
         for b in range(steps_per_epoch):
