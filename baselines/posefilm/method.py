@@ -21,11 +21,11 @@ import numpy as np
 import torch
 
 from baselines.base import Observation, SDFMethod
+from baselines.run_files import resolve_checkpoint as find_checkpoint
 from baselines.geometry import fill_missing_keypoints
 from baselines.posefilm.model import PELVIS, FoldedPointNet, centre_on_pelvis, parameter_count
 from baselines.posefilm.local_features import frame_cloud, local_features
 from baselines.posefilm.train import load_checkpoint, model_from_checkpoint, neighbours
-from generators.errors import UserError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 SHIPPED = "posefilm-synthetic.pt"
@@ -34,14 +34,7 @@ PRECISIONS = ("fp32", "bf16")
 
 def resolve_checkpoint(name: str) -> Path:
     """A path, or the name of a checkpoint shipped in ``baselines/posefilm/weights/``."""
-    path = Path(name)
-    if not path.exists() and (WEIGHTS_DIR / name).exists():
-        path = WEIGHTS_DIR / name
-    if not path.exists():
-        raise UserError(f"PoseFiLM checkpoint {name} not found (shipped ones: "
-                        f"{', '.join(p.name for p in sorted(WEIGHTS_DIR.glob('*.pt'))) or 'none'}); "
-                        "pass --param checkpoint=PATH (python cli.py train writes RUN_DIR/best.pt)")
-    return path
+    return find_checkpoint(name, WEIGHTS_DIR, "PoseFiLM")
 
 
 class PoseFiLMMethod(SDFMethod):

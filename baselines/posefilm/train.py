@@ -10,8 +10,6 @@ uninterrupted one would have.
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import time
@@ -23,6 +21,7 @@ import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
 
+from baselines.run_files import read_checkpoint, save_checkpoint, write_log
 from baselines.posefilm.data import ShardSamples
 from baselines.posefilm.distributed import (Ranks, TrainStep, global_batchnorm, local_slice, mean_over_ranks, setup,
                                            share_of_sum, teardown)
@@ -33,7 +32,7 @@ from generators.errors import UserError
 from baselines.geometry import fill_missing_keypoints
 from generators.leakage import split_identity
 from generators.plan import rng_for
-from generators.writer import atomic_write, write_json
+from generators.writer import write_json
 
 CHECKPOINT_FORMAT = "humansdf-posefilm/1"
 LOG_COLUMNS = ("epoch", "step", "lr", "loss", "sdf", "sign", "chamfer", "latent", "val_loss", "val_mae",
@@ -84,15 +83,6 @@ class TrainConfig:
             return cls(**d)
         except (TypeError, ValueError) as exc:
             raise UserError(f"bad training config: {exc}") from None
-
-    @classmethod
-    def from_file(cls, path: Path) -> "TrainConfig":
-        try:
-            return cls.from_dict(json.loads(Path(path).read_text()))
-        except FileNotFoundError:
-            raise UserError(f"config file {path} does not exist") from None
-        except json.JSONDecodeError as exc:
-            raise UserError(f"config file {path} is not valid JSON: {exc}") from None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -150,25 +140,9 @@ def _forward(step: torch.nn.Module, batch: dict, device: str, weights: LossWeigh
     return training_loss(pred.float(), gt, aux.float(), surf, z.float(), weights, count), pred
 
 
-def save_checkpoint(path: Path, obj: dict) -> None:
-    """``torch.save`` of ``obj`` to ``path``, atomically (temp file + rename)."""
-    buffer = io.BytesIO()
-    torch.save(obj, buffer)
-    atomic_write(path, buffer.getvalue())
-
-
 def load_checkpoint(path: Path) -> dict:
     """A checkpoint written by :func:`train` or :func:`export_weights`; a clear error otherwise."""
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise UserError(f"checkpoint {path} does not exist") from None
-    except Exception as exc:  # torch raises many types for truncated or foreign files
-        raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); is it a PoseFiLM checkpoint?") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise UserError(f"{path} is not a PoseFiLM checkpoint (format {ckpt.get('format') if isinstance(ckpt, dict) else None!r}, "
-                        f"expected {CHECKPOINT_FORMAT!r})")
-    return ckpt
+    return read_checkpoint(path, CHECKPOINT_FORMAT, "PoseFiLM")
 
 
 def model_from_checkpoint(ckpt: dict, path: Path | str = "checkpoint") -> PoseFiLM:
@@ -222,14 +196,6 @@ def validate(model: PoseFiLM, batches: list[dict], config: TrainConfig, device: 
     gt = np.concatenate([b["sdf"].numpy() for b in batches])
     m = accuracy(np.concatenate(preds), gt)
     return {"val_loss": sum(losses) / len(gt), "val_mae": m["mae"], "val_sign_accuracy": m["sign_accuracy"]}
-
-
-def _write_log(run: Path, history: list[dict]) -> None:
-    out = io.StringIO()
-    writer = csv.DictWriter(out, fieldnames=LOG_COLUMNS, extrasaction="ignore")
-    writer.writeheader()
-    writer.writerows(history)
-    atomic_write(run / "log.csv", out.getvalue().encode())
 
 
 def train(data_root: Path, run: Path, config: TrainConfig, resume: bool = False,
@@ -331,7 +297,7 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
         state["history"].append(row)
         if ranks.main:
             save_checkpoint(last, checkpoint())
-            _write_log(run, state["history"])
+            write_log(run / "log.csv", state["history"], LOG_COLUMNS)
         bar.update(1)
         bar.set_postfix(loss=f"{row['loss']:.4g}", **({"val_mae": f"{row['val_mae']:.4f}"} if "val_mae" in row else {}))
         out_of_time = config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes

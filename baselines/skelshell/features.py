@@ -38,7 +38,8 @@ from pykdtree.kdtree import KDTree
 
 from baselines.base import Observation
 from baselines.capsules import RADIUS_FRACTIONS
-from baselines.geometry import L_HIP, NECK, PELVIS, R_HIP, BODY_SEGMENTS, fill_missing_keypoints, skeleton, stature
+from baselines.geometry import BODY_SEGMENTS, L_HIP, NECK, PELVIS, R_HIP, fill_missing_keypoints, skeleton, stature
+from generators.sensors.profiles import CameraModel
 
 SCALE = 10.0
 CELL_PX = 10            # depth-map cell, pixels
@@ -93,38 +94,35 @@ class QueryFeatures:
 @dataclass(frozen=True)
 class DepthMap:
     """One camera's coarse depth map: ``rotation (3, 3)`` and ``centre (3,)`` (world from camera,
-    OpenCV axes), intrinsics, and ``depth (rows, cols)`` the nearest observed depth per cell
-    (metres along the optical axis; ``inf`` where no observed point falls)."""
+    OpenCV axes), its ``camera`` model (intrinsics, range) and ``depth (rows, cols)`` the nearest
+    observed depth per ``CELL_PX`` cell (metres along the optical axis; ``inf`` where no observed
+    point falls)."""
 
     rotation: np.ndarray
     centre: np.ndarray
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    z_min: float
-    z_max: float
+    camera: CameraModel
     depth: np.ndarray
 
     def lookup(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(N,)`` depth of ``points`` (N, 3) minus their cell's observed depth (``-inf`` where
         the cell is empty: the camera saw past the point; ``+inf`` where the point is outside the
         view or the range: no evidence) and ``(N,)`` bool: the cell is in view, in range and empty."""
+        cam = self.camera
         local = (points - self.centre) @ self.rotation
         z = local[:, 2]
         rows, cols = self.depth.shape
         with np.errstate(divide="ignore", invalid="ignore"):
-            col = np.floor((self.fx * local[:, 0] / z + self.cx) / CELL_PX)
-            row = np.floor((self.fy * local[:, 1] / z + self.cy) / CELL_PX)
-        inside = (z > self.z_min) & (z < self.z_max) & (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
+            col = np.floor((cam.fx * local[:, 0] / z + cam.cx) / CELL_PX)
+            row = np.floor((cam.fy * local[:, 1] / z + cam.cy) / CELL_PX)
+        inside = (z > cam.z_min) & (z < cam.z_max) & (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
         cell = np.where(inside, row * cols + col, 0).astype(np.int64)
         observed = self.depth.reshape(-1)[cell]
         return np.where(inside, z - observed, np.inf), inside & ~np.isfinite(observed)
 
 
-def depth_map(points: np.ndarray, pose: np.ndarray, model) -> DepthMap:
+def depth_map(points: np.ndarray, pose: np.ndarray, model: CameraModel) -> DepthMap:
     """The coarse depth map of ``points (N, 3)`` as the camera at ``pose`` (4, 4) with intrinsics
-    ``model`` (:class:`generators.sensors.profiles.CameraModel`) sees them."""
+    ``model`` sees them."""
     rotation, centre = pose[:3, :3].astype(np.float32), pose[:3, 3].astype(np.float32)
     rows, cols = -(-model.height // CELL_PX), -(-model.width // CELL_PX)
     local = (points - centre) @ rotation
@@ -135,8 +133,7 @@ def depth_map(points: np.ndarray, pose: np.ndarray, model) -> DepthMap:
     keep = (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
     depth = np.full(rows * cols, np.inf, np.float32)
     np.minimum.at(depth, row[keep] * cols + col[keep], z[front][keep])
-    return DepthMap(rotation, centre, model.fx, model.fy, model.cx, model.cy, model.z_min, model.z_max,
-                    depth.reshape(rows, cols))
+    return DepthMap(rotation, centre, model, depth.reshape(rows, cols))
 
 
 @dataclass(frozen=True)

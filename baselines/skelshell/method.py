@@ -16,24 +16,12 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import Observation, SDFMethod
+from baselines.run_files import resolve_checkpoint
 from baselines.skelshell.features import capsule_table, frame_state, query_features, single_threaded_kdtree
 from baselines.skelshell.model import FoldedNet, parameter_count
 from baselines.skelshell.train import INPUTS, load_checkpoint, model_from_checkpoint
-from generators.errors import UserError
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
-
-
-def resolve_checkpoint(name: str) -> Path:
-    """A path, or the name of a checkpoint shipped in ``baselines/skelshell/weights/``."""
-    path = Path(name)
-    if not path.exists() and (WEIGHTS_DIR / name).exists():
-        path = WEIGHTS_DIR / name
-    if not path.exists():
-        raise UserError(f"SkelShell checkpoint {name} not found (shipped ones: "
-                        f"{', '.join(p.name for p in sorted(WEIGHTS_DIR.glob('*.pt'))) or 'none'}); "
-                        "pass --param checkpoint=PATH (python cli.py train writes RUN_DIR/best.pt)")
-    return path
 
 
 class SkelShell(SDFMethod):
@@ -45,7 +33,7 @@ class SkelShell(SDFMethod):
     def __init__(self, checkpoint: str = "skelshell-ideal.pt", device: str = "cpu") -> None:
         super().__init__(device)
         self.checkpoint = checkpoint
-        ckpt = load_checkpoint(resolve_checkpoint(checkpoint))
+        ckpt = load_checkpoint(resolve_checkpoint(checkpoint, WEIGHTS_DIR, "SkelShell"))
         model = model_from_checkpoint(ckpt)
         self.neighbours = model.config.neighbours
         self._net, self._parameters, self._training_data = FoldedNet(model), parameter_count(model), ckpt["dataset"]

@@ -8,8 +8,6 @@ deterministic) and training continues after the last finished epoch, in the same
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import time
@@ -20,12 +18,13 @@ from typing import Callable
 import numpy as np
 import torch
 
+from baselines.run_files import read_checkpoint, save_checkpoint, write_log
 from baselines.skelshell.features import capsule_table, frame_state, query_features
 from baselines.skelshell.model import NetConfig, SkelShellNet, parameter_count
 from generators.errors import UserError
 from generators.leakage import split_identity
 from generators.plan import rng_for
-from generators.writer import atomic_write, write_json
+from generators.writer import write_json
 
 CHECKPOINT_FORMAT = "humansdf-skelshell/1"
 INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
@@ -133,23 +132,9 @@ def predict(model: SkelShellNet, table: FeatureTable, batch: int = 65536) -> np.
     return torch.cat(out).cpu().numpy()
 
 
-def _save(path: Path, obj: dict) -> None:
-    buffer = io.BytesIO()
-    torch.save(obj, buffer)
-    atomic_write(path, buffer.getvalue())
-
-
 def load_checkpoint(path: Path) -> dict:
     """A SkelShell checkpoint; a clear error for a missing, unreadable or foreign file."""
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise UserError(f"checkpoint {path} does not exist") from None
-    except Exception as exc:      # torch raises many types for truncated or foreign files
-        raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc})") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise UserError(f"{path} is not a SkelShell checkpoint (expected format {CHECKPOINT_FORMAT!r})")
-    return ckpt
+    return read_checkpoint(path, CHECKPOINT_FORMAT, "SkelShell")
 
 
 def model_from_checkpoint(ckpt: dict) -> SkelShellNet:
@@ -238,13 +223,9 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
         state["history"].append(row)
         if state["best"] is None or row["val_mae"] < state["best"]["val_mae"]:
             state["best"] = {k: row[k] for k in ("epoch", "val_mae", "val_sign_accuracy", "val_missed_contact_rate")}
-            _save(run / "best.pt", checkpoint(full=False))
-        _save(last, checkpoint(full=True))
-        out = io.StringIO()
-        writer = csv.DictWriter(out, fieldnames=LOG_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(state["history"])
-        atomic_write(run / "log.csv", out.getvalue().encode())
+            save_checkpoint(run / "best.pt", checkpoint(full=False))
+        save_checkpoint(last, checkpoint(full=True))
+        write_log(run / "log.csv", state["history"], LOG_COLUMNS)
         log(f"epoch {state['epoch']}: loss {row['loss']:.5f}, val MAE {row['val_mae']:.4f} m, sign "
             f"{100 * row['val_sign_accuracy']:.2f} %, missed {100 * row['val_missed_contact_rate']:.2f} %")
         if config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes:
