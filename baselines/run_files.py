@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+from dataclasses import fields
 from pathlib import Path
 
 import torch
@@ -55,3 +56,16 @@ def write_log(path: Path, rows: list[dict], columns: tuple[str, ...]) -> None:
     writer.writeheader()
     writer.writerows(rows)
     atomic_write(Path(path), out.getvalue().encode())
+
+
+def config_from_dict(cls, d: dict, nested: dict, kind: str):
+    """The config dataclass ``cls`` from a JSON object ``d``; keys in ``nested`` are built with
+    the class they map to. Unknown keys and bad values raise one :class:`UserError` line."""
+    known = {f.name for f in fields(cls)}
+    unknown = set(d) - known
+    if unknown:
+        raise UserError(f"unknown {kind} config keys: {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+    try:
+        return cls(**{k: nested[k](**v) if k in nested else v for k, v in d.items()})
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"bad {kind} config: {exc}") from None

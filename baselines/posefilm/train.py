@@ -13,7 +13,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
 
-from baselines.run_files import read_checkpoint, save_checkpoint, write_log
+from baselines.run_files import config_from_dict, read_checkpoint, save_checkpoint, write_log
 from baselines.posefilm.data import ShardSamples
 from baselines.posefilm.distributed import (Ranks, TrainStep, global_batchnorm, local_slice, mean_over_ranks, setup,
                                            share_of_sum, teardown)
@@ -70,19 +70,7 @@ class TrainConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "TrainConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise UserError(f"unknown training config keys: {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
-        d = dict(d)
-        try:
-            if "model" in d:
-                d["model"] = ModelConfig(**d["model"])
-            if "loss" in d:
-                d["loss"] = LossWeights(**d["loss"])
-            return cls(**d)
-        except (TypeError, ValueError) as exc:
-            raise UserError(f"bad training config: {exc}") from None
+        return config_from_dict(cls, d, {"model": ModelConfig, "loss": LossWeights}, "training")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -11,14 +11,14 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 import torch
 
-from baselines.run_files import read_checkpoint, save_checkpoint, write_log
+from baselines.run_files import config_from_dict, read_checkpoint, save_checkpoint, write_log
 from baselines.skelshell.features import capsule_table, frame_state, query_features
 from baselines.skelshell.model import NetConfig, SkelShellNet, parameter_count
 from generators.errors import UserError
@@ -60,17 +60,7 @@ class SkelShellConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "SkelShellConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise UserError(f"unknown SkelShell config keys: {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
-        d = dict(d)
-        try:
-            if "net" in d:
-                d["net"] = NetConfig(**d["net"])
-            return cls(**d)
-        except (TypeError, ValueError) as exc:
-            raise UserError(f"bad SkelShell config: {exc}") from None
+        return config_from_dict(cls, d, {"net": NetConfig}, "SkelShell")
 
     def to_dict(self) -> dict:
         return {**asdict(self), "net": self.net.to_dict()}
