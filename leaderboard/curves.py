@@ -21,6 +21,7 @@ import numpy as np
 from generators.writer import atomic_write
 
 PAPER_MAE = 0.0088      # m, the paper's CMU test MAE (Table II)
+PAPER_QUERIES = 1000 * 4500 * 1024      # the paper's budget: 1,000 epochs of 4,500 samples x 1,024 queries
 
 
 @dataclass(frozen=True)
@@ -66,23 +67,34 @@ def extrapolate(curve: Curve, target: float = PAPER_MAE) -> dict:
 
 
 def plot_curves(curves: list[Curve], out: Path, target: float = PAPER_MAE) -> Path:
-    """Two panels (MAE vs queries seen, MAE vs CPU hours, log-log) with the target as a line; a PNG."""
+    """Two panels (MAE vs queries seen, MAE vs CPU hours, log-log) with the target as a line,
+    the paper's budget, and dotted power-law fits where they reach the target within 100x; a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from matplotlib.ticker import NullFormatter
+
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
     for ax, key, name in ((axes[0], "queries", "query evaluations seen in training"),
                           (axes[1], "cpu_hours", "CPU core-hours (2-core Xeon)")):
         for c in curves:
-            ax.plot(getattr(c, key), c.val_mae, marker="o", ms=3, label=c.label)
+            x = getattr(c, key)
+            line, = ax.plot(x, c.val_mae, marker="o", ms=3, label=c.label)
+            reach = (extrapolate(c, target)[key] or {}).get("at_target")
+            if reach and reach < 100 * x[-1]:            # the power-law fit, drawn on to the target
+                xs = np.geomspace(x[-1], reach, 20)
+                ax.plot(xs, c.val_mae[-1] * (xs / x[-1]) ** -extrapolate(c, target)[key]["exponent"], ls=":",
+                        color=line.get_color(), lw=1.2)
         ax.axhline(target, color="k", ls="--", lw=1, label=f"paper's test MAE {target} m")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel(name)
         ax.set_ylabel("validation MAE (m)")
         ax.grid(True, which="both", alpha=0.3)
+    axes[0].axvline(PAPER_QUERIES, color="0.4", ls="-.", lw=1, label="the paper's budget (1,000 epochs)")
     axes[0].legend(fontsize=8)
     fig.suptitle("Learning curves on the seed-1 dataset (protocol 1.4.0): validation MAE against training compute")
     buffer = io.BytesIO()
