@@ -234,7 +234,9 @@ def query_features(state: FrameState, points: np.ndarray, k: int) -> QueryFeatur
     offsets = x[:, None, :] - near
     along = np.einsum("nkd,nd->nk", offsets, u)
     if k >= 3:
-        normal = np.cross(near[:, 1] - near[:, 0], near[:, 2] - near[:, 0])
+        e1, e2 = near[:, 1] - near[:, 0], near[:, 2] - near[:, 0]
+        normal = np.stack([e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1], e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
+                           e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]], axis=1)
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
         facing = np.einsum("nd,nd->n", normal, u)
         plane = np.einsum("nd,nd->n", offsets[:, 0], normal) * np.where(facing < 0, -1.0, 1.0).astype(np.float32)
@@ -249,6 +251,6 @@ def query_features(state: FrameState, points: np.ndarray, k: int) -> QueryFeatur
         free = empty = np.zeros(n, np.float32)
     values = np.concatenate([
         SCALE * s1[:, None], SCALE * s2[:, None], tj[:, None], u @ state.frame.T,
-        SCALE * dist, SCALE * (offsets @ state.frame.T).reshape(n, 3 * k), SCALE * along,
+        SCALE * dist, SCALE * (offsets.reshape(n * k, 3) @ state.frame.T).reshape(n, 3 * k), SCALE * along,
         SCALE * plane[:, None], tilt[:, None], SCALE * free[:, None], empty[:, None]], axis=1).astype(np.float32)
     return QueryFeatures(values, j, dist[:, 0], s1)

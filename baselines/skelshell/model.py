@@ -81,34 +81,33 @@ def blend(out, nearest, capsule):
 
 
 class FoldedNet:
-    """:class:`SkelShellNet` for inference, in numpy float32: ``frame_bias(table)`` once per
-    frame, then ``__call__(features, bias)`` per batch of queries."""
+    """:class:`SkelShellNet` for inference: ``frame_bias(table)`` once per frame, then
+    ``__call__(features, bias)`` per batch of queries, float32 throughout. The matrix products
+    run in torch, on the same OpenMP runtime as the KD-tree when both use torch's (numpy's BLAS
+    threads and an OpenMP team spin against each other on a 2-core CPU: 2-3x slower)."""
 
     def __init__(self, model: SkelShellNet) -> None:
         layers = [m for m in model.body if isinstance(m, nn.Linear)] + [model.head]
-        w = [l.weight.detach().numpy().T.astype(np.float32) for l in layers]
-        b = [l.bias.detach().numpy().astype(np.float32) for l in layers]
-        mean, scale = model.mean.numpy().astype(np.float32), model.scale.numpy().astype(np.float32)
-        first = scale[:, None] * w[0]
+        w = [l.weight.detach().T.float().contiguous() for l in layers]
+        b = [l.bias.detach().float() for l in layers]
+        first = model.scale.float()[:, None] * w[0]
         nq = query_feature_count(model.config.neighbours)
-        self.query_weight, self.capsule_weight = np.ascontiguousarray(first[:nq]), np.ascontiguousarray(first[nq:])
-        self.first_bias = b[0] - mean @ first
+        self.query_weight, self.capsule_weight = first[:nq].contiguous(), first[nq:].contiguous()
+        self.first_bias = b[0] - model.mean.float() @ first
         self.weights, self.biases = w[1:], b[1:]
 
-    def frame_bias(self, table: np.ndarray) -> np.ndarray:
+    @torch.inference_mode()
+    def frame_bias(self, table: np.ndarray) -> torch.Tensor:
         """``(19, H)`` the first layer's bias for queries nearest to each capsule."""
-        return table @ self.capsule_weight + self.first_bias
+        return torch.from_numpy(table) @ self.capsule_weight + self.first_bias
 
-    def __call__(self, q: QueryFeatures, bias: np.ndarray) -> np.ndarray:
-        h = q.values @ self.query_weight
-        h += bias[q.capsule]
-        np.maximum(h, 0.0, out=h)
+    @torch.inference_mode()
+    def __call__(self, q: QueryFeatures, bias: torch.Tensor) -> np.ndarray:
+        h = torch.relu(torch.from_numpy(q.values) @ self.query_weight + bias[torch.from_numpy(q.capsule)])
         for w, b in zip(self.weights[:-1], self.biases[:-1]):
-            h = h @ w
-            h += b
-            np.maximum(h, 0.0, out=h)
-        out = h @ self.weights[-1] + self.biases[-1]
-        return blend(out, q.nearest, q.prior).astype(np.float32)
+            h = torch.relu(torch.addmm(b, h, w))
+        out = torch.addmm(self.biases[-1], h, self.weights[-1])
+        return blend(out, torch.from_numpy(q.nearest), torch.from_numpy(q.prior)).numpy()
 
 
 def parameter_count(model: nn.Module) -> int:
