@@ -51,10 +51,11 @@ _ENDS = np.asarray(BODY_SEGMENTS)
 
 
 def single_threaded_kdtree() -> None:
-    """Run pykdtree's queries on one thread. It parallelises them with its own OpenMP runtime,
-    whose threads spin after each query and starve numpy's BLAS threads in the network that
-    follows (measured: 8.6 ms -> 4.3 ms for 1K queries on 2 cores). The runtime is pykdtree's
-    private copy of libgomp, so nothing else is affected; without one, nothing is changed."""
+    """Run pykdtree's queries on one thread when they go through its own copy of libgomp.
+    pykdtree parallelises queries with OpenMP; when torch was loaded first its queries share
+    torch's OpenMP runtime (and the network's thread team, which is cheap), but with its own
+    copy two teams spin against each other on a 2-core CPU (measured: 2-4x slower per 1K
+    queries). Nothing else uses that copy; without one, nothing is changed."""
     for lib in sorted((Path(pykdtree.__file__).parent.parent / "pykdtree.libs").glob("libgomp*")):
         ctypes.CDLL(str(lib)).omp_set_num_threads(1)
 
