@@ -30,11 +30,18 @@ def _cpu_name() -> str:
     return platform.processor() or platform.machine()
 
 
+# What the benchmark writes into the repository: changes there say nothing of the code that ran.
+OUTPUTS = ("leaderboard/results", "leaderboard/site", "leaderboard/bench", "LEADERBOARD.md")
+
+
 def _git_commit() -> str | None:
+    """HEAD, with ``-dirty`` when a tracked file other than the benchmark's own outputs
+    (:data:`OUTPUTS`: the records a run is writing, for one) differs from it."""
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True,
-                               text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                *(f":(exclude){path}" for path in OUTPUTS)],
+                               cwd=REPO, capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
     return head + ("-dirty" if dirty else "")
