@@ -216,7 +216,25 @@ def cmd_bench(args) -> int:
         print_sensor_bench(result)
         _write_bench(args.out, {"bench": "sensors", **result, "environment": environment()})
         return 0
-    raise UserError(f"unknown benchmark {args.name!r}; available: gt, posefilm, generate, sensors")
+    if args.name == "skelshell":
+        from benchmark.frames import load_eval_set
+        from benchmark.posefilm_bench import rows_as_dicts
+        from benchmark.records import environment
+        from benchmark.skelshell_bench import run_skelshell_bench
+
+        if not args.data:
+            raise UserError("bench skelshell needs --data DIR/<dataset>/<version> (its test frame 0 is timed)")
+        data = load_eval_set(Path(args.data), frames=1, queries=1, seed=args.seed, observation=args.observation)
+        checkpoint = args.checkpoint or "skelshell-ideal.pt"
+        rows = run_skelshell_bench(data, checkpoint, sizes, seed=args.seed)
+        print(f"{'stage':<28} {'per':<16} {'median ms':>10} {'p90 ms':>9}")
+        for r in rows:
+            print(f"{r.stage:<28} {r.per:<16} {r.median_ms:>10.3f} {r.p90_ms:>9.3f}")
+        _write_bench(args.out, {"bench": "skelshell", "checkpoint": checkpoint, "observation": args.observation,
+                                "dataset": {k: data.dataset[k] for k in ("name", "version", "content_hash")},
+                                "frame": data.sample_ids[0], "stages": rows_as_dicts(rows), "environment": environment()})
+        return 0
+    raise UserError(f"unknown benchmark {args.name!r}; available: gt, posefilm, skelshell, generate, sensors")
 
 
 def _params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]]:
@@ -509,13 +527,15 @@ def build_parser() -> argparse.ArgumentParser:
     m.set_defaults(func=cmd_show_motion)
 
     b = sub.add_parser("bench", help="benchmarks that print side-by-side ratios")
-    b.add_argument("name", help="gt: our ground truth vs trimesh; posefilm: PoseFiLM's time per stage; "
+    b.add_argument("name", help="gt: our ground truth vs trimesh; posefilm: PoseFiLM's time per stage; skelshell: "
+                                "SkelShell's time per stage; "
                                 "generate: generation throughput per executor and stage; sensors: the sensor model against its "
                                 "specification")
     b.add_argument("--sizes", default="1000,5000,20000,50000", help="query counts, comma-separated")
     b.add_argument("--seed", type=int, default=0)
-    b.add_argument("--data", help="posefilm: dataset directory DIR/<dataset>/<version>")
-    b.add_argument("--checkpoint", help="posefilm: checkpoint path or shipped name (default: the shipped one)")
+    b.add_argument("--data", help="posefilm, skelshell: dataset directory DIR/<dataset>/<version>")
+    b.add_argument("--checkpoint", help="posefilm, skelshell: checkpoint path or shipped name (default: the shipped one)")
+    b.add_argument("--observation", default="ideal", help="skelshell: the observation profile of the timed frame")
     b.add_argument("--precision", default="fp32", choices=("fp32", "bf16"), help="posefilm: autocast precision")
     b.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
     b.add_argument("--sequences", type=int, default=20, help="generate: procedural sequences (x2 frames x5 shapes)")

@@ -207,3 +207,18 @@ def test_the_two_readings_of_the_paper_loss_have_the_optimum_the_derivation_give
     c = 0.5 if reduction == "mean" else 1 / (2 * P)
     assert f - g == pytest.approx(c * w.sign * w.sign_scale / (1 + np.exp(w.sign_scale * f)), rel=1e-3)
     assert (f - g > 0.1) if reduction == "mean" else (f - g < 0.004)
+
+
+def test_bench_skelshell_times_every_stage(small_dataset, tmp_path):
+    from benchmark.frames import load_eval_set
+    from benchmark.skelshell_bench import run_skelshell_bench
+    from cli import main
+
+    data = load_eval_set(small_dataset, frames=1, queries=300, observation="tof-2")
+    rows = run_skelshell_bench(data, "skelshell-tof2.pt", (100, 300), warmup=1, runs=3)
+    stages = [(r.stage, r.per) for r in rows]
+    assert stages.count(("depth map", "frame, camera")) == 2                 # two cameras under tof-2
+    assert ("query (all)", "300 queries") in stages and all(r.median_ms > 0 and r.runs >= 3 for r in rows)
+    out = tmp_path / "b.json"
+    assert main(["bench", "skelshell", "--data", str(small_dataset), "--sizes", "100", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["stages"][0]["stage"] == "prepare (all of the below)"
