@@ -14,18 +14,7 @@ import torch
 
 from benchmark.frames import EvalSet
 from generators.errors import UserError
-from benchmark.timing import clock_for, measure
-
-
-@dataclass(frozen=True)
-class StageRow:
-    """One stage: median and 90th-percentile time (ms) over ``runs`` calls."""
-
-    stage: str
-    per: str
-    median_ms: float
-    p90_ms: float
-    runs: int
+from benchmark.timing import StageRow, clock_for, measure, stage_timer
 
 
 def run_stage_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], precision: str = "fp32",
@@ -43,13 +32,8 @@ def run_stage_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], prec
     surf = torch.tensor(np.asarray(obs.surface_points, np.float32), device=device)[None]
     kp, surf, _ = centre_on_pelvis(kp, surf)
     origin = kp.new_tensor(np.asarray(obs.keypoints[0], np.float32))
-    rows = []
-
-    def timed(stage: str, per: str, fn) -> object:
-        out = fn()
-        stats = measure(fn, clock, warmup, runs)
-        rows.append(StageRow(stage, per, stats.median_ms, stats.p90_ms, stats.runs))
-        return out
+    rows: list[StageRow] = []
+    timed = stage_timer(rows, clock, warmup, runs)
 
     with torch.inference_mode(), method._autocast():
         g = timed("pointnet", "frame", lambda: model.pointnet(surf))

@@ -11,8 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from benchmark.frames import EvalSet
-from benchmark.posefilm_bench import StageRow
-from benchmark.timing import clock_for, measure
+from benchmark.timing import StageRow, clock_for, stage_timer
 
 
 def run_skelshell_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], warmup: int = 10, runs: int = 100,
@@ -23,13 +22,8 @@ def run_skelshell_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], 
 
     method, clock = SkelShell(checkpoint=checkpoint), clock_for("cpu")
     obs = data.observation(0, method.inputs)
-    rows = []
-
-    def timed(stage: str, per: str, fn) -> object:
-        out = fn()
-        stats = measure(fn, clock, warmup, runs)
-        rows.append(StageRow(stage, per, stats.median_ms, stats.p90_ms, stats.runs))
-        return out
+    rows: list[StageRow] = []
+    timed = stage_timer(rows, clock, warmup, runs)
 
     state = timed("prepare (all of the below)", "frame", lambda: method.prepare(obs))
     frame, bias = state

@@ -127,3 +127,25 @@ def measure(fn: Callable[[], object], clock, warmup: int = 10, runs: int = 100,
     while (kind := m.next_call()) is not None:
         m.add(kind, clock.time_ms(fn)[0], "fixed")
     return m.stats()
+
+
+@dataclass(frozen=True)
+class StageRow:
+    """One stage of a per-stage benchmark: median and 90th-percentile time (ms) over ``runs`` calls."""
+
+    stage: str
+    per: str
+    median_ms: float
+    p90_ms: float
+    runs: int
+
+
+def stage_timer(rows: list[StageRow], clock, warmup: int, runs: int) -> Callable[[str, str, Callable[[], object]], object]:
+    """``timed(stage, per, fn)``: calls ``fn`` once for its result, then :func:`measure` s it
+    and appends its :class:`StageRow` to ``rows``."""
+    def timed(stage: str, per: str, fn: Callable[[], object]) -> object:
+        out = fn()
+        stats = measure(fn, clock, warmup, runs)
+        rows.append(StageRow(stage, per, stats.median_ms, stats.p90_ms, stats.runs))
+        return out
+    return timed
