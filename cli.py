@@ -346,6 +346,48 @@ def cmd_plan(args) -> int:
     return 0
 
 
+def _method_names(text: str, track: str | None = None) -> list[str]:
+    """``--method``: a name, a comma list, ``all`` (every registered method) or ``sensor`` (every
+    sensor-track method)."""
+    from baselines.registry import available, make_method
+
+    if text in ("all", "sensor"):
+        names = list(available())
+        return names if text == "all" else [n for n in names if make_method(n).track == "sensor"]
+    names = [n for n in text.split(",") if n]
+    if not names:
+        raise UserError("--method is empty; give a name, a comma list, 'all' or 'sensor'")
+    return names
+
+
+def cmd_calibrate(args) -> int:
+    from benchmark.calibration_record import CalibrationProtocol, load_splits, run_calibration, write_calibration
+    from benchmark.report import calibration_table
+
+    names = _method_names(args.method)
+    params = _params(args.param or [], names)
+    if not 0 < args.alpha < 1:
+        raise UserError(f"--alpha {args.alpha}: give a rate between 0 and 1, e.g. 0.01")
+    out = Path(args.out)
+    if len(names) > 1 and out.suffix == ".json":
+        raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written)")
+    protocol = CalibrationProtocol(args.calibration_frames, args.frames, args.queries, args.seed,
+                                   tuple(sorted({args.alpha, 0.01, 0.001}, reverse=True)))
+    val, test = load_splits(Path(args.data), args.observation, protocol)
+    records = []
+    for name in names:
+        if not args.quiet:
+            print(f"{name}: {len(val.sample_ids)} val + {len(test.sample_ids)} test frames x {protocol.queries} "
+                  f"queries, observed by {args.observation}", file=sys.stderr)
+        record, predictions = run_calibration(name, val, test, protocol, params.get(name), progress=not args.quiet)
+        path = out if out.suffix == ".json" else out / f"{name.replace(':', '_').replace('/', '_')}.json"
+        records.append(write_calibration(path, record, predictions, val, test))
+        if not args.quiet:
+            print(f"wrote {path}", file=sys.stderr)
+    print(calibration_table(records, args.alpha))
+    return 0
+
+
 def cmd_verify(args) -> int:
     from leaderboard.verify import verify_record
 
@@ -563,6 +605,23 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--render-scene", type=int, default=0, help="the scene --render draws (default 0)")
     pl.add_argument("--quiet", action="store_true", help="no progress lines")
     pl.set_defaults(func=cmd_plan)
+
+    cb = sub.add_parser("calibrate", help="safety margins by split-conformal calibration on val, checked on test")
+    cb.add_argument("--method", required=True, help="a method name, a comma list, 'all', or 'sensor' (every "
+                                                    "sensor-track method)")
+    cb.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version> (its val and test splits)")
+    cb.add_argument("--observation", default="ideal", help=f"observation profile, one of: {', '.join(PROFILES)}")
+    cb.add_argument("--alpha", type=float, default=0.01,
+                    help="the violation rate printed (default 0.01; the record always holds 0.01 and 0.001 too)")
+    cb.add_argument("--calibration-frames", type=int, default=200, help="val frames chosen by seed (default 200)")
+    cb.add_argument("--frames", type=int, default=100, help="test frames, as evaluate (default 100)")
+    cb.add_argument("--queries", type=int, default=1000, help="queries per frame (default 1000)")
+    cb.add_argument("--seed", type=int, default=0)
+    cb.add_argument("--param", action="append", metavar="KEY=VALUE",
+                    help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
+    cb.add_argument("--out", required=True, help="F.json for one method, or a directory (DIR/<method>.json)")
+    cb.add_argument("--quiet", action="store_true", help="no progress lines")
+    cb.set_defaults(func=cmd_calibrate, on_interrupt="the records of the methods that finished are kept")
 
     r = sub.add_parser("verify", help="recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)")
     r.add_argument("records", nargs="+", help="result record JSON files")

@@ -24,6 +24,12 @@ A new method in ten minutes::
 
 Parameters are the keyword arguments of ``__init__``, stored under the same names (as in
 scikit-learn); ``--param radius=0.3`` sets one from the command line.
+
+Two queries are optional. :meth:`SDFMethod.gradient` (the field's spatial gradient, what a
+trajectory optimiser follows) defaults to central differences through ``query``; a method
+overrides it where it has the gradient analytically or by autograd. :meth:`SDFMethod.uncertainty`
+(a per-point scale of the method's error, which ``calibrate`` turns into a per-point margin)
+defaults to ``None``: the method gives none, and calibration uses one margin for every point.
 """
 
 from __future__ import annotations
@@ -38,6 +44,7 @@ import numpy as np
 from generators.sensors.profiles import CameraModel
 
 INPUTS = frozenset({"keypoints", "surface_points", "cameras", "mesh"})
+GRADIENT_STEP_M = 1e-3      # the central-difference step of the default gradient
 DEVICES = ("cpu", "cuda")
 
 
@@ -153,3 +160,20 @@ class SDFMethod(ABC):
     @abstractmethod
     def query(self, state: Any, points: np.ndarray) -> np.ndarray:
         """``(N,)`` float32 signed distance (metres, positive outside) of ``points`` ``(N, 3)`` float32."""
+
+    def gradient(self, state: Any, points: np.ndarray) -> np.ndarray:
+        """``(N, 3)`` float32 spatial gradient of the field at ``points`` ``(N, 3)`` (unit-free: m/m;
+        of a true SDF, the unit normal of the nearest surface, pointing outward). Default: central
+        differences of :meth:`query` with step :data:`GRADIENT_STEP_M`, the 6 N points in one call."""
+        points = np.asarray(points, np.float32)
+        steps = (GRADIENT_STEP_M * np.concatenate([np.eye(3), -np.eye(3)])).astype(np.float32)      # (6, 3)
+        probes = (points[None, :, :] + steps[:, None, :]).reshape(-1, 3)
+        values = np.asarray(self.query(state, probes), np.float64).reshape(6, len(points))
+        return ((values[:3] - values[3:]).T / (2 * GRADIENT_STEP_M)).astype(np.float32)
+
+    def uncertainty(self, state: Any, points: np.ndarray) -> np.ndarray | None:
+        """``(N,)`` float32 per-point scale of the error of :meth:`query` at ``points`` (metres, > 0;
+        a standard deviation or any spread that grows with the error), or ``None`` (the default)
+        when the method gives none. ``calibrate`` scales it into a margin (normalised conformal
+        prediction), so it need not be calibrated itself."""
+        return None

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from baselines.base import Observation, SDFMethod
-from baselines.geometry import BODY_SEGMENTS, capsule_sdf, fill_missing_keypoints, segment_distances, skeleton, stature
+from baselines.geometry import BODY_SEGMENTS, capsule_gradient, capsule_sdf, fill_missing_keypoints, segment_distances, skeleton, stature
 
 # Radius / stature for each of BODY_SEGMENTS, in order.
 RADIUS_FRACTIONS = np.array([
@@ -62,3 +62,7 @@ class Capsules(SDFMethod):
 
     def query(self, state, points: np.ndarray) -> np.ndarray:
         return capsule_sdf(np.asarray(points, np.float64), *state).astype(np.float32)
+
+    def gradient(self, state, points: np.ndarray) -> np.ndarray:
+        """Analytic: the nearest capsule's outward axis direction (:func:`capsule_gradient`)."""
+        return capsule_gradient(np.asarray(points, np.float64), *state).astype(np.float32)

@@ -85,6 +85,18 @@ def capsule_sdf(points: np.ndarray, a: np.ndarray, b: np.ndarray, radii: np.ndar
     return (d - radii).min(axis=1)
 
 
+def capsule_gradient(points: np.ndarray, a: np.ndarray, b: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """``(N, 3)`` gradient of :func:`capsule_sdf`: the unit vector from the nearest capsule's axis
+    point to the point (zero on an axis)."""
+    d, closest = segment_distances(points, a, b)
+    k = (d - radii).argmin(axis=1)
+    rows = np.arange(len(points))
+    offset = points - closest[rows, k]
+    norm = d[rows, k][:, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(norm > 0, offset / norm, 0.0)
+
+
 def box_sdf(points: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """``(N,)`` exact SDF of the axis-aligned box ``[lo, hi]``."""
     centre, half = (lo + hi) / 2, (hi - lo) / 2

@@ -21,6 +21,10 @@ class ExactGT(SDFMethod):
     def query(self, state: MeshSDF, points: np.ndarray) -> np.ndarray:
         return state(points).astype(np.float32)
 
+    def gradient(self, state: MeshSDF, points: np.ndarray) -> np.ndarray:
+        """The exact gradient, from the nearest boundary point (:meth:`MeshSDF.gradient`)."""
+        return state.gradient(points).astype(np.float32)
+
 
 def trimesh_sdf(mesh, points: np.ndarray, chunk: int = 5000) -> np.ndarray:
     """``trimesh.proximity.signed_distance`` negated to our convention (trimesh is positive

@@ -94,18 +94,29 @@ def call_method(what: str, frame: str, fn: Callable):
         raise MethodFailure(f"frame {frame}: {what} raised {type(exc).__name__}: {exc}") from None
 
 
-def predict(method: SDFMethod, data: EvalSet, progress: bool = False) -> np.ndarray:
-    """``(F, q)`` float32 predictions of ``method`` on every frame's queries."""
+def predict(method: SDFMethod, data: EvalSet, progress: bool = False, uncertainty: bool = False):
+    """``(F, q)`` float32 predictions of ``method`` on every frame's queries; with
+    ``uncertainty``, the pair ``(predictions, spread)``, ``spread (F, q)`` the method's
+    :meth:`SDFMethod.uncertainty` (``None`` when it gives none; then it is asked on frame 0 only)."""
     from tqdm import tqdm
 
     out = np.empty(data.sdf.shape, np.float32)
+    spread = np.empty(data.sdf.shape, np.float32) if uncertainty else None
     frames = tqdm(data.sample_ids, desc=method.name, unit="frame", leave=False, disable=not progress)
     for i, sid in enumerate(frames):
         obs = data.observation(i, method.inputs)
         state = call_method("prepare", sid, lambda: method.prepare(obs))
         points = data.query_points[i]
         out[i] = call_method("query", sid, lambda: checked(method.query(state, points), len(points)))
-    return out
+        if spread is not None:
+            given = call_method("uncertainty", sid, lambda: method.uncertainty(state, points))
+            if given is None:
+                spread = None
+                continue
+            spread[i] = checked(given, len(points))
+            if (spread[i] <= 0).any():
+                raise MethodFailure(f"frame {sid}: uncertainty returned values <= 0 (a spread must be positive)")
+    return (out, spread) if uncertainty else out
 
 
 def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:

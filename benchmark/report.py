@@ -71,3 +71,41 @@ def timing_table(records: list[dict]) -> str:
                      + " ".join(f"{_f(speed.get(s), '9.1f')}" for s in sizes)
                      + f"   {t['prepare']['runs']}/{runs} ({t['clock']}, {t['device']})")
     return "\n".join(lines) + "\n(x N: median query time of trimesh-gt / the method's, same run)"
+
+
+CALIBRATION_COLUMNS = ("method", "observation", "variant", "margin m", "mean margin m", "test violations %",
+                       "violations 95% CI", "clearance given up m", "given up 95% CI", "missed contact %")
+
+
+def margin_text(variant: str, block: dict) -> str:
+    """The fitted margin: one number, one per predicted-distance band, or the spread's scale."""
+    if variant == "global":
+        return _f(block["margin_m"], ".4f")
+    if variant == "per_band":
+        return " / ".join(_f(m, ".3f") for m in block["band_margins_m"].values())
+    return f"{_f(block['spread_scale'], '.2f')} x spread"
+
+
+def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
+    """One row of :data:`CALIBRATION_COLUMNS` per record and variant at ``alpha``, test-split figures."""
+    rows = []
+    for r in records:
+        for variant, block in r["results"].get(f"{alpha:g}", {}).items():
+            t = block["test"]
+            ci = t["violation_rate_ci95"]
+            given = t["clearance_given_up_ci95"]
+            rows.append([r["method"]["name"], r["dataset"]["observation"], variant, margin_text(variant, block),
+                         _f(t["mean_margin_m"], ".4f"), _f(t["violation_rate"], ".2f", 100),
+                         "-" if ci is None else f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]",
+                         _f(t["clearance_given_up_m"], ".4f"),
+                         "-" if given is None else f"[{given[0]:.4f}, {given[1]:.4f}]",
+                         _f(t["missed_contact_rate"], ".2f", 100)])
+    return rows
+
+
+def calibration_table(records: list[dict], alpha: float) -> str:
+    """Markdown table of :func:`calibration_rows`."""
+    lines = ["| " + " | ".join(CALIBRATION_COLUMNS) + " |", "|" + "---|" * len(CALIBRATION_COLUMNS)]
+    lines += ["| " + " | ".join(row) + " |" for row in calibration_rows(records, alpha)]
+    return "\n".join(lines) + (f"\n(alpha = {alpha:g}; margins fitted on val, figures on test within 0.25 m of the body; "
+                               "per_band margins: predicted < 1 cm / 1-5 / 5-25 / >= 25 cm)")

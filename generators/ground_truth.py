@@ -144,9 +144,9 @@ class MeshSDF:
         """``(N,)`` float64 exact distance to the nearest triangle (buried ones included)."""
         return np.sqrt(self._nearest(points)[0])
 
-    def _nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        sq, face, _ = self._tree.squared_distance(self.vertices, self.faces, np.ascontiguousarray(points, dtype=np.float64))
-        return sq, face
+    def _nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Squared distance, nearest face and nearest point ``(N, 3)`` on any triangle."""
+        return self._tree.squared_distance(self.vertices, self.faces, np.ascontiguousarray(points, dtype=np.float64))
 
     def _off_outer_side(self, tri: np.ndarray, points: np.ndarray) -> np.ndarray:
         """``points (..., 3)`` on triangles ``tri (..., 3, 3)`` moved ``BURIED_OFFSET_M`` along their normal."""
@@ -199,9 +199,9 @@ class MeshSDF:
         parent = np.concatenate([whole, np.repeat(parents, len(_SUBTRIANGLES))[keep]])
         return np.ascontiguousarray(vertices), np.ascontiguousarray(faces, dtype=np.int64), parent
 
-    def _depth_to_union(self, points: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    def _depth_to_union(self, points: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance from ``points`` (inside, nearest to the buried faces ``seeds``) to the union's
-        boundary. Only the buried regions that matter are classified: those of the seeds, then
+        boundary, and the nearest point ``(N, 3)`` on it. Only the buried regions that matter are classified: those of the seeds, then
         those of any unclassified face that a point finds nearest on the boundary built so far,
         until every point's nearest face there is known to be exposed."""
         self._grow_buried(seeds)
@@ -209,14 +209,15 @@ class MeshSDF:
             vertices, faces, parent = self._union_surface()
             tree = igl.AABB()
             tree.init(vertices, faces)
-            sq, face, _ = tree.squared_distance(vertices, faces, np.ascontiguousarray(points))
+            sq, face, closest = tree.squared_distance(vertices, faces, np.ascontiguousarray(points))
             unknown = np.unique(parent[face][self._state[parent[face]] == 0])
             if not len(unknown):
-                return np.sqrt(sq)
+                return np.sqrt(sq), closest
             self._grow_buried(unknown)
 
-    def _signed(self, p: np.ndarray) -> np.ndarray:
-        sq, face = self._nearest(p)
+    def _signed(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Signed distance ``(N,)`` and the nearest point ``(N, 3)`` of the solid's boundary."""
+        sq, face, closest = self._nearest(p)
         d = np.sqrt(sq)
         inside = self.winding_number(p) > 0.5
         if inside.any():
@@ -226,20 +227,35 @@ class MeshSDF:
             hit = nearest[self._state[nearest] == 2]
             redo = np.flatnonzero(inside & np.isin(face, hit))
             if len(redo):
-                d[redo] = self._depth_to_union(p[redo], hit)
-        return np.where(inside, -d, d)
+                d[redo], closest[redo] = self._depth_to_union(p[redo], hit)
+        return np.where(inside, -d, d), closest
 
-    def __call__(self, points: np.ndarray) -> np.ndarray:
-        """``(N,)`` float64 signed distance to the solid's boundary, negative inside. Points are
-        queried in Z order (``sort_queries``): the same values, from trees walked with fewer
-        cache misses (15% less time for 8,192 queries on a body)."""
+    def signed_with_closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(N,)`` float64 signed distance (negative inside) and ``(N, 3)`` the nearest point of
+        the solid's boundary. Points are queried in Z order (``sort_queries``): the same values,
+        from trees walked with fewer cache misses (15% less time for 8,192 queries on a body)."""
         p = np.ascontiguousarray(points, dtype=np.float64)
         if not self.sort_queries or len(p) < 256:
             return self._signed(p)
         order = z_order(p)
-        out = np.empty(len(p))
-        out[order] = self._signed(np.ascontiguousarray(p[order]))
-        return out
+        d, closest = np.empty(len(p)), np.empty((len(p), 3))
+        d[order], closest[order] = self._signed(np.ascontiguousarray(p[order]))
+        return d, closest
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` float64 signed distance to the solid's boundary, negative inside."""
+        return self.signed_with_closest(points)[0]
+
+    def gradient(self, points: np.ndarray) -> np.ndarray:
+        """``(N, 3)`` float64 exact gradient of the SDF: the unit vector from the nearest boundary
+        point to the point outside, from the point to it inside (zero on the surface, where the
+        gradient is the normal and no point lies off it to say which)."""
+        d, closest = self.signed_with_closest(points)
+        offset = np.asarray(points, np.float64) - closest
+        norm = np.linalg.norm(offset, axis=1, keepdims=True)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            unit = np.where(norm > 0, offset / norm, 0.0)
+        return np.where(d[:, None] < 0, -unit, unit)
 
 
 def z_order(points: np.ndarray, bits: int = 10) -> np.ndarray:

@@ -105,3 +105,20 @@ class PoseFiLMMethod(SDFMethod):
                 local_features(cloud, points[b:b + self.batch], self.neighbours), device=self.device)[None]
             out.append(self._decode(c, q[:, b:b + self.batch], local))
         return torch.cat(out, dim=1)[0].cpu().numpy()
+
+    def gradient(self, state, points: np.ndarray) -> np.ndarray:
+        """By autograd through the eager decoder (fp32, the condition held fixed); the ``local``
+        variant's features are numpy, so it takes the default central differences."""
+        c, origin, cloud = state
+        if cloud is not None:
+            return super().gradient(state, points)
+        c, origin = c.clone(), origin.clone()          # prepare's tensors are inference tensors
+        out = []
+        for b in range(0, len(points), self.batch):
+            q = (torch.tensor(np.asarray(points[b:b + self.batch], np.float32), device=self.device)[None]
+                 - origin).requires_grad_(True)
+            with torch.enable_grad():
+                sdf = self.model.output(self.model.hidden_layers(c, self.model.embed(c, q, None)), None)
+                (grad,) = torch.autograd.grad(sdf.sum(), q)
+            out.append(grad[0])
+        return torch.cat(out).cpu().numpy().astype(np.float32)

@@ -23,6 +23,7 @@ from baselines.skelshell.train import INPUTS, load_checkpoint, model_from_checkp
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 CHUNK = 4096            # queries per block in query()
+SPREAD = (0.01, 0.3, 0.02)   # (choice) the spread's floor (m), per metre to the nearest point, per unit prior weight
 
 
 class SkelShell(SDFMethod):
@@ -56,5 +57,16 @@ class SkelShell(SDFMethod):
         (measured: 20K queries in 46 ms instead of 108 ms; the same values)."""
         frame, bias = state
         points = np.asarray(points, np.float32)
-        return np.concatenate([self._net(query_features(frame, points[b:b + CHUNK], self.neighbours), bias)
+        return self._blocks(lambda q: self._net(q, bias), frame, points)
+
+    def uncertainty(self, state, points: np.ndarray) -> np.ndarray:
+        """A spread ``calibrate`` scales into per-point margins (:meth:`FoldedNet.spread`, with
+        :data:`SPREAD`): its form and constants were picked on 40 val frames of ``tof-1``, where
+        its margins within 5 cm of the body came out 35 % under one global margin."""
+        frame, bias = state
+        return self._blocks(lambda q: self._net.spread(q, bias, *SPREAD), frame, points)
+
+    def _blocks(self, fn, frame, points: np.ndarray) -> np.ndarray:
+        points = np.asarray(points, np.float32)
+        return np.concatenate([fn(query_features(frame, points[b:b + CHUNK], self.neighbours))
                                for b in range(0, len(points), CHUNK)] or [np.zeros(0, np.float32)])

@@ -102,12 +102,23 @@ class FoldedNet:
         return torch.from_numpy(table) @ self.capsule_weight + self.first_bias
 
     @torch.inference_mode()
-    def __call__(self, q: QueryFeatures, bias: torch.Tensor) -> np.ndarray:
+    def head(self, q: QueryFeatures, bias: torch.Tensor) -> torch.Tensor:
+        """``(N, 4)`` the head's outputs ``(m, w, r_a, r_b)`` for queries ``q``."""
         h = torch.relu(torch.from_numpy(q.values) @ self.query_weight + bias[torch.from_numpy(q.capsule)])
         for w, b in zip(self.weights[:-1], self.biases[:-1]):
             h = torch.relu(torch.addmm(b, h, w))
-        out = torch.addmm(self.biases[-1], h, self.weights[-1])
-        return blend(out, torch.from_numpy(q.nearest), torch.from_numpy(q.prior)).numpy()
+        return torch.addmm(self.biases[-1], h, self.weights[-1])
+
+    def __call__(self, q: QueryFeatures, bias: torch.Tensor) -> np.ndarray:
+        return blend(self.head(q, bias), torch.from_numpy(q.nearest), torch.from_numpy(q.prior)).numpy()
+
+    def spread(self, q: QueryFeatures, bias: torch.Tensor, floor: float, per_nearest: float,
+               per_prior: float) -> np.ndarray:
+        """``(N,)`` metres: a scale of the error at queries ``q``, ``floor + per_nearest *
+        d_nearest + per_prior * (1 - gate)``: it grows with the distance to the nearest observed
+        point and with the weight the network gives the capsule prior (the side no camera sees)."""
+        gate = torch.sigmoid(self.head(q, bias)[:, 1]).numpy()
+        return (floor + per_nearest * q.nearest + per_prior * (1.0 - gate)).astype(np.float32)
 
 
 def parameter_count(model: nn.Module) -> int:

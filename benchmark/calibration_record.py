@@ -1,0 +1,149 @@
+"""``python cli.py calibrate``: a method's safety margins fitted on the val split and checked on
+test (:mod:`benchmark.calibration`), as a record (``schemas/calibration_result.schema.json``)
+with the predictions beside it, so that the leaderboard recomputes every figure."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
+from benchmark.evaluate import MethodFailure, predict
+from benchmark.frames import EvalSet, load_eval_set
+from benchmark.records import environment, method_block
+from baselines.registry import make_method
+from generators.errors import UserError
+from generators.leakage import training_overlap
+from generators.writer import file_sha256, write_json, write_npz
+from schemas import load_schema
+
+RECORD_VERSION = "1.0.0"
+
+
+@dataclass(frozen=True)
+class CalibrationProtocol:
+    """Which frames and queries: ``calibration_frames`` of val and ``test_frames`` of test (the
+    evaluation protocol's default 100 x 1000, so its test points are the leaderboard's), chosen by ``seed``."""
+
+    calibration_frames: int = 200
+    test_frames: int = 100
+    queries: int = 1000
+    seed: int = 0
+    alphas: tuple[float, ...] = ALPHAS
+
+    def to_dict(self) -> dict:
+        return {"calibration_split": "val", "calibration_frames": self.calibration_frames, "test_split": "test",
+                "test_frames": self.test_frames, "queries_per_frame": self.queries, "seed": self.seed,
+                "alphas": list(self.alphas), "safety_range_m": SAFETY_RANGE_M}
+
+
+def load_splits(root: Path, observation: str, protocol: CalibrationProtocol, check: bool = True) -> tuple[EvalSet, EvalSet]:
+    """The calibration (val) and test frames of ``protocol`` under ``observation``."""
+    return tuple(load_eval_set(root, split=split, frames=frames, queries=protocol.queries, seed=protocol.seed,
+                               check=check and split == "val", observation=observation)
+                 for split, frames in (("val", protocol.calibration_frames), ("test", protocol.test_frames)))
+
+
+def _split_arrays(data: EvalSet, pred: np.ndarray, spread: np.ndarray | None) -> dict:
+    return {"pred": pred.ravel(), "gt": data.sdf.ravel(), "groups": data.groups().ravel(),
+            "spread": None if spread is None else spread.ravel()}
+
+
+def results_of(val: EvalSet, test: EvalSet, predictions: dict[str, np.ndarray], protocol: dict) -> dict:
+    """The record's ``results`` from stored ``predictions`` (``val_pred``, ``test_pred`` and,
+    if the method gives one, ``val_spread``, ``test_spread``)."""
+    return calibrate(_split_arrays(val, predictions["val_pred"], predictions.get("val_spread")),
+                     _split_arrays(test, predictions["test_pred"], predictions.get("test_spread")),
+                     tuple(protocol["alphas"]), protocol["seed"])
+
+
+def run_calibration(name: str, val: EvalSet, test: EvalSet, protocol: CalibrationProtocol,
+                    params: dict[str, str] | None = None, progress: bool = False) -> tuple[dict, dict[str, np.ndarray]]:
+    """Calibrate method ``name`` on ``val``, check it on ``test``: ``(record, predictions)``."""
+    method = make_method(name, params)
+    for data in (val, test):
+        leak = training_overlap(method.training_data(), data.identity)
+        if leak:
+            raise UserError(f"{name} may not be calibrated on this split: {leak}")
+    predictions = {}
+    try:
+        for split, data in (("val", val), ("test", test)):
+            pred, spread = predict(method, data, progress, uncertainty=True)
+            predictions[f"{split}_pred"] = pred
+            if spread is not None:
+                predictions[f"{split}_spread"] = spread
+    except MethodFailure as exc:
+        raise UserError(f"{name}: {exc}") from None
+    record = {
+        "record_version": RECORD_VERSION,
+        "kind": "calibration",
+        "method": method_block(method),
+        "dataset": {**{k: test.dataset[k] for k in ("name", "version", "content_hash", "observation")}},
+        "protocol": protocol.to_dict(),
+        "uncertainty": "val_spread" in predictions,
+        "results": results_of(val, test, predictions, protocol.to_dict()),
+        "predictions": None,
+        "environment": environment(),
+        "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    return json.loads(json.dumps(record)), predictions
+
+
+def validation_errors(record: dict) -> list[str]:
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema("calibration_result"))
+    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+
+
+def write_calibration(path: Path, record: dict, predictions: dict[str, np.ndarray], val: EvalSet, test: EvalSet) -> dict:
+    """``path`` (JSON) and the predictions beside it (``.npz``: sample ids of both splits and the
+    arrays of :func:`run_calibration`), named with their sha256 in the record."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    npz = path.with_suffix(".npz")
+    digest = write_npz(npz, {"val_sample_ids": np.array(val.sample_ids), "test_sample_ids": np.array(test.sample_ids),
+                             **predictions})
+    record = {**record, "predictions": {"file": npz.name, "sha256": digest}}
+    errors = validation_errors(record)
+    if errors:
+        raise ValueError(f"calibration record breaks schemas/calibration_result.schema.json: {errors[0]}")
+    write_json(path, record)
+    return record
+
+
+def verify_calibration(path: Path, record: dict, data_root: Path) -> list[str]:
+    """What is wrong with a calibration record: its predictions file, its dataset, its frames,
+    and every figure recomputed from the stored predictions and the dataset's ground truth."""
+    from leaderboard.verify import _differences
+
+    card = json.loads((Path(data_root) / "dataset.json").read_text())
+    ds, problems = record["dataset"], []
+    for key in ("name", "version", "content_hash"):
+        if ds[key] != card[key]:
+            problems.append(f"dataset {key}: record {ds[key]!r}, {data_root} {card[key]!r}")
+    npz = Path(path).parent / record["predictions"]["file"]
+    if not npz.exists():
+        return problems + [f"predictions {npz.name} are missing beside the record"]
+    if file_sha256(npz) != record["predictions"]["sha256"]:
+        return problems + [f"predictions {npz.name} do not match the sha256 the record names"]
+    if problems:
+        return problems
+    with np.load(npz) as z:
+        stored = {k: z[k] for k in z.files}
+    p = record["protocol"]
+    protocol = CalibrationProtocol(p["calibration_frames"], p["test_frames"], p["queries_per_frame"], p["seed"],
+                                   tuple(p["alphas"]))
+    val, test = load_splits(Path(data_root), ds["observation"], protocol, check=False)
+    if list(stored["val_sample_ids"]) != val.sample_ids or list(stored["test_sample_ids"]) != test.sample_ids:
+        return ["the frames in the predictions are not those the protocol selects from the dataset"]
+    problems += _differences(results_of(val, test, stored, p), record["results"], "results")
+    for data in (val, test):
+        leak = training_overlap(record["method"].get("training_data"), data.identity)
+        if leak:
+            problems.append(f"train-on-test: {leak}")
+    return problems
