@@ -309,17 +309,32 @@ def cmd_evaluate(args) -> int:
     return 0 if all(r.ok for r in results) else 1
 
 
+ORACLE_EXACT = ("exact-gt", "trimesh-gt")     # exact fields: no error to calibrate, a zero margin
+
+
 def cmd_plan(args) -> int:
     from benchmark.planning.execute import PlanningConfig
-    from baselines.registry import available
     from benchmark.planning.run import planning_table, run_planning, write_record
 
-    names = list(available()) if args.method == "all" else [n for n in args.method.split(",") if n]
-    if not names:
-        raise UserError("--method is empty; give a name, a comma list or 'all'")
+    names = _method_names(args.method)
     if args.scenes < 1:
         raise UserError(f"--scenes {args.scenes}: give at least 1")
-    config = PlanningConfig(planner=args.planner, margin=args.margin)
+    margins = {}
+    if args.margin == "calibrated":
+        from benchmark.planning.margins import calibrated_margin
+
+        if not args.calibration:
+            raise UserError("--margin calibrated needs --calibration DIR, the calibration records of the methods "
+                            "(python cli.py calibrate --out DIR)")
+        margins = {n: calibrated_margin(n, Path(args.calibration), args.observation, args.alpha, args.margin_variant)
+                   for n in names if n not in ORACLE_EXACT}
+        fixed = 0.0
+    else:
+        try:
+            fixed = float(args.margin)
+        except ValueError:
+            raise UserError(f"--margin {args.margin!r}: give metres (0.03) or 'calibrated'") from None
+    config = PlanningConfig(planner=args.planner, margin=fixed)
     drawn = {}
 
     def keep(scene, method, outcome):
@@ -332,7 +347,8 @@ def cmd_plan(args) -> int:
         from benchmark.planning.scene import DatasetPeople
 
         people = DatasetPeople(Path(args.data), args.split)
-    record = run_planning(names, args.scenes, args.seed, config, _params(args.param or [], names), log, keep, people)
+    record = run_planning(names, args.scenes, args.seed, config, _params(args.param or [], names), log, keep, people,
+                          args.observation, margins)
     write_record(Path(args.out), record)
     print(planning_table(record))
     print(f"wrote {args.out}")
@@ -386,6 +402,22 @@ def cmd_calibrate(args) -> int:
             print(f"wrote {path}", file=sys.stderr)
     print(calibration_table(records, args.alpha))
     return 0
+
+
+def cmd_gradients(args) -> int:
+    from benchmark.frames import load_eval_set
+    from benchmark.gradients import GradientConfig, gradient_table, run_gradients, write_gradients
+
+    names = _method_names(args.method)
+    params = _params(args.param or [], names)
+    data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
+                         observation=args.observation)
+    log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    record = run_gradients(names, data, GradientConfig(seed=args.seed, runs=args.runs), params, log)
+    write_gradients(Path(args.out), record)
+    print(gradient_table(record))
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0 if all(e["status"] == "ok" for e in record["methods"].values()) else 1
 
 
 def cmd_verify(args) -> int:
@@ -596,7 +628,16 @@ def build_parser() -> argparse.ArgumentParser:
                                    "default: the procedural forward arm raise")
     pl.add_argument("--split", default="test", help="with --data: the split (one that stores meshes; default test)")
     pl.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "rrt"))
-    pl.add_argument("--margin", type=float, default=0.03, help="safety margin in metres (default 0.03)")
+    pl.add_argument("--margin", default="0.03",
+                    help="safety margin in metres (default 0.03), or 'calibrated': each method's margin from its "
+                         "calibration record in --calibration (exact-gt and trimesh-gt keep 0)")
+    pl.add_argument("--calibration", help="with --margin calibrated: the folder of calibration records "
+                                          "(python cli.py calibrate --out DIR)")
+    pl.add_argument("--alpha", type=float, default=0.01, help="with --margin calibrated: the violation rate (default 0.01)")
+    pl.add_argument("--margin-variant", default="best", choices=("best", "global", "per_band", "normalised"),
+                    help="with --margin calibrated: which margin (default best: the least clearance given up on val)")
+    pl.add_argument("--observation", default="ideal",
+                    help=f"how the robot sees the person, one of: {', '.join(PROFILES)} (default ideal)")
     pl.add_argument("--param", action="append", metavar="KEY=VALUE",
                     help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
     pl.add_argument("--out", required=True, help="RESULT.json (schemas/planning_result.schema.json)")
@@ -622,6 +663,21 @@ def build_parser() -> argparse.ArgumentParser:
     cb.add_argument("--out", required=True, help="F.json for one method, or a directory (DIR/<method>.json)")
     cb.add_argument("--quiet", action="store_true", help="no progress lines")
     cb.set_defaults(func=cmd_calibrate, on_interrupt="the records of the methods that finished are kept")
+
+    gr = sub.add_parser("gradients", help="gradient accuracy (angle to the exact gradient) and cost, per method")
+    gr.add_argument("--method", required=True, help="a method name, a comma list, 'all', or 'sensor'")
+    gr.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version>")
+    gr.add_argument("--split", default="test", help="a split that stores meshes (default test)")
+    gr.add_argument("--observation", default="ideal", help=f"observation profile, one of: {', '.join(PROFILES)}")
+    gr.add_argument("--frames", type=int, default=30, help="frames chosen by seed (default 30)")
+    gr.add_argument("--queries", type=int, default=1000, help="queries per frame (default 1000)")
+    gr.add_argument("--runs", type=int, default=30, help="timed calls of query and of gradient (default 30)")
+    gr.add_argument("--seed", type=int, default=0)
+    gr.add_argument("--param", action="append", metavar="KEY=VALUE",
+                    help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
+    gr.add_argument("--out", required=True, help="RESULT.json (schemas/gradient_result.schema.json)")
+    gr.add_argument("--quiet", action="store_true", help="no progress lines")
+    gr.set_defaults(func=cmd_gradients)
 
     r = sub.add_parser("verify", help="recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)")
     r.add_argument("records", nargs="+", help="result record JSON files")

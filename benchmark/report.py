@@ -3,6 +3,12 @@
 from __future__ import annotations
 
 
+def markdown_table(columns, rows, code_first: bool = False) -> list[str]:
+    """A markdown table's lines (the first cell of each row in backticks with ``code_first``)."""
+    return (["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+            + ["| " + " | ".join(f"`{c}`" if code_first and i == 0 else c for i, c in enumerate(r)) + " |" for r in rows])
+
+
 def _f(value, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 
@@ -82,7 +88,9 @@ def margin_text(variant: str, block: dict) -> str:
     if variant == "global":
         return _f(block["margin_m"], ".4f")
     if variant == "per_band":
-        return " / ".join(_f(m, ".3f") for m in block["band_margins_m"].values())
+        from benchmark.calibration import PRED_BANDS
+
+        return " / ".join(_f(block["band_margins_m"][name], ".3f") for name, _, _ in PRED_BANDS)
     return f"{_f(block['spread_scale'], '.2f')} x spread"
 
 
@@ -105,7 +113,6 @@ def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
 
 def calibration_table(records: list[dict], alpha: float) -> str:
     """Markdown table of :func:`calibration_rows`."""
-    lines = ["| " + " | ".join(CALIBRATION_COLUMNS) + " |", "|" + "---|" * len(CALIBRATION_COLUMNS)]
-    lines += ["| " + " | ".join(row) + " |" for row in calibration_rows(records, alpha)]
+    lines = markdown_table(CALIBRATION_COLUMNS, calibration_rows(records, alpha))
     return "\n".join(lines) + (f"\n(alpha = {alpha:g}; margins fitted on val, figures on test within 0.25 m of the body; "
                                "per_band margins: predicted < 1 cm / 1-5 / 5-25 / >= 25 cm)")

@@ -10,6 +10,7 @@ from pathlib import Path
 from generators.errors import UserError
 from generators.writer import atomic_write
 from leaderboard.render import groups, markdown, page, plots
+from benchmark.calibration_record import verify_calibration
 from leaderboard.verify import read_record, verify_record
 
 SITE_FILES = ("index.html", "LEADERBOARD.md")
@@ -60,14 +61,15 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     if out.exists() and any(not (p.is_file() and (p.suffix == ".png" or p.name in SITE_FILES)) for p in out.iterdir()):
         raise UserError(f"--out {out} holds files other than a rendered leaderboard; give an empty or new folder")
     by_hash = datasets_by_hash(data_dirs)
-    built, verified, planning = Built(), [], []
+    built, verified, studies = Built(), [], {"planning": [], "gradients": [], "calibration": []}
     for path in record_files(results):
         record, problems = read_record(path)
         if problems:
             built.skipped.append((path, "; ".join(problems[:3])))
             continue
-        if record.get("kind") == "planning":        # no predictions to recompute: schema-checked, shown as measured
-            planning.append(record)
+        kind = record.get("kind")
+        if kind in ("planning", "gradients"):   # no predictions to recompute: schema-checked, shown as measured
+            studies[kind].append(record)
             built.rendered.append(path)
             continue
         d = record["dataset"]
@@ -75,12 +77,16 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
             built.skipped.append((path, f"its dataset {d['name']} {d['version']} ({d['content_hash'][:12]}) was not "
                                         "given with --data"))
             continue
-        checked = verify_record(path, by_hash[d["content_hash"]])
-        if checked.ok:
-            verified.append(checked.record)
-            built.rendered.append(path)
+        if kind == "calibration":
+            problems = verify_calibration(path, record, by_hash[d["content_hash"]])
         else:
-            built.skipped.append((path, "; ".join(checked.problems[:3])))
+            checked = verify_record(path, by_hash[d["content_hash"]])
+            record, problems = checked.record, checked.problems
+        if problems:
+            built.skipped.append((path, "; ".join(problems[:3])))
+            continue
+        (studies["calibration"] if kind == "calibration" else verified).append(record)
+        built.rendered.append(path)
     for p, why in built.skipped:
         log(f"skipped {p}: {why}")
     staging = out.with_name(out.name + ".tmp")        # the page and its plots replace the old ones at once
@@ -88,9 +94,9 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     staging.mkdir(parents=True)
     all_groups = groups(verified)
     plot_files = {g.slug: plots(g, staging) for g in all_groups}
-    text = markdown(all_groups, built.skipped, planning).encode()
+    text = markdown(all_groups, built.skipped, studies).encode()
     atomic_write(staging / "LEADERBOARD.md", text)
-    atomic_write(staging / "index.html", page(all_groups, plot_files, built.skipped, planning).encode())
+    atomic_write(staging / "index.html", page(all_groups, plot_files, built.skipped, studies).encode())
     shutil.rmtree(out, ignore_errors=True)
     staging.rename(out)
     built.page, built.markdown = out / "index.html", out / "LEADERBOARD.md"

@@ -16,14 +16,17 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.metrics import BANDS
-from benchmark.report import ci_text, ranking_marks
-from benchmark.planning.run import PLANNING_COLUMNS, planning_rows, planning_table
+from benchmark.calibration import best_variant
+from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
+from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
+from benchmark.report import CALIBRATION_COLUMNS, calibration_rows, ci_text, markdown_table, ranking_marks
 from generators.render import save_figure
 
 TRACKS = ("sensor", "oracle")
 COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign %", "sign % 95% CI",
-           "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "query ms 1K", "query ms 20K", "prepare ms",
-           "x trimesh 1K (prep+query)", "hardware")
+           "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "margin @ 1% m", "clearance given up m",
+           "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "hardware")
+CALIBRATION_ALPHA = 0.01
 
 
 @dataclass(frozen=True)
@@ -115,10 +118,26 @@ def _num(value, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 
 
-def row(record: dict, mark: str = "") -> list[str]:
+def calibration_key(record: dict) -> tuple[str, str, str]:
+    """What a calibration record and a result record share: dataset hash, observation, method."""
+    return record["dataset"]["content_hash"], observation_of(record), record["method"]["name"]
+
+
+def calibrated(record: dict | None, alpha: float = CALIBRATION_ALPHA) -> tuple[float | None, float | None]:
+    """The test-split mean margin and clearance given up of a calibration record's variant chosen
+    on val (:func:`benchmark.calibration.best_variant`) at ``alpha``; ``(None, None)`` without one."""
+    if record is None or f"{alpha:g}" not in record["results"]:
+        return None, None
+    test = record["results"][f"{alpha:g}"][best_variant(record["results"], alpha)]["test"]
+    return test["mean_margin_m"], test["clearance_given_up_m"]
+
+
+def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[str]:
     """The table cells of one record, in :data:`COLUMNS` order; ``mark`` is its
-    :func:`benchmark.report.ranking_marks` entry."""
+    :func:`benchmark.report.ranking_marks` entry, ``calibration`` the method's calibration record
+    under the same dataset and observation (if any)."""
     m, s = record["metrics"]["overall"], record["metrics"]["safety"]
+    margin, given_up = calibrated(calibration)
     t = record["timing"] or {}
     q = t.get("query", {})
     speed = (record.get("speedup") or {}).get("prepare_plus_query", {})
@@ -126,31 +145,97 @@ def row(record: dict, mark: str = "") -> list[str]:
             _num(m["rmse"], ".4f"), _num(m["p95"], ".4f"),
             _num(m["sign_accuracy"], ".2f", 100), ci_text(m, "sign_accuracy", ".2f", 100),
             _num(s["missed_contact_rate"], ".2f", 100), ci_text(s, "missed_contact_rate", ".2f", 100),
-            _num(s["overestimate_p99"], ".4f"), _num(q.get("1000", {}).get("median_ms"), ".2f"),
+            _num(s["overestimate_p99"], ".4f"), _num(margin, ".4f"), _num(given_up, ".4f"),
+            _num(q.get("1000", {}).get("median_ms"), ".2f"),
             _num(q.get("20000", {}).get("median_ms"), ".1f"), _num(t.get("prepare", {}).get("median_ms"), ".2f"),
             _num(speed.get("1000"), ".0f"), hardware(record)]
 
 
-def planning_heading(record: dict) -> str:
-    p = record["protocol"]
-    return (f"Motion planning: {p['robot']}, {p['scenes']} scenes (seed {p['seed']}), {p['person']}, "
-            f"{p['planner']}, margin {p['margin']} m")
+def _margin_args(p: dict, record: dict) -> str:
+    if p["margin"] != "calibrated":
+        return f"--margin {p['margin']}"
+    calibrated_ = [m["margin"] for m in record["methods"].values() if (m.get("margin") or {}).get("kind") == "calibrated"]
+    alpha = calibrated_[0]["alpha"] if calibrated_ else CALIBRATION_ALPHA
+    source = str(Path(calibrated_[0]["source"]).parent) if calibrated_ else "DIR"
+    return f"--margin calibrated --calibration {source} --alpha {alpha:g}"
 
 
-def planning_note(record: dict) -> str:
+@dataclass(frozen=True)
+class Section:
+    """A table of the leaderboard beside the accuracy tables: a heading, a note, its columns and rows."""
+
+    heading: str
+    note: str
+    columns: tuple[str, ...]
+    rows: list[list[str]]
+
+
+def planning_section(record: dict) -> Section:
     p = record["protocol"]
-    return (f"Hardware: {hardware(record)}. Reproduce: `python cli.py plan --method {','.join(record['methods'])} "
-            f"--scenes {p['scenes']} --seed {p['seed']} --planner {p['planner']} --margin {p['margin']} --out FILE.json`. "
+    margin = "calibrated margins" if p["margin"] == "calibrated" else f"margin {p['margin']} m"
+    heading = (f"Motion planning: {p['robot']}, {p['scenes']} scenes (seed {p['seed']}), {p['person']}, "
+               f"observed by {p.get('observation', 'ideal')}, {p['planner']}, {margin}")
+    note = (f"Hardware: {hardware(record)}. Reproduce: `python cli.py plan --method {','.join(record['methods'])} "
+            f"--scenes {p['scenes']} --seed {p['seed']} --planner {p['planner']} --observation "
+            f"{p.get('observation', 'ideal')} {_margin_args(p, record)} --out FILE.json`. "
             "Success: the goal reached with no executed step penetrating the body (exact ground truth on the true "
             "mesh); planning records have no predictions to recompute, so they are checked against their schema only.")
+    return Section(heading, note, PLANNING_COLUMNS, planning_rows(record))
 
 
-def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], planning: list[dict] = ()) -> str:
+def gradient_section(record: dict) -> Section:
+    d, p = record["dataset"], record["protocol"]
+    heading = (f"Gradients: {d['name']} {d['version']} {d['split']} ({d['content_hash'][:12]}), {d['frames']} x "
+               f"{d['queries_per_frame']}, observed by {d['observation']}")
+    note = (f"Hardware: {hardware(record)}. Angle (degrees) between a method's SDF gradient and the exact one (the "
+            "unit vector from the nearest point of the true mesh), per band of the true distance; `gradient`: the "
+            f"method's own (analytic or autograd) or central differences ({1000 * p['central_difference_step_m']:g} mm "
+            "steps). `x query`: median gradient time over median query time at 1K points, same frames and points. "
+            f"Reproduce: `python cli.py gradients --method {','.join(record['methods'])} --frames {d['frames']} "
+            f"--observation {d['observation']} --data DIR --out FILE.json`. Schema-checked only (no predictions stored).")
+    return Section(heading, note, GRADIENT_COLUMNS, gradient_rows(record))
+
+
+def calibration_sections(records: list[dict]) -> list[Section]:
+    """One table per dataset, observation and alpha, every method's variants."""
+    keyed: dict[tuple, list[dict]] = {}
+    for r in records:
+        d = r["dataset"]
+        keyed.setdefault((d["name"], d["version"], d["content_hash"], d["observation"]), []).append(r)
+    out = []
+    for (name, version, content_hash, observation), rs in sorted(keyed.items()):
+        rs = sorted(rs, key=lambda r: r["method"]["name"])
+        p = rs[0]["protocol"]
+        for alpha in p["alphas"]:
+            out.append(Section(
+                f"Safety margins at alpha = {100 * alpha:g} %: {name} {version} ({content_hash[:12]}), observed by "
+                f"{observation}",
+                f"Split-conformal calibration (benchmark/calibration.py) on {p['calibration_frames']} val frames x "
+                f"{p['queries_per_frame']} queries, checked on {p['test_frames']} test frames: the violation is pred - "
+                f"margin > gt within {p['safety_range_m']} m of the body; the clearance given up is the mean of gt - "
+                "(pred - margin) there; 95 % CIs over test sequences. Every figure recomputed from the predictions "
+                f"stored beside the record. Reproduce: `python cli.py calibrate --method NAME --data DIR "
+                f"--observation {observation} --out DIR/calibration`.",
+                CALIBRATION_COLUMNS, calibration_rows(rs, alpha)))
+    return out
+
+
+def sections(studies: dict) -> list[Section]:
+    """The tables of the calibration, gradient and planning records, in that order."""
+    return (calibration_sections(studies.get("calibration", [])) + [gradient_section(r) for r in studies.get("gradients", [])]
+            + [planning_section(r) for r in studies.get("planning", [])])
+
+
+def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: dict | None = None) -> str:
+    studies = studies or {}
+    by_key = {calibration_key(r): r for r in studies.get("calibration", [])}
     lines = ["# HumanSDF Bench leaderboard", "",
              "Rendered by `python cli.py leaderboard` from the verified records in `leaderboard/results/` "
              "(metrics recomputed from each record's predictions and its dataset). "
              "`x trimesh`: trimesh-gt's prepare + query time over the method's, same run. "
              "`unsafe p99`: 99th percentile of the clearance overestimate within 25 cm of the body. "
+             "`margin @ 1%` and `clearance given up`: the method's calibrated safety margin (the variant chosen on "
+             "val; its mean over the test points) and the clearance it costs, from its calibration record. "
              "95% CI: bootstrap over the test sequences (1,000 replicates); `vs above` is `≈` where the MAE "
              "interval overlaps that of the method ranked above, so the data do not resolve their order.", ""]
     for g in all_groups:
@@ -158,18 +243,16 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], planning:
             rs = [r for r in g.records if r["method"]["track"] == track]
             if not rs:
                 continue
-            lines += [f"## {g.dataset}: {track} track", "", f"Hardware: {g.hardware}", "",
-                      "| " + " | ".join(COLUMNS[:-1]) + " |", "|" + "---|" * (len(COLUMNS) - 1)]
-            lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(row(r, mark)[:-1])) + " |"
-                      for r, mark in zip(rs, ranking_marks(rs))]
+            lines += [f"## {g.dataset}: {track} track", "", f"Hardware: {g.hardware}", ""]
+            lines += markdown_table(COLUMNS[:-1], [row(r, mark, by_key.get(calibration_key(r)))[:-1]
+                                                   for r, mark in zip(rs, ranking_marks(rs))], code_first=True)
             lines.append("")
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
-        lines += [f"## Robustness: {label}", "", ROBUSTNESS_NOTE, "",
-                  "| method | " + " | ".join(profiles) + " |", "|" + "---|" * (len(profiles) + 1)]
-        lines += ["| " + " | ".join(f"`{c}`" if i == 0 else c for i, c in enumerate(cells)) + " |" for cells in rows]
+        lines += [f"## Robustness: {label}", "", ROBUSTNESS_NOTE, ""]
+        lines += markdown_table(("method", *profiles), rows, code_first=True)
         lines.append("")
-    for record in planning:
-        lines += [f"## {planning_heading(record)}", "", planning_note(record), "", planning_table(record), ""]
+    for section in sections(studies):
+        lines += [f"## {section.heading}", "", section.note, ""] + markdown_table(section.columns, section.rows) + [""]
     if skipped:
         lines += ["## Not rendered", ""] + [f"- `{p.name}`: {why}" for p, why in skipped] + [""]
     return "\n".join(lines)
@@ -258,9 +341,17 @@ window.addEventListener("load", function () {
 </script>"""
 
 
-def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped: list[tuple[Path, str]],
-         planning: list[dict] = ()) -> str:
+def _html_table(columns, rows) -> str:
     e = html.escape
+    return ("<table class=board><thead><tr>" + "".join(f"<th>{e(c)}</th>" for c in columns) + "</tr></thead><tbody>"
+            + "".join("<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in rows) + "</tbody></table>")
+
+
+def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped: list[tuple[Path, str]],
+         studies: dict | None = None) -> str:
+    e = html.escape
+    studies = studies or {}
+    by_key = {calibration_key(r): r for r in studies.get("calibration", [])}
     parts = ["<!doctype html><html lang=en><head><meta charset=utf-8><title>HumanSDF Bench leaderboard</title>",
              "<style>body{font:14px sans-serif;margin:2em;max-width:1200px}table{border-collapse:collapse;margin:1em 0}"
              "td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}td:first-child,th:first-child{text-align:left}"
@@ -273,22 +364,13 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
             rs = [r for r in g.records if r["method"]["track"] == track]
             if not rs:
                 continue
-            parts.append(f"<h3>{track} track</h3><table class=board><thead><tr>"
-                         + "".join(f"<th>{e(c)}</th>" for c in COLUMNS[:-1]) + "</tr></thead><tbody>")
-            parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in row(r, mark)[:-1]) + "</tr>"
-                      for r, mark in zip(rs, ranking_marks(rs))]
-            parts.append("</tbody></table>")
+            parts.append(f"<h3>{track} track</h3>" + _html_table(COLUMNS[:-1], [
+                row(r, mark, by_key.get(calibration_key(r)))[:-1] for r, mark in zip(rs, ranking_marks(rs))]))
         parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
-        parts.append(f"<h2>Robustness: {e(label)}</h2><p>{e(ROBUSTNESS_NOTE)}</p><table class=board><thead><tr><th>method</th>"
-                     + "".join(f"<th>{e(p)}</th>" for p in profiles) + "</tr></thead><tbody>")
-        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in cells) + "</tr>" for cells in rows]
-        parts.append("</tbody></table>")
-    for record in planning:
-        parts.append(f"<h2>{e(planning_heading(record))}</h2><p>{e(planning_note(record))}</p><table class=board><thead><tr>"
-                     + "".join(f"<th>{e(c)}</th>" for c in PLANNING_COLUMNS) + "</tr></thead><tbody>")
-        parts += ["<tr>" + "".join(f"<td>{e(c)}</td>" for c in r) + "</tr>" for r in planning_rows(record)]
-        parts.append("</tbody></table>")
+        parts.append(f"<h2>Robustness: {e(label)}</h2><p>{e(ROBUSTNESS_NOTE)}</p>" + _html_table(("method", *profiles), rows))
+    for section in sections(studies):
+        parts.append(f"<h2>{e(section.heading)}</h2><p>{e(section.note)}</p>" + _html_table(section.columns, section.rows))
     if skipped:
         parts.append("<h2>Not rendered</h2><ul>" + "".join(f"<li>{e(p.name)}: {e(why)}</li>" for p, why in skipped)
                      + "</ul>")

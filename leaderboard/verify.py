@@ -48,11 +48,16 @@ def read_record(path: Path) -> tuple[dict | None, list[str]]:
         return None, [f"{path} does not exist"]
     except (OSError, json.JSONDecodeError) as exc:
         return None, [f"{path} is not valid JSON ({exc})"]
-    if isinstance(record, dict) and record.get("kind") == "planning":
-        from benchmark.planning.run import validation_errors as planning_errors
-
-        return record, [f"schema: {e}" for e in planning_errors(record)]
-    return record, [f"schema: {e}" for e in validation_errors(record)]
+    kind = record.get("kind") if isinstance(record, dict) else None
+    if kind == "planning":
+        from benchmark.planning.run import validation_errors as errors_of
+    elif kind == "calibration":
+        from benchmark.calibration_record import validation_errors as errors_of
+    elif kind == "gradients":
+        from benchmark.gradients import validation_errors as errors_of
+    else:
+        errors_of = validation_errors
+    return record, [f"schema: {e}" for e in errors_of(record)]
 
 
 def _differences(recomputed, stored, where: str = "metrics") -> list[str]:

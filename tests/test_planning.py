@@ -186,8 +186,8 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     built = build_leaderboard(tmp_path, [], tmp_path / "site")
     assert built.rendered == [out] and not built.skipped
     text = built.markdown.read_text()
-    assert "## Motion planning: ABB IRB120, 1 scenes (seed 0)" in text and "| exact-gt | 100% | 0 / 0 |" in text
-    assert "<td>exact-gt</td><td>100%</td>" in built.page.read_text()
+    assert "## Motion planning: ABB IRB120, 1 scenes (seed 0)" in text and "| exact-gt | 3.0 cm | 100% | 0 / 0 |" in text
+    assert "<td>exact-gt</td><td>3.0 cm</td><td>100%</td>" in built.page.read_text()
 
     gif = tmp_path / "plan.gif"
     assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--out", str(tmp_path / "gif" / "one.json"),
@@ -219,3 +219,45 @@ def test_the_person_can_come_from_a_dataset_sequence(small_dataset, tmp_path):
     assert scene["sequence_id"].startswith("proc-") and scene["results"]["exact-gt"]["success"]
     assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--split", "train",
                  "--out", str(out), "--quiet"]) == 2            # the train split stores no meshes
+
+
+def test_the_robot_can_see_the_person_through_a_camera_profile(scene):
+    from benchmark.planning.sensing import observe_track
+
+    seen = observe_track(scene.person, "tof-1", scene.seed, scene.index, scene.base)
+    assert seen.profile == "tof-1" and seen.observed_points.shape == scene.person.surface_points.shape
+    np.testing.assert_array_equal(seen.vertices, scene.person.vertices)            # the truth stays the truth
+    obs = seen.observation(0, frozenset({"keypoints", "surface_points", "cameras"}))
+    assert len(obs.cameras) == 1 and obs.cameras[0].model.name == "azure-kinect-nfov"
+    camera = obs.cameras[0].pose[:3, 3]
+    assert np.linalg.norm(camera[:2]) < np.linalg.norm(camera[:2] - scene.person.keypoints[0, 0, :2])  # behind the robot
+    # one camera sees the front: the observed points lie on the side of the body facing it
+    pelvis = scene.person.keypoints[0, 0]
+    towards = (camera - pelvis)[:2] / np.linalg.norm((camera - pelvis)[:2])
+    assert np.mean((obs.surface_points[:, :2] - pelvis[:2]) @ towards > 0) > 0.8
+    again = observe_track(scene.person, "tof-1", scene.seed, scene.index, scene.base)
+    np.testing.assert_array_equal(again.observed_points, seen.observed_points)     # keyed by the scene
+    assert observe_track(scene.person, "ideal", scene.seed, scene.index, scene.base) is scene.person
+
+
+def test_plan_takes_calibrated_margins_under_a_camera_profile(small_dataset, tmp_path):
+    from cli import main
+
+    calibration = tmp_path / "calibration"
+    assert main(["calibrate", "--method", "capsules19", "--data", str(small_dataset), "--observation", "tof-1",
+                 "--queries", "300", "--out", str(calibration), "--quiet"]) == 0
+    out = tmp_path / "plan.json"
+    assert main(["plan", "--method", "exact-gt,capsules19", "--scenes", "1", "--observation", "tof-1", "--margin",
+                 "calibrated", "--calibration", str(calibration), "--out", str(out), "--quiet"]) == 0
+    record = json.loads(out.read_text())
+    assert record["protocol"]["observation"] == "tof-1" and record["protocol"]["margin"] == "calibrated"
+    margin = record["methods"]["capsules19"]["margin"]
+    fitted = json.loads((calibration / "capsules19.json").read_text())["results"]["0.01"]
+    assert margin["kind"] == "calibrated" and margin["alpha"] == 0.01 and margin["variant"] in fitted
+    assert margin["fitted"]["global"] == fitted["global"]["margin_m"]
+    assert record["methods"]["exact-gt"]["margin"] == {"kind": "fixed", "value_m": 0.0, "variant": None, "alpha": None,
+                                                       "fitted": None, "source": None}
+    assert main(["plan", "--method", "aabb", "--scenes", "1", "--margin", "calibrated", "--calibration",
+                 str(calibration), "--observation", "tof-1", "--out", str(out), "--quiet"]) == 2   # no record for aabb
+    assert main(["plan", "--method", "capsules19", "--scenes", "1", "--margin", "calibrated", "--calibration",
+                 str(calibration), "--out", str(out), "--quiet"]) == 2    # calibrated under tof-1, not ideal

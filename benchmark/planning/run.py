@@ -8,6 +8,7 @@ rates.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from datetime import datetime, timezone
@@ -19,11 +20,15 @@ import numpy as np
 from baselines.mesh_gt import ExactGT
 from baselines.registry import make_method
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
+from benchmark.calibration import PRED_BANDS
 from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
+from benchmark.planning.margins import Margin, MarginedMethod
 from benchmark.planning.robot import SphereModel
 from benchmark.planning.scene import CONTROL_HZ, PERSON_MOTION, DatasetPeople, make_scene
+from benchmark.planning.sensing import observe_track
 from benchmark.records import environment, method_block
 from generators.bodies import load_body_model
+from generators.sensors.profiles import IDEAL
 from generators.writer import write_json
 from schemas import load_schema
 
@@ -67,11 +72,18 @@ def summarise(outcomes: list[SceneOutcome]) -> dict:
 def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfig = PlanningConfig(),
                  params: dict | None = None, log: Callable[[str], None] | None = None,
                  keep: Callable[[object, str, SceneOutcome], None] | None = None,
-                 people: DatasetPeople | None = None) -> dict:
+                 people: DatasetPeople | None = None, observation: str = IDEAL,
+                 margins: dict[str, Margin] | None = None) -> dict:
     """Every method on scenes ``0..scenes-1`` of the family ``seed`` (people from a dataset's
-    sequences, or the procedural motion); the record. ``keep(scene, method, outcome)`` sees each
-    outcome (to draw one)."""
-    methods = [make_method(n, (params or {}).get(n)) for n in names]
+    sequences, or the procedural motion), the person seen through ``observation``; the record.
+    ``margins`` gives a method another margin than ``config.margin`` (a calibrated one).
+    ``keep(scene, method, outcome)`` sees each outcome (to draw one)."""
+    margins = {n: (margins or {}).get(n, Margin("fixed", config.margin)) for n in names}
+    methods = []
+    for n in names:
+        method = make_method(n, (params or {}).get(n))
+        methods.append(MarginedMethod(method, margins[n]) if margins[n].kind == "calibrated" else method)
+    configs = {m.name: dataclasses.replace(config, margin=margins[m.name].threshold) for m in methods}
     body = load_body_model("anny")
     if people:
         card = json.loads((people.root / "dataset.json").read_text())
@@ -83,11 +95,12 @@ def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfi
     t0 = time.perf_counter()
     for index in range(scenes):
         scene = make_scene(body, seed, index, people)
+        scene = dataclasses.replace(scene, person=observe_track(scene.person, observation, seed, index, scene.base))
         truth = FieldClearance(ExactGT(), scene.person, spheres, scene.base)
         row = {"index": index, "sequence_id": scene.person.sequence_id, "start": scene.start.tolist(),
                "goal": scene.goal.tolist(), "person_delay_s": scene.person.delay, "results": {}}
         for method in methods:
-            outcome = run_scene(scene, method, config, spheres, truth)
+            outcome = run_scene(scene, method, configs[method.name], spheres, truth)
             outcomes[method.name].append(outcome)
             row["results"][method.name] = outcome.to_dict()
             if keep:
@@ -102,8 +115,10 @@ def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfi
         "kind": "planning",
         "protocol": {**config.to_dict(), "scenes": scenes, "seed": seed, "robot": "ABB IRB120",
                      "robot_spheres": len(spheres.radius), "bench_height_m": BENCH_HEIGHT,
-                     "person": person, "body_model": body.version},
-        "methods": {m.name: {"method": method_block(m), "summary": summarise(outcomes[m.name])} for m in methods},
+                     "person": person, "body_model": body.version, "observation": observation,
+                     **({"margin": "calibrated"} if any(m.kind == "calibrated" for m in margins.values()) else {})},
+        "methods": {m.name: {"method": method_block(m), "margin": margins[m.name].to_dict(),
+                             "summary": summarise(outcomes[m.name])} for m in methods},
         "scenes": per_scene,
         "seconds": time.perf_counter() - t0,
         "environment": environment(),
@@ -127,9 +142,23 @@ def write_record(path: Path, record: dict) -> None:
     write_json(Path(path), record)
 
 
-PLANNING_COLUMNS = ("method", "success", "collisions (scenes / steps)", "min clearance (m)",
+PLANNING_COLUMNS = ("method", "margin", "success", "collisions (scenes / steps)", "min clearance (m)",
                     "median min clearance (m)", "path (rad)", "flange path (m)", "time to goal (s)", "plan (s)",
                     "replans (failed)", "replan mean / max (s)", "SDF points", "SDF query (s)")
+
+
+def margin_label(margin: dict | None, fixed) -> str:
+    """``3.0 cm`` for a fixed margin, ``global 2.1 cm @ 1%`` (or the variant) for a calibrated one."""
+    if not margin or margin["kind"] == "fixed":
+        value = margin["value_m"] if margin else fixed
+        return f"{100 * value:.1f} cm"
+    alpha = f"{100 * margin['alpha']:g}%"
+    if margin["variant"] == "global":
+        return f"global {100 * margin['value_m']:.1f} cm @ {alpha}"
+    if margin["variant"] == "per_band":
+        bands = margin["fitted"]["per_band"]
+        return f"per band {'/'.join(f'{100 * bands[name]:.1f}' for name, _, _ in PRED_BANDS)} cm @ {alpha}"
+    return f"{margin['fitted']['normalised']:.2f} x spread @ {alpha}"
 
 
 def planning_rows(record: dict) -> list[list[str]]:
@@ -141,7 +170,7 @@ def planning_rows(record: dict) -> list[list[str]]:
     for name, entry in record["methods"].items():
         s = entry["summary"]
         rate = None if s["success_rate"] is None else 100 * s["success_rate"]
-        rows.append([name, f"{f(rate, 0)}%", f"{s['collision_scenes']} / {s['collision_steps']}",
+        rows.append([name, margin_label(entry.get("margin"), record["protocol"]["margin"]), f"{f(rate, 0)}%", f"{s['collision_scenes']} / {s['collision_steps']}",
                      f(s["min_true_clearance_m"]), f(s["median_min_true_clearance_m"]), f(s["path_length_rad"], 2),
                      f(s["flange_path_m"], 2), f(s["time_to_goal_s"], 1), f(s["plan_s"], 2),
                      f"{s['replans']} ({s['failed_replans']})", f"{f(s['replan_s'], 2)} / {f(s['replan_max_s'], 2)}",
@@ -151,5 +180,6 @@ def planning_rows(record: dict) -> list[list[str]]:
 
 def planning_table(record: dict) -> str:
     """The summaries as a markdown table, one row per method."""
-    lines = ["| " + " | ".join(PLANNING_COLUMNS) + " |", "|" + "---|" * len(PLANNING_COLUMNS)]
-    return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in planning_rows(record)])
+    from benchmark.report import markdown_table
+
+    return "\n".join(markdown_table(PLANNING_COLUMNS, planning_rows(record)))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Mesh, Observation
+from baselines.base import Camera, Mesh, Observation
 from baselines.mesh_gt import ExactGT
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.robot import JOINT_LIMITS, SphereModel
@@ -37,7 +37,11 @@ PERSON_MOTION = "reach_forward"
 class PersonTrack:
     """The observed person: ``F`` frames shown ``frame_period`` seconds each after ``delay``
     seconds of frame 0, the last frame held after. ``vertices (F, V, 3)``, ``keypoints
-    (F, 32, 3)``, ``surface_points (F, 2048, 3)`` float32 metres, world; ``faces (Fc, 3)``."""
+    (F, 32, 3)``, ``surface_points (F, 2048, 3)`` float32 metres, world; ``faces (Fc, 3)``:
+    the truth, and what a method sees under ``ideal``. Under a camera ``profile``
+    (:func:`benchmark.planning.sensing.observe_track`) a method sees ``observed_keypoints``
+    (NaN where missing), ``keypoint_confidence (F, 32)``, ``observed_points (F, 2048, 3)`` and
+    the cameras at ``camera_poses (F, C, 4, 4)``."""
 
     sequence_id: str
     vertices: np.ndarray
@@ -46,6 +50,11 @@ class PersonTrack:
     faces: np.ndarray
     frame_period: float
     delay: float
+    profile: str = "ideal"
+    observed_keypoints: np.ndarray | None = None
+    keypoint_confidence: np.ndarray | None = None
+    observed_points: np.ndarray | None = None
+    camera_poses: np.ndarray | None = None
 
     @property
     def num_frames(self) -> int:
@@ -57,9 +66,18 @@ class PersonTrack:
         return int(np.clip(np.floor(t / self.frame_period), 0, self.num_frames - 1)) if t > 0 else 0
 
     def observation(self, frame: int, inputs: frozenset[str]) -> Observation:
-        return Observation.for_inputs(inputs, keypoints=self.keypoints[frame],
-                                      surface_points=self.surface_points[frame],
-                                      mesh=Mesh(self.vertices[frame], self.faces))
+        """Frame ``frame`` as a method that declares ``inputs`` sees it under :attr:`profile`."""
+        mesh = Mesh(self.vertices[frame], self.faces)
+        if self.observed_points is None:
+            return Observation.for_inputs(inputs, keypoints=self.keypoints[frame],
+                                          surface_points=self.surface_points[frame], mesh=mesh)
+        from generators.sensors.profiles import PROFILES
+
+        cameras = tuple(Camera(pose.astype(np.float64), model)
+                        for pose, (_, model) in zip(self.camera_poses[frame], PROFILES[self.profile].cameras))
+        return Observation.for_inputs(inputs, keypoints=self.observed_keypoints[frame],
+                                      surface_points=self.observed_points[frame], mesh=mesh,
+                                      keypoint_confidence=self.keypoint_confidence[frame], cameras=cameras)
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from generators.plan import rng_for
 from generators.sensors.depth import DepthView, RayCaster, depth_view
 from generators.sensors.keypoints import ar1_state, estimate_keypoints, occluded_joints
 from generators.sensors.profiles import IDEAL, POINTS_PER_OBSERVATION, PROFILES
-from generators.sensors.rig import camera_poses, rig_draw
+from generators.sensors.rig import RigDraw, camera_poses, rig_draw
 from schemas import load_schema
 
 
@@ -42,15 +42,18 @@ class SampleKey:
 
 
 def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, keypoints: np.ndarray,
-            key: SampleKey, points: int = POINTS_PER_OBSERVATION) -> dict[str, dict[str, np.ndarray]]:
+            key: SampleKey, points: int = POINTS_PER_OBSERVATION,
+            draw: RigDraw | None = None) -> dict[str, dict[str, np.ndarray]]:
     """``{profile: arrays}`` for every camera profile in ``profiles`` (``ideal`` is the sample's
     own area-weighted points and is not built here). Arrays: ``surface_points (points, 3)``,
     ``keypoints (32, 3)`` (NaN where missing), ``keypoint_confidence (32,)``, ``camera_poses
-    (C, 4, 4)`` world-from-camera, ``valid_pixels (C,)``. Raises ``ValueError`` when no camera
-    of a profile measured a point (the person left the view)."""
+    (C, 4, 4)`` world-from-camera, ``valid_pixels (C,)``. The rig is the sequence's
+    (:func:`generators.sensors.rig.rig_draw`) unless ``draw`` gives another (a scene whose robot
+    stands where it stands). Raises ``ValueError`` when no camera of a profile measured a point
+    (the person left the view)."""
     from scipy.spatial import cKDTree
 
-    poses = camera_poses(keypoints, rig_draw(key.seed, key.sequence_id))
+    poses = camera_poses(keypoints, draw or rig_draw(key.seed, key.sequence_id))
     caster = None
     views: dict[tuple[str, str], DepthView] = {}
     temporal: dict[str, np.ndarray] = {}

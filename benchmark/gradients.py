@@ -1,0 +1,211 @@
+"""``python cli.py gradients``: how well each method's gradient points away from the body, and
+what it costs beside a plain query.
+
+A planner that pushes a robot out of the person follows the field's gradient; of an exact SDF
+that is the unit vector from the nearest surface point (outward), which the harness takes from
+the true mesh (:meth:`generators.ground_truth.MeshSDF.gradient`). The score is the angle between
+a method's gradient (:meth:`baselines.base.SDFMethod.gradient`) and that vector, per band of the
+true distance; a zero gradient has no direction and counts as 90 degrees (what a random
+direction scores on average). The cost is the median time of ``gradient`` against ``query`` on
+the same frames and the same 1,000 fresh points, timed in turn.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from baselines.base import GRADIENT_STEP_M, SDFMethod
+from baselines.registry import make_method
+from benchmark.evaluate import MethodFailure, call_method, checked
+from benchmark.frames import EvalSet
+from benchmark.metrics import BANDS
+from benchmark.records import environment, method_block
+from benchmark.timing import Measurement, clock_for
+from generators.ground_truth import MeshSDF
+from generators.writer import write_json
+from schemas import load_schema
+
+RECORD_VERSION = "1.0.0"
+ZERO_NORM = 1e-9
+WITHIN_DEG = 10.0
+
+
+@dataclass(frozen=True)
+class GradientConfig:
+    """Timing of ``gradient`` against ``query`` at ``size`` points: ``warmup`` then ``runs`` calls
+    each (cut after ``budget_s`` seconds, never under 3 runs)."""
+
+    seed: int = 0
+    size: int = 1000
+    warmup: int = 5
+    runs: int = 30
+    budget_s: float | None = 5.0
+
+    def to_dict(self) -> dict:
+        return {"seed": self.seed, "timing_size": self.size, "warmup": self.warmup, "runs": self.runs,
+                "budget_s": self.budget_s, "central_difference_step_m": GRADIENT_STEP_M}
+
+
+def angle_errors(pred: np.ndarray, true: np.ndarray) -> np.ndarray:
+    """``(N,)`` degrees between ``pred`` and ``true`` ``(N, 3)`` (90 where ``pred`` is zero)."""
+    pred, true = np.asarray(pred, np.float64), np.asarray(true, np.float64)
+    norm = np.linalg.norm(pred, axis=1)
+    cos = np.einsum("nd,nd->n", pred, true) / np.maximum(norm * np.linalg.norm(true, axis=1), 1e-300)
+    return np.where(norm > ZERO_NORM, np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 90.0)
+
+
+def angle_stats(angles: np.ndarray, zero: np.ndarray) -> dict:
+    """Mean, median and P95 angle (degrees), the share within :data:`WITHIN_DEG` and of zero gradients."""
+    if angles.size == 0:
+        return {"count": 0, "mean_deg": None, "median_deg": None, "p95_deg": None, "within_10deg": None,
+                "zero_share": None}
+    return {"count": int(angles.size), "mean_deg": float(angles.mean()), "median_deg": float(np.median(angles)),
+            "p95_deg": float(np.percentile(angles, 95)), "within_10deg": float(np.mean(angles <= WITHIN_DEG)),
+            "zero_share": float(np.mean(zero))}
+
+
+def gradient_metrics(pred: np.ndarray, true: np.ndarray, gt: np.ndarray) -> dict:
+    """``{"overall", "per_band"}`` angle statistics of gradients ``pred`` against ``true`` ``(N, 3)``,
+    per band of ``|gt| (N,)`` (:data:`benchmark.metrics.BANDS`); points with no true direction
+    (on the surface) are left out."""
+    pred, true, gt = pred.reshape(-1, 3), true.reshape(-1, 3), np.abs(gt.ravel())
+    keep = np.linalg.norm(true, axis=1) > 0.5
+    angles = angle_errors(pred, true)
+    zero = np.linalg.norm(pred, axis=1) <= ZERO_NORM
+    out = {"overall": angle_stats(angles[keep], zero[keep]), "per_band": {}}
+    for name, lo, hi in BANDS:
+        sel = keep & (gt >= lo) & (gt < hi)
+        out["per_band"][name] = angle_stats(angles[sel], zero[sel])
+    return out
+
+
+def exact_gradients(data: EvalSet) -> np.ndarray:
+    """``(F, q, 3)`` the exact gradient at every frame's queries, from the true meshes."""
+    if data.vertices is None:
+        from generators.errors import UserError
+
+        raise UserError(f"split {data.dataset['split']!r} stores no meshes, which the exact gradient needs")
+    return np.stack([MeshSDF(data.vertices[i], data.faces, check=False).gradient(data.query_points[i])
+                     for i in range(len(data.sample_ids))])
+
+
+def predict_gradients(method: SDFMethod, data: EvalSet) -> np.ndarray:
+    """``(F, q, 3)`` ``method``'s gradient at every frame's queries."""
+    out = np.empty(data.query_points.shape, np.float32)
+    for i, sid in enumerate(data.sample_ids):
+        obs = data.observation(i, method.inputs)
+        state = call_method("prepare", sid, lambda: method.prepare(obs))
+        points = data.query_points[i]
+        grad = call_method("gradient", sid, lambda: np.asarray(method.gradient(state, points), np.float32))
+        if grad.shape != points.shape:
+            raise MethodFailure(f"frame {sid}: gradient returned shape {grad.shape} for {len(points)} points")
+        out[i] = checked(grad.ravel(), grad.size).reshape(grad.shape)
+    return out
+
+
+def time_gradient(method: SDFMethod, data: EvalSet, config: GradientConfig) -> dict:
+    """Median ``query`` and ``gradient`` times at ``config.size`` points, on the same frames and
+    points, one call of each in turn (:class:`benchmark.timing.Measurement`)."""
+    clock = clock_for(method.device)
+    figures = {k: Measurement(config.warmup, config.runs, config.budget_s) for k in ("query", "gradient")}
+    call = 0
+    while any(m.next_call() for m in figures.values()):
+        frame = call % len(data.sample_ids)
+        sid = data.sample_ids[frame]
+        obs = data.observation(frame, method.inputs)
+        state = call_method("prepare", sid, lambda: method.prepare(obs))
+        points = data.timing_points(frame, config.size, config.seed, call)
+        for kind, fn in (("query", method.query), ("gradient", method.gradient)):
+            step = figures[kind].next_call()
+            if step:
+                ms, _ = call_method(kind, sid, lambda: clock.time_ms(lambda: fn(state, points)))
+                figures[kind].add(step, ms, sid)
+        call += 1
+    stats = {k: m.stats().to_dict() for k, m in figures.items()}
+    return {"clock": clock.name, "device": method.device, **stats,
+            "gradient_over_query": stats["gradient"]["median_ms"] / stats["query"]["median_ms"]}
+
+
+def gradient_how(method: SDFMethod) -> str:
+    """``"central differences"`` where the method keeps the default gradient, else ``"own"``
+    (analytic or autograd)."""
+    return "central differences" if type(method).gradient is SDFMethod.gradient else "own"
+
+
+def run_gradients(names: list[str], data: EvalSet, config: GradientConfig = GradientConfig(),
+                  params: dict | None = None, log=None) -> dict:
+    """Every method of ``names`` scored and timed on ``data``: the record
+    (``schemas/gradient_result.schema.json``)."""
+    t0 = time.perf_counter()
+    truth = exact_gradients(data)
+    methods = {}
+    for name in names:
+        method = make_method(name, (params or {}).get(name))
+        entry = {"method": method_block(method), "gradient": gradient_how(method), "status": "ok", "error": None,
+                 "metrics": None, "timing": None}
+        try:
+            entry["metrics"] = gradient_metrics(predict_gradients(method, data), truth, data.sdf)
+            entry["timing"] = time_gradient(method, data, config)
+        except MethodFailure as exc:
+            entry["status"], entry["error"] = "failed", f"{name}: {exc}"
+        methods[name] = entry
+        if log:
+            log(f"{name}: {entry['status']}")
+    record = {
+        "record_version": RECORD_VERSION, "kind": "gradients",
+        "dataset": {**{k: data.dataset[k] for k in ("name", "version", "content_hash", "split", "observation")},
+                    "frames": len(data.sample_ids), "queries_per_frame": int(data.sdf.shape[1])},
+        "protocol": config.to_dict(), "methods": methods, "seconds": time.perf_counter() - t0,
+        "environment": environment(), "created": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+    }
+    return json.loads(json.dumps(record))
+
+
+def validation_errors(record: dict) -> list[str]:
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema("gradient_result"))
+    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+
+
+def write_gradients(path: Path, record: dict) -> None:
+    errors = validation_errors(record)
+    if errors:
+        raise ValueError(f"gradient record breaks schemas/gradient_result.schema.json: {errors[0]}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    write_json(Path(path), record)
+
+
+GRADIENT_COLUMNS = ("method", "gradient", "mean deg", "median deg", "P95 deg", "within 10 deg %",
+                    *(f"median deg {name}" for name, _, _ in BANDS), "query ms 1K", "gradient ms 1K", "x query")
+
+
+def gradient_rows(record: dict) -> list[list[str]]:
+    """One row of :data:`GRADIENT_COLUMNS` per method of a gradient record, best median first."""
+    def f(value, fmt):
+        return "-" if value is None else format(value, fmt)
+
+    ok = [(n, e) for n, e in record["methods"].items() if e["status"] == "ok"]
+    rows = []
+    for name, e in sorted(ok, key=lambda item: item[1]["metrics"]["overall"]["median_deg"]):
+        m, t = e["metrics"], e["timing"]
+        rows.append([name, e["gradient"], f(m["overall"]["mean_deg"], ".1f"), f(m["overall"]["median_deg"], ".1f"),
+                     f(m["overall"]["p95_deg"], ".1f"), f(100 * m["overall"]["within_10deg"], ".1f"),
+                     *(f(m["per_band"][b]["median_deg"], ".1f") for b, _, _ in BANDS),
+                     f(t["query"]["median_ms"], ".2f"), f(t["gradient"]["median_ms"], ".2f"),
+                     f(t["gradient_over_query"], ".1f")])
+    rows += [[name, e["gradient"], f"FAILED: {e['error']}"] + ["-"] * (len(GRADIENT_COLUMNS) - 3)
+             for name, e in record["methods"].items() if e["status"] != "ok"]
+    return rows
+
+
+def gradient_table(record: dict) -> str:
+    from benchmark.report import markdown_table
+
+    return "\n".join(markdown_table(GRADIENT_COLUMNS, gradient_rows(record)))
