@@ -255,16 +255,29 @@ def _params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]]:
     return out
 
 
+def _method_names(text: str) -> list[str]:
+    """``--method``: names, comma-separated, where ``all`` stands for every registered method and
+    ``sensor`` for every sensor-track one (each name once, in the order given)."""
+    from baselines.registry import available, make_method
+
+    names: list[str] = []
+    for item in (n for n in text.split(",") if n):
+        if item in ("all", "sensor"):
+            names += [n for n in available() if item == "all" or make_method(n).track == "sensor"]
+        else:
+            names.append(item)
+    if not names:
+        raise UserError("--method is empty; give a name, a comma list, 'all' or 'sensor'")
+    return list(dict.fromkeys(names))
+
+
 def cmd_evaluate(args) -> int:
-    from baselines.registry import available
     from benchmark.evaluate import EvalConfig, evaluate_methods
     from benchmark.frames import load_eval_set
     from benchmark.records import write_result
     from benchmark.report import accuracy_table, timing_table
 
-    names = list(available()) if args.method == "all" else [n for n in args.method.split(",") if n]
-    if not names:
-        raise UserError("--method is empty; give a name, a comma list or 'all'")
+    names = _method_names(args.method)
     params = _params(args.param or [], names)
     if args.device == "cuda":
         import torch
@@ -360,20 +373,6 @@ def cmd_plan(args) -> int:
         scene = next(iter(drawn.values()))[0]
         print(f"picture: {render_runs(scene, {m: o for m, (_, o) in drawn.items()}, Path(args.render))}")
     return 0
-
-
-def _method_names(text: str, track: str | None = None) -> list[str]:
-    """``--method``: a name, a comma list, ``all`` (every registered method) or ``sensor`` (every
-    sensor-track method)."""
-    from baselines.registry import available, make_method
-
-    if text in ("all", "sensor"):
-        names = list(available())
-        return names if text == "all" else [n for n in names if make_method(n).track == "sensor"]
-    names = [n for n in text.split(",") if n]
-    if not names:
-        raise UserError("--method is empty; give a name, a comma list, 'all' or 'sensor'")
-    return names
 
 
 def cmd_calibrate(args) -> int:
@@ -529,6 +528,20 @@ def cmd_export(args) -> int:
     return 0
 
 
+def _method_options(parser: argparse.ArgumentParser) -> None:
+    """``--param`` and ``--quiet``, as every command that runs methods takes them."""
+    parser.add_argument("--param", action="append", metavar="KEY=VALUE",
+                        help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def _frame_options(parser: argparse.ArgumentParser, frames: int, what: str) -> None:
+    """``--frames``, ``--queries`` and ``--seed``: which frames and queries a command runs on."""
+    parser.add_argument("--frames", type=int, default=frames, help=f"{what} (default {frames})")
+    parser.add_argument("--queries", type=int, default=1000, help="queries per frame, subsampled per stratum (default 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="chooses the frames and queries (default 0)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from baselines.registry import BUILTIN
     from generators.bodies import BODY_MODELS
@@ -638,13 +651,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --margin calibrated: which margin (default best: the least clearance given up on val)")
     pl.add_argument("--observation", default="ideal",
                     help=f"how the robot sees the person, one of: {', '.join(PROFILES)} (default ideal)")
-    pl.add_argument("--param", action="append", metavar="KEY=VALUE",
-                    help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
     pl.add_argument("--out", required=True, help="RESULT.json (schemas/planning_result.schema.json)")
     pl.add_argument("--render", help="the executed paths of one scene: FILE.png (a strip per method) or FILE.gif "
                                      "(an animation)")
     pl.add_argument("--render-scene", type=int, default=0, help="the scene --render draws (default 0)")
-    pl.add_argument("--quiet", action="store_true", help="no progress lines")
+    _method_options(pl)
     pl.set_defaults(func=cmd_plan)
 
     cb = sub.add_parser("calibrate", help="safety margins by split-conformal calibration on val, checked on test")
@@ -655,13 +666,9 @@ def build_parser() -> argparse.ArgumentParser:
     cb.add_argument("--alpha", type=float, default=0.01,
                     help="the violation rate printed (default 0.01; the record always holds 0.01 and 0.001 too)")
     cb.add_argument("--calibration-frames", type=int, default=200, help="val frames chosen by seed (default 200)")
-    cb.add_argument("--frames", type=int, default=100, help="test frames, as evaluate (default 100)")
-    cb.add_argument("--queries", type=int, default=1000, help="queries per frame (default 1000)")
-    cb.add_argument("--seed", type=int, default=0)
-    cb.add_argument("--param", action="append", metavar="KEY=VALUE",
-                    help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
+    _frame_options(cb, 100, "test frames chosen by seed, as evaluate")
     cb.add_argument("--out", required=True, help="F.json for one method, or a directory (DIR/<method>.json)")
-    cb.add_argument("--quiet", action="store_true", help="no progress lines")
+    _method_options(cb)
     cb.set_defaults(func=cmd_calibrate, on_interrupt="the records of the methods that finished are kept")
 
     gr = sub.add_parser("gradients", help="gradient accuracy (angle to the exact gradient) and cost, per method")
@@ -669,14 +676,10 @@ def build_parser() -> argparse.ArgumentParser:
     gr.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version>")
     gr.add_argument("--split", default="test", help="a split that stores meshes (default test)")
     gr.add_argument("--observation", default="ideal", help=f"observation profile, one of: {', '.join(PROFILES)}")
-    gr.add_argument("--frames", type=int, default=30, help="frames chosen by seed (default 30)")
-    gr.add_argument("--queries", type=int, default=1000, help="queries per frame (default 1000)")
+    _frame_options(gr, 30, "frames chosen by seed")
     gr.add_argument("--runs", type=int, default=30, help="timed calls of query and of gradient (default 30)")
-    gr.add_argument("--seed", type=int, default=0)
-    gr.add_argument("--param", action="append", metavar="KEY=VALUE",
-                    help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
     gr.add_argument("--out", required=True, help="RESULT.json (schemas/gradient_result.schema.json)")
-    gr.add_argument("--quiet", action="store_true", help="no progress lines")
+    _method_options(gr)
     gr.set_defaults(func=cmd_gradients)
 
     r = sub.add_parser("verify", help="recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)")
@@ -716,19 +719,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     e = sub.add_parser("evaluate", help="evaluate methods: accuracy, safety, timing -> result records")
     e.add_argument("--method", required=True,
-                   help=f"a method name ({', '.join(BUILTIN)} or a plugin's), a comma list, 'all', or module:Class")
+                   help=f"a method name ({', '.join(BUILTIN)} or a plugin's), a comma list, 'all', 'sensor' (every "
+                        "sensor-track method), or module:Class")
     e.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version>")
     e.add_argument("--split", default="test", help="split to evaluate on (default test)")
     e.add_argument("--observation", default="ideal",
                    help=f"observation profile the methods see, one of: {', '.join(PROFILES)} (default ideal; "
                         "docs/SENSORS.md)")
-    e.add_argument("--frames", type=int, default=100, help="frames (samples) chosen by seed (default 100)")
-    e.add_argument("--queries", type=int, default=1000, help="queries per frame, subsampled per stratum (default 1000)")
+    _frame_options(e, 100, "frames (samples) chosen by seed")
     e.add_argument("--device", default="cpu", choices=("cpu", "cuda"),
                    help="where methods that can run on a GPU run (default cpu)")
-    e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--param", action="append", metavar="KEY=VALUE",
-                   help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
     e.add_argument("--sizes", default="1000,5000,20000,50000", help="query counts timed (default 1000,5000,20000,50000)")
     e.add_argument("--warmup", type=int, default=10, help="warm-up calls per measurement (default 10)")
     e.add_argument("--runs", type=int, default=100, help="timed calls per measurement (default 100)")
@@ -736,7 +736,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="seconds per measurement before runs are cut (default 10; 0 = no limit)")
     e.add_argument("--no-timing", action="store_true", help="accuracy only")
     e.add_argument("--out", required=True, help="RESULT.json for one method; a directory for several")
-    e.add_argument("--quiet", action="store_true", help="no progress lines")
+    _method_options(e)
     e.set_defaults(func=cmd_evaluate, on_interrupt="the records of the methods that finished are kept")
     return p
 

@@ -14,12 +14,12 @@ import numpy as np
 from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
 from benchmark.evaluate import MethodFailure, predict
 from benchmark.frames import EvalSet, load_eval_set
-from benchmark.records import environment, method_block
+from benchmark.records import environment, method_block, write_checked
 from baselines.registry import make_method
 from generators.errors import UserError
 from generators.leakage import training_overlap
-from generators.writer import file_sha256, write_json, write_npz
-from schemas import load_schema
+from generators.writer import file_sha256, write_npz
+from schemas import schema_errors
 
 RECORD_VERSION = "1.0.0"
 
@@ -94,10 +94,8 @@ def run_calibration(name: str, val: EvalSet, test: EvalSet, protocol: Calibratio
 
 
 def validation_errors(record: dict) -> list[str]:
-    import jsonschema
-
-    validator = jsonschema.Draft202012Validator(load_schema("calibration_result"))
-    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+    """Where ``record`` breaks ``schemas/calibration_result.schema.json`` (empty when it is valid)."""
+    return schema_errors("calibration_result", record)
 
 
 def write_calibration(path: Path, record: dict, predictions: dict[str, np.ndarray], val: EvalSet, test: EvalSet) -> dict:
@@ -109,10 +107,7 @@ def write_calibration(path: Path, record: dict, predictions: dict[str, np.ndarra
     digest = write_npz(npz, {"val_sample_ids": np.array(val.sample_ids), "test_sample_ids": np.array(test.sample_ids),
                              **predictions})
     record = {**record, "predictions": {"file": npz.name, "sha256": digest}}
-    errors = validation_errors(record)
-    if errors:
-        raise ValueError(f"calibration record breaks schemas/calibration_result.schema.json: {errors[0]}")
-    write_json(path, record)
+    write_checked(path, record, "calibration_result")
     return record
 
 

@@ -25,11 +25,10 @@ from baselines.registry import make_method
 from benchmark.evaluate import MethodFailure, call_method, checked
 from benchmark.frames import EvalSet
 from benchmark.metrics import BANDS
-from benchmark.records import environment, method_block
+from benchmark.records import environment, method_block, write_checked
 from benchmark.timing import Measurement, clock_for
 from generators.ground_truth import MeshSDF
-from generators.writer import write_json
-from schemas import load_schema
+from schemas import schema_errors
 
 RECORD_VERSION = "1.0.0"
 ZERO_NORM = 1e-9
@@ -168,18 +167,12 @@ def run_gradients(names: list[str], data: EvalSet, config: GradientConfig = Grad
 
 
 def validation_errors(record: dict) -> list[str]:
-    import jsonschema
-
-    validator = jsonschema.Draft202012Validator(load_schema("gradient_result"))
-    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+    """Where ``record`` breaks ``schemas/gradient_result.schema.json`` (empty when it is valid)."""
+    return schema_errors("gradient_result", record)
 
 
 def write_gradients(path: Path, record: dict) -> None:
-    errors = validation_errors(record)
-    if errors:
-        raise ValueError(f"gradient record breaks schemas/gradient_result.schema.json: {errors[0]}")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    write_json(Path(path), record)
+    write_checked(path, record, "gradient_result")
 
 
 GRADIENT_COLUMNS = ("method", "gradient", "mean deg", "median deg", "P95 deg", "within 10 deg %",

@@ -14,7 +14,7 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from generators.writer import write_json, write_npz
-from schemas import load_schema
+from schemas import schema_errors
 
 RECORD_VERSION = "1.0.0"
 REPO = Path(__file__).resolve().parent.parent
@@ -93,11 +93,18 @@ def new_record(name: str, data, protocol: dict) -> dict:
 
 
 def validation_errors(record: dict) -> list[str]:
-    """Where ``record`` breaks the result schema (empty when it is valid)."""
-    import jsonschema
+    """Where ``record`` breaks ``schemas/result.schema.json`` (empty when it is valid)."""
+    return schema_errors("result", record)
 
-    validator = jsonschema.Draft202012Validator(load_schema("result"))
-    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+
+def write_checked(path: Path, record: dict, schema: str) -> None:
+    """Write ``record`` to ``path`` (JSON, atomically) if it obeys ``schemas/<schema>.schema.json``;
+    ``ValueError`` (a bug of the code that built it) otherwise."""
+    errors = schema_errors(schema, record)
+    if errors:
+        raise ValueError(f"record breaks schemas/{schema}.schema.json: {errors[0]}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    write_json(Path(path), json.loads(json.dumps(record)))
 
 
 def write_result(path: Path, record: dict, predictions: np.ndarray | None, data) -> dict:
@@ -110,8 +117,5 @@ def write_result(path: Path, record: dict, predictions: np.ndarray | None, data)
         digest = write_npz(npz, {"sample_ids": np.array(data.sample_ids), "query_points": data.query_points,
                                  "sdf": data.sdf, "pred": predictions, "stratum": data.stratum})
         record = {**record, "predictions": {"file": npz.name, "sha256": digest}}
-    errors = validation_errors(record)
-    if errors:
-        raise ValueError(f"result record breaks schemas/result.schema.json: {errors[0]}")
-    write_json(path, json.loads(json.dumps(record)))
+    write_checked(path, record, "result")
     return record

@@ -18,13 +18,14 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.metrics import evaluate_predictions
-from benchmark.records import validation_errors
 from benchmark.timing import MIN_RUNS
 from generators.errors import UserError
 from generators.leakage import training_overlap
 from generators.writer import file_sha256
+from schemas import schema_errors
 
 RELATIVE_TOLERANCE = 1e-9
+SCHEMA_OF_KIND = {"planning": "planning_result", "calibration": "calibration_result", "gradients": "gradient_result"}
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,7 @@ class Checked:
 
 
 def read_record(path: Path) -> tuple[dict | None, list[str]]:
-    """The record in ``path`` and its schema problems (a planning record against its own schema)."""
+    """The record in ``path`` and its schema problems (each kind of record against its own schema)."""
     try:
         record = json.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -49,15 +50,7 @@ def read_record(path: Path) -> tuple[dict | None, list[str]]:
     except (OSError, json.JSONDecodeError) as exc:
         return None, [f"{path} is not valid JSON ({exc})"]
     kind = record.get("kind") if isinstance(record, dict) else None
-    if kind == "planning":
-        from benchmark.planning.run import validation_errors as errors_of
-    elif kind == "calibration":
-        from benchmark.calibration_record import validation_errors as errors_of
-    elif kind == "gradients":
-        from benchmark.gradients import validation_errors as errors_of
-    else:
-        errors_of = validation_errors
-    return record, [f"schema: {e}" for e in errors_of(record)]
+    return record, [f"schema: {e}" for e in schema_errors(SCHEMA_OF_KIND.get(kind, "result"), record)]
 
 
 def _differences(recomputed, stored, where: str = "metrics") -> list[str]:

@@ -11,3 +11,11 @@ SCHEMA_DIR = Path(__file__).resolve().parent
 def load_schema(name: str) -> dict:
     """The schema ``schemas/<name>.schema.json`` (e.g. ``dataset_card``)."""
     return json.loads((SCHEMA_DIR / f"{name}.schema.json").read_text())
+
+
+def schema_errors(name: str, obj: dict) -> list[str]:
+    """Where ``obj`` breaks ``schemas/<name>.schema.json``: one line per error (empty: valid)."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(load_schema(name))
+    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(obj)]

@@ -26,11 +26,10 @@ from benchmark.planning.margins import Margin, MarginedMethod
 from benchmark.planning.robot import SphereModel
 from benchmark.planning.scene import CONTROL_HZ, PERSON_MOTION, DatasetPeople, make_scene
 from benchmark.planning.sensing import observe_track
-from benchmark.records import environment, method_block
+from benchmark.records import environment, method_block, write_checked
 from generators.bodies import load_body_model
 from generators.sensors.profiles import IDEAL
-from generators.writer import write_json
-from schemas import load_schema
+from schemas import schema_errors
 
 UNSOLVABLE = ("start_in_collision", "goal_in_collision")
 RECORD_VERSION = "1.0.0"
@@ -128,18 +127,12 @@ def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfi
 
 
 def validation_errors(record: dict) -> list[str]:
-    import jsonschema
-
-    validator = jsonschema.Draft202012Validator(load_schema("planning_result"))
-    return [f"{e.message} (at /{'/'.join(map(str, e.path))})" for e in validator.iter_errors(record)]
+    """Where ``record`` breaks ``schemas/planning_result.schema.json`` (empty when it is valid)."""
+    return schema_errors("planning_result", record)
 
 
 def write_record(path: Path, record: dict) -> None:
-    errors = validation_errors(record)
-    if errors:
-        raise ValueError(f"planning record breaks schemas/planning_result.schema.json: {errors[0]}")
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    write_json(Path(path), record)
+    write_checked(path, record, "planning_result")
 
 
 PLANNING_COLUMNS = ("method", "margin", "success", "collisions (scenes / steps)", "min clearance (m)",
