@@ -37,6 +37,7 @@ import numpy as np
 
 from benchmark import intervals
 from benchmark.metrics import SAFETY_RANGE_M
+from generators.errors import UserError
 
 ALPHAS = (0.01, 0.001)
 # Bands of the predicted distance (metres): pred < 1 cm (touching or inside), 1-5 cm, 5-25 cm, beyond.
@@ -137,7 +138,15 @@ def calibrate(val: dict, test: dict, alphas=ALPHAS, seed: int = 0) -> dict:
     margin and its outcome on the calibration split (``val``) and on ``test``.
 
     ``val`` and ``test``: ``pred``, ``gt`` ``(N,)`` metres, ``groups (N,)`` sequence indices, and
-    ``spread (N,)`` or ``None``. Normalised results exist only where both have a spread."""
+    ``spread (N,)`` or ``None``. Normalised results exist only where both have a spread. A
+    :class:`UserError` where val holds too few points within 25 cm for some alpha (fewer than
+    1 / alpha - 1: no finite margin would be certified)."""
+    near = int(np.sum(np.abs(val["gt"]) < SAFETY_RANGE_M))
+    for alpha in alphas:
+        if near < math.ceil(1 / alpha - 1):
+            raise UserError(f"the calibration split has {near} points within {SAFETY_RANGE_M} m of the body; a margin "
+                            f"at alpha = {alpha:g} needs at least {math.ceil(1 / alpha - 1)} (give more "
+                            "--calibration-frames or --queries)")
     with_spread = val.get("spread") is not None and test.get("spread") is not None
     weights = {k: intervals.replicate_weights(s["groups"], seed) for k, s in (("calibration", val), ("test", test))}
     out = {}

@@ -76,6 +76,15 @@ def test_a_spread_that_knows_where_the_error_is_gives_tighter_margins_at_the_sam
     assert np.allclose(margins, results["normalised"]["spread_scale"] * test["spread"])
 
 
+def test_too_few_calibration_points_for_alpha_is_a_clear_error():
+    from generators.errors import UserError
+
+    split = {"pred": np.zeros(500), "gt": np.full(500, 0.1), "groups": np.zeros(500, int), "spread": None}
+    assert calibrate(split, split, alphas=(0.01,))["0.01"]["global"]["margin_m"] == 0.0
+    with pytest.raises(UserError, match="500 points within 0.25 m of the body; a margin at alpha = 0.001 needs at least 999"):
+        calibrate(split, split, alphas=(0.01, 0.001))
+
+
 def test_a_conservative_method_gets_no_negative_margin():
     gt = np.linspace(-0.05, 0.2, 1000)
     assert fit_margins(gt - 0.05, gt, 0.01)["global"] == 0.0

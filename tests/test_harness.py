@@ -309,3 +309,15 @@ def test_cli_refuses_a_dataset_that_fails_validation(small_dataset, tmp_path):
     shard.write_bytes(bytes(data))
     r = _cli("evaluate", "--method", "aabb", "--data", str(broken), "--out", str(tmp_path / "r.json"))
     assert r.returncode == 2 and "fails validation" in r.stderr and "sha256" in r.stderr
+
+
+def test_method_lists_expand_all_and_sensor_once_each():
+    from baselines.registry import BUILTIN
+    from cli import _method_names
+
+    sensor = _method_names("sensor")
+    assert "skelshell-tof1" in sensor and "posefilm" in sensor and "exact-gt" not in sensor and "voxel32" not in sensor
+    assert _method_names("sensor,exact-gt,capsules19") == sensor + ["exact-gt"]        # capsules19 once
+    assert _method_names("all") == list(BUILTIN)
+    with pytest.raises(UserError, match="empty"):
+        _method_names(",")

@@ -222,3 +222,20 @@ def test_bench_skelshell_times_every_stage(small_dataset, tmp_path):
     out = tmp_path / "b.json"
     assert main(["bench", "skelshell", "--data", str(small_dataset), "--sizes", "100", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["stages"][0]["stage"] == "prepare (all of the below)"
+
+
+def test_the_spread_grows_where_the_observed_points_are_far(small_dataset):
+    from baselines.registry import make_method
+    from baselines.skelshell.method import SPREAD
+    from benchmark.frames import load_eval_set
+
+    method = make_method("skelshell-tof1")
+    data = load_eval_set(small_dataset, frames=2, queries=600, observation="tof-1")
+    for i in range(2):
+        state = method.prepare(data.observation(i, method.inputs))
+        points = data.query_points[i]
+        spread = method.uncertainty(state, points)
+        assert spread.shape == (600,) and spread.dtype == np.float32 and (spread >= SPREAD[0]).all()
+        nearest = state[0].tree.query(np.asarray(points, np.float32), k=1)[0].reshape(-1)
+        near, far = nearest < np.percentile(nearest, 25), nearest > np.percentile(nearest, 75)
+        assert spread[far].mean() > spread[near].mean() + SPREAD[1] * 0.05
