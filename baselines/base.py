@@ -177,3 +177,7 @@ class SDFMethod(ABC):
         when the method gives none. ``calibrate`` scales it into a margin (normalised conformal
         prediction), so it need not be calibrated itself."""
         return None
+
+    def query_with_uncertainty(self, state: Any, points: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+        """``(query, uncertainty)`` of the same points; a method whose two share work overrides it."""
+        return self.query(state, points), self.uncertainty(state, points)

@@ -102,15 +102,6 @@ def point_margins(variant: str, fitted: dict, pred: np.ndarray, spread: np.ndarr
     return fitted["normalised"] * np.asarray(spread, np.float64)
 
 
-def _interval(values: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> list[float] | None:
-    means = intervals.weighted_means(values, groups, weights)
-    means = means[np.isfinite(means)]
-    if means.size == 0:
-        return None
-    lo, hi = np.percentile(means, [2.5, 97.5])
-    return [float(lo), float(hi)]
-
-
 def outcome(pred: np.ndarray, gt: np.ndarray, margin: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> dict:
     """What ``margin (N,)`` does on a split: over the points with |gt| < 0.25 m, the violation
     rate (pred - margin > gt) and the clearance given up (mean of gt - (pred - margin), metres),
@@ -121,14 +112,13 @@ def outcome(pred: np.ndarray, gt: np.ndarray, margin: np.ndarray, groups: np.nda
     shifted = pred - margin
     violated = (shifted[near] > gt[near]).astype(np.float64)
     given_up = gt[near] - shifted[near]
-    finite = bool(np.isfinite(margin).all())
     return {
         "points": int(near.sum()),
         "violation_rate": float(violated.mean()) if near.any() else None,
-        "violation_rate_ci95": _interval(violated, groups[near], weights) if near.any() else None,
-        "clearance_given_up_m": float(given_up.mean()) if near.any() and finite else None,
-        "clearance_given_up_ci95": _interval(given_up, groups[near], weights) if near.any() and finite else None,
-        "mean_margin_m": float(margin[near].mean()) if near.any() and finite else None,
+        "violation_rate_ci95": intervals.mean_ci(violated, groups[near], weights) if near.any() else None,
+        "clearance_given_up_m": float(given_up.mean()) if near.any() else None,
+        "clearance_given_up_ci95": intervals.mean_ci(given_up, groups[near], weights) if near.any() else None,
+        "mean_margin_m": float(margin[near].mean()) if near.any() else None,
         "missed_contact_rate": float(np.mean(shifted[inside] > 0)) if inside.any() else None,
     }
 

@@ -82,7 +82,7 @@ def run_calibration(name: str, val: EvalSet, test: EvalSet, protocol: Calibratio
         "record_version": RECORD_VERSION,
         "kind": "calibration",
         "method": method_block(method),
-        "dataset": {**{k: test.dataset[k] for k in ("name", "version", "content_hash", "observation")}},
+        "dataset": {k: test.dataset[k] for k in ("name", "version", "content_hash", "observation")},
         "protocol": protocol.to_dict(),
         "uncertainty": "val_spread" in predictions,
         "results": results_of(val, test, predictions, protocol.to_dict()),

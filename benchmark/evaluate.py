@@ -107,15 +107,17 @@ def predict(method: SDFMethod, data: EvalSet, progress: bool = False, uncertaint
         obs = data.observation(i, method.inputs)
         state = call_method("prepare", sid, lambda: method.prepare(obs))
         points = data.query_points[i]
-        out[i] = call_method("query", sid, lambda: checked(method.query(state, points), len(points)))
-        if spread is not None:
-            given = call_method("uncertainty", sid, lambda: method.uncertainty(state, points))
-            if given is None:
-                spread = None
-                continue
-            spread[i] = checked(given, len(points))
-            if (spread[i] <= 0).any():
-                raise MethodFailure(f"frame {sid}: uncertainty returned values <= 0 (a spread must be positive)")
+        if spread is None:
+            out[i] = call_method("query", sid, lambda: checked(method.query(state, points), len(points)))
+            continue
+        pred, given = call_method("query", sid, lambda: method.query_with_uncertainty(state, points))
+        out[i] = call_method("query", sid, lambda: checked(pred, len(points)))
+        if given is None:
+            spread = None
+            continue
+        spread[i] = call_method("uncertainty", sid, lambda: checked(given, len(points)))
+        if (spread[i] <= 0).any():
+            raise MethodFailure(f"frame {sid}: uncertainty returned values <= 0 (a spread must be positive)")
     return (out, spread) if uncertainty else out
 
 

@@ -27,6 +27,7 @@ from benchmark.frames import EvalSet
 from benchmark.metrics import BANDS
 from benchmark.records import environment, method_block, write_checked
 from benchmark.timing import Measurement, clock_for
+from generators.errors import UserError
 from generators.ground_truth import MeshSDF
 from schemas import schema_errors
 
@@ -87,8 +88,6 @@ def gradient_metrics(pred: np.ndarray, true: np.ndarray, gt: np.ndarray) -> dict
 def exact_gradients(data: EvalSet) -> np.ndarray:
     """``(F, q, 3)`` the exact gradient at every frame's queries, from the true meshes."""
     if data.vertices is None:
-        from generators.errors import UserError
-
         raise UserError(f"split {data.dataset['split']!r} stores no meshes, which the exact gradient needs")
     return np.stack([MeshSDF(data.vertices[i], data.faces, check=False).gradient(data.query_points[i])
                      for i in range(len(data.sample_ids))])

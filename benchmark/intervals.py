@@ -43,6 +43,11 @@ def weighted_means(x: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> np
         return (weights @ sums) / (weights @ counts)
 
 
+def mean_ci(x: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> list[float] | None:
+    """The 95 % interval ``[lo, hi]`` of the mean of ``x`` (N,) over the replicates (None: no point)."""
+    return _range(weighted_means(x, groups, weights))
+
+
 def weighted_percentiles(x: np.ndarray, groups: np.ndarray, weights: np.ndarray, q: float) -> np.ndarray:
     """``(replicates,)`` the ``q``-th percentile of ``x`` (N,) in each replicate: the smallest
     value whose cumulative weight reaches q % of the replicate's total."""
@@ -70,7 +75,7 @@ def accuracy_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: n
         "rmse": _range(np.sqrt(mse)),
         "std": _range(np.sqrt(np.maximum(mse - mae ** 2, 0.0))),
         "p95": _range(weighted_percentiles(err, groups, weights, 95)),
-        "sign_accuracy": _range(weighted_means(((pred > 0) == (gt > 0)).astype(np.float64), groups, weights)),
+        "sign_accuracy": mean_ci(((pred > 0) == (gt > 0)).astype(np.float64), groups, weights),
     }
 
 
@@ -80,10 +85,10 @@ def safety_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: np.
     near = np.abs(gt) < safety_range
     over = np.maximum(0.0, pred[near] - gt[near])
     return {
-        "missed_contact_rate": _range(weighted_means((pred[inside] > 0).astype(np.float64), groups[inside], weights)),
+        "missed_contact_rate": mean_ci((pred[inside] > 0).astype(np.float64), groups[inside], weights),
         "overestimate_p99": _range(weighted_percentiles(over, groups[near], weights, 99)),
         "overestimate_p999": _range(weighted_percentiles(over, groups[near], weights, 99.9)),
-        "conservativeness": _range(weighted_means(np.maximum(0.0, gt[near] - pred[near]), groups[near], weights)),
+        "conservativeness": mean_ci(np.maximum(0.0, gt[near] - pred[near]), groups[near], weights),
     }
 
 

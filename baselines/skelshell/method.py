@@ -56,17 +56,24 @@ class SkelShell(SDFMethod):
         """Blocks of :data:`CHUNK` points: each block's per-query arrays stay in the CPU's caches
         (measured: 20K queries in 46 ms instead of 108 ms; the same values)."""
         frame, bias = state
-        points = np.asarray(points, np.float32)
-        return self._blocks(lambda q: self._net(q, bias), frame, points)
+        return np.concatenate([self._net(q, bias) for q in self._blocks(frame, points)] or [np.zeros(0, np.float32)])
 
     def uncertainty(self, state, points: np.ndarray) -> np.ndarray:
-        """A spread ``calibrate`` scales into per-point margins (:meth:`FoldedNet.spread`, with
+        """A spread ``calibrate`` scales into per-point margins (:meth:`FoldedNet.with_spread`, with
         :data:`SPREAD`): its form and constants were picked on 40 val frames of ``tof-1``, where
         its margins within 5 cm of the body came out 35 % under one global margin."""
-        frame, bias = state
-        return self._blocks(lambda q: self._net.spread(q, bias, *SPREAD), frame, points)
+        return self.query_with_uncertainty(state, points)[1]
 
-    def _blocks(self, fn, frame, points: np.ndarray) -> np.ndarray:
+    def query_with_uncertainty(self, state, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Both from one pass of the features and the network."""
+        frame, bias = state
+        pairs = [self._net.with_spread(q, bias, *SPREAD) for q in self._blocks(frame, points)]
+        if not pairs:
+            return np.zeros(0, np.float32), np.zeros(0, np.float32)
+        return np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
+
+    def _blocks(self, frame, points: np.ndarray):
+        """The features of ``points`` in blocks of :data:`CHUNK`."""
         points = np.asarray(points, np.float32)
-        return np.concatenate([fn(query_features(frame, points[b:b + CHUNK], self.neighbours))
-                               for b in range(0, len(points), CHUNK)] or [np.zeros(0, np.float32)])
+        for b in range(0, len(points), CHUNK):
+            yield query_features(frame, points[b:b + CHUNK], self.neighbours)

@@ -112,13 +112,16 @@ class FoldedNet:
     def __call__(self, q: QueryFeatures, bias: torch.Tensor) -> np.ndarray:
         return blend(self.head(q, bias), torch.from_numpy(q.nearest), torch.from_numpy(q.prior)).numpy()
 
-    def spread(self, q: QueryFeatures, bias: torch.Tensor, floor: float, per_nearest: float,
-               per_prior: float) -> np.ndarray:
-        """``(N,)`` metres: a scale of the error at queries ``q``, ``floor + per_nearest *
-        d_nearest + per_prior * (1 - gate)``: it grows with the distance to the nearest observed
-        point and with the weight the network gives the capsule prior (the side no camera sees)."""
-        gate = torch.sigmoid(self.head(q, bias)[:, 1]).numpy()
-        return (floor + per_nearest * q.nearest + per_prior * (1.0 - gate)).astype(np.float32)
+    def with_spread(self, q: QueryFeatures, bias: torch.Tensor, floor: float, per_nearest: float,
+                    per_prior: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(N,)`` SDF and ``(N,)`` metres, a scale of its error at queries ``q``: ``floor +
+        per_nearest * d_nearest + per_prior * (1 - gate)``, which grows with the distance to the
+        nearest observed point and with the weight the network gives the capsule prior (the side
+        no camera sees); one pass of the network for both."""
+        out = self.head(q, bias)
+        sdf = blend(out, torch.from_numpy(q.nearest), torch.from_numpy(q.prior)).numpy()
+        gate = torch.sigmoid(out[:, 1]).numpy()
+        return sdf, (floor + per_nearest * q.nearest + per_prior * (1.0 - gate)).astype(np.float32)
 
 
 def parameter_count(model: nn.Module) -> int:

@@ -95,8 +95,11 @@ class MarginedMethod(SDFMethod):
         return self.method.prepare(obs)
 
     def query(self, state, points: np.ndarray) -> np.ndarray:
-        pred = np.asarray(self.method.query(state, points), np.float64)
-        spread = self.method.uncertainty(state, points) if self.margin.variant == "normalised" else None
-        if self.margin.variant == "normalised" and spread is None:
-            raise ValueError(f"{self.name} gave no uncertainty, which its normalised margin scales")
+        if self.margin.variant == "normalised":
+            pred, spread = self.method.query_with_uncertainty(state, points)
+            if spread is None:
+                raise ValueError(f"{self.name} gave no uncertainty, which its normalised margin scales")
+        else:
+            pred, spread = self.method.query(state, points), None
+        pred = np.asarray(pred, np.float64)
         return (pred - point_margins(self.margin.variant, self.margin.fitted, pred, spread)).astype(np.float32)
