@@ -738,14 +738,20 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", required=True, help="RESULT.json for one method; a directory for several")
     _method_options(e)
     e.set_defaults(func=cmd_evaluate, on_interrupt="the records of the methods that finished are kept")
+    for command in sub.choices.values():
+        command.add_argument("--verbose", action="store_true",
+                             help="show what backends print (Warp's banner and kernel loads, driver warnings)")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    os.environ.setdefault("WARP_LOG_LEVEL", "error")
+    from generators.backends import VERBOSE_ENV
+
     args = None
     try:
         args = build_parser().parse_args(argv)
+        if args.verbose:
+            os.environ[VERBOSE_ENV] = "1"
         return args.func(args)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)

@@ -13,8 +13,11 @@ from generators import protocol_version
 from generators.errors import UserError
 from generators.motion.asf_amc import read_amc, read_asf
 from generators.motion.bvh import read_bvh
-from generators.motion.mocap import LIMBS, limb_directions, source_joint_positions, to_motion
+from generators.motion.mocap import (LIMBS, global_rotations_from, limb_directions, naming_of, source_joint_positions,
+                                     to_motion)
 from generators.motion.mocap_clip import METRES_PER_UNIT, MocapFileError, axis_rotations
+from generators.motion.skeleton import JOINT_INDEX
+from bvh_conversions import DAZ, HANGING, MAX3DS, write_conversion
 from motion_files import amass_file
 
 MOCAP = Path(__file__).resolve().parent / "data" / "mocap"   # real takes, attribution in its README
@@ -157,6 +160,61 @@ def test_cmu_bvh_and_asf_amc_readers_agree(cmu_clips):
         assert np.abs(bvh.positions[:, bvh.index(b)] - amc.positions[:, amc.index(a)]).max() < 1e-5   # 10 um
     thigh = np.linalg.norm(bvh.positions[0, bvh.index("LeftLeg")] - bvh.positions[0, bvh.index("LeftUpLeg")])
     assert 0.35 < thigh < 0.5                               # metres: the unit conversion is right
+
+
+@pytest.fixture(scope="module")
+def cmu_conversions(tmp_path_factory, cmu_clips):
+    """CMU 01_01's first 240 frames (T-pose included) as the MotionBuilder file has them and
+    rewritten under the 3dsMax and Daz conversions' namings, hierarchies and units."""
+    mb = read_bvh(MOCAP / "cmu" / "01_01.bvh")
+    mb = type(mb)(mb.names, mb.parents, mb.rest_directions, mb.rotations[:240], mb.positions[:240], mb.fps)
+    folder = tmp_path_factory.mktemp("conversions")
+    files = {"3dsMax": write_conversion(mb, MAX3DS, folder / "3dsmax" / "01_01.bvh", METRES_PER_UNIT, HANGING),
+             "Daz": write_conversion(mb, DAZ, folder / "daz" / "01_01.bvh", 0.01)}
+    return mb, files
+
+
+def test_every_cmu_bvh_conversion_is_recognised_and_retargets_alike(cmu_conversions):
+    """MotionBuilder, 3dsMax (arms resting down, Acclaim units) and Daz (two spine segments, no
+    toes, centimetres) namings of one take: each recognised by its joint names, read in metres
+    whatever its unit, and giving the same SMPL-H rotations for the pelvis, legs and arms; the
+    spine and neck (other segments) and Daz's feet (no toes: they follow the ankles) within 20 deg."""
+    mb, files = cmu_conversions
+    assert naming_of(mb).name == "MotionBuilder"
+    reference = global_rotations_from(mb)
+    limbs = [JOINT_INDEX[j] for j in ("pelvis", "left_hip", "right_knee", "left_ankle", "right_collar",
+                                      "left_shoulder", "right_elbow", "left_wrist", "right_wrist")]
+    for naming, path in files.items():
+        clip = read_bvh(path)
+        assert naming_of(clip).name == naming
+        assert "Zrotation Xrotation Yrotation" in path.read_text()
+        np.testing.assert_allclose(clip.positions[:, 0], mb.positions[:, 0], atol=1e-4)     # metres: unit inferred
+        rotations = global_rotations_from(clip)
+        np.testing.assert_allclose(rotations[:, limbs], reference[:, limbs], atol=1e-6)
+        cos = (np.trace(np.swapaxes(rotations[:, :22], -1, -2) @ reference[:, :22], axis1=-2, axis2=-1) - 1) / 2
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() < 20, naming
+    hanging = read_bvh(files["3dsMax"])
+    assert hanging.rest_directions[hanging.index("LeftShoulder")] @ [0, -1, 0] > 0.99     # the arms rest down
+
+
+def test_an_unknown_skeleton_is_one_line_naming_what_is_missing(tmp_path):
+    clip = read_bvh(_write_bvh(tmp_path / "chain.bvh"), units=1.0)
+    with pytest.raises(MocapFileError, match=r"matches none of the namings MotionBuilder, 3dsMax, Daz, Acclaim: "
+                                             r"closest is \w+, which needs the segments \['"):
+        to_motion(clip, "chain", "s", "test", "test")
+
+
+@pytest.mark.parametrize("naming", ["3dsMax", "Daz"])
+def test_3dsmax_and_daz_named_bvh_generate_valid_datasets(tmp_path, cmu_conversions, naming):
+    from generators.pipeline import generate
+    from generators.plan import GenerateConfig
+    from generators.validate import validate_dataset
+
+    config = GenerateConfig(dataset="cmu-mocap", mocap_dir=str(cmu_conversions[1][naming].parent),
+                            frames_per_sequence=2, queries=300, split_ratios=(0.0, 0.0, 1.0))
+    root = generate(config, tmp_path / "out", workers=1, progress=False).path
+    assert validate_dataset(root) == []
+    assert (root / "manifest.parquet").exists() and len(list((root / "shards").glob("*.npz"))) == 1
 
 
 def _anny_limb_errors(anny_body, clip, label):

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from generators.backends import init_warp
 from generators.bodies.base import BodyBatch, BodyModel
 from generators.bodies.mesh_closing import ClosedMesh, close_pockets
 from generators.motion.skeleton import JOINT_INDEX, KEYPOINT_JOINTS, NUM_JOINTS, SMPLH_JOINTS, align_directions, global_rotations
@@ -90,7 +91,8 @@ class AnnyBody(BodyModel):
     licence = "Anny: Apache-2.0 (code), CC0 (MakeHuman assets)"
 
     def __init__(self, cache_dir: str | os.PathLike | None = None) -> None:
-        with contextlib.redirect_stdout(sys.stderr):  # warp prints its start-up banner to stdout
+        init_warp()
+        with contextlib.redirect_stdout(sys.stderr):  # under --verbose, warp's lines stay off stdout
             import anny
             import anny.paths
 

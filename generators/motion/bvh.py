@@ -1,10 +1,16 @@
-"""BVH reader (the CMU "MotionBuilder-friendly" conversion and any other BVH).
+"""BVH reader (CMU's MotionBuilder, 3dsMax and Daz conversions, and any other BVH).
 
 Channel orders are read from the file; the rotation of a joint is the product of its
 rotation channels in the order listed (``Zrotation Yrotation Xrotation`` -> Rz Ry Rx), its
 global rotation G_j = G_parent R_j, and it starts at p_parent + G_parent offset_j.
 CRLF or LF line endings, tabs or spaces. The CMU conversion's first frame is a T-pose that
 is not part of the take: ``drop_first`` removes it.
+
+A BVH file does not say its length unit, and the conversions differ (CMU's MotionBuilder and
+3dsMax files keep the Acclaim unit of 0.45 in, the Daz files are in centimetres). Unless told,
+the reader takes the unit of :data:`LENGTH_UNITS` that makes the rest skeleton's height (the
+spread of its joints and end sites along y) closest to an adult's 1.7 m: the units are at
+least 2.2x apart, so any stature from 1.1 m to 2.6 m picks the right one.
 """
 
 from __future__ import annotations
@@ -16,6 +22,8 @@ import numpy as np
 from generators.motion.mocap_clip import METRES_PER_UNIT, MocapClip, MocapFileError, euler_matrices
 
 _AXES = {"Xrotation": "x", "Yrotation": "y", "Zrotation": "z"}
+LENGTH_UNITS = {"acclaim (0.45 in)": METRES_PER_UNIT, "inch": 0.0254, "cm": 0.01, "mm": 0.001, "m": 1.0}
+STATURE_M = 1.7
 _POSITIONS = ("Xposition", "Yposition", "Zposition")
 
 
@@ -39,9 +47,17 @@ class _Tokens:
             raise MocapFileError(f"{self.path}: bad number in the hierarchy ({exc})") from None
 
 
-def read_bvh(path: Path, drop_first: bool = False, units: float = METRES_PER_UNIT) -> MocapClip:
-    """Read ``path``; lengths times ``units`` are metres (CMU's default). End sites give the
-    rest direction of their joint and are not segments themselves."""
+def length_unit(rest_height: float) -> float:
+    """Metres per file unit: the :data:`LENGTH_UNITS` entry that puts a rest skeleton
+    ``rest_height`` units tall closest (in ratio) to :data:`STATURE_M`."""
+    if not rest_height > 0:
+        raise MocapFileError("the skeleton has no height at rest (every offset is zero along y)")
+    return min(LENGTH_UNITS.values(), key=lambda unit: abs(np.log(rest_height * unit / STATURE_M)))
+
+
+def read_bvh(path: Path, drop_first: bool = False, units: float | None = None) -> MocapClip:
+    """Read ``path``; lengths times ``units`` are metres (``None``: inferred by :func:`length_unit`).
+    End sites give the rest direction of their joint and are not segments themselves."""
     path = Path(path)
     try:
         text = path.read_text(encoding="latin-1")
@@ -57,6 +73,7 @@ def read_bvh(path: Path, drop_first: bool = False, units: float = METRES_PER_UNI
     offsets: list[list[float]] = []
     channels: list[list[str]] = []
     first_child: dict[int, list[float]] = {}
+    end_sites: list[tuple[int, list[float]]] = []
 
     def joint(parent: int) -> None:
         index = len(names)
@@ -87,7 +104,8 @@ def read_bvh(path: Path, drop_first: bool = False, units: float = METRES_PER_UNI
                 tokens.next("Site")
                 tokens.next("{")
                 tokens.next("OFFSET")
-                first_child.setdefault(index, tokens.floats(3))
+                end_sites.append((index, tokens.floats(3)))
+                first_child.setdefault(index, end_sites[-1][1])
                 tokens.next("}")
             else:
                 raise MocapFileError(f"{path}: unexpected {word!r} in joint {names[index]}")
@@ -111,6 +129,13 @@ def read_bvh(path: Path, drop_first: bool = False, units: float = METRES_PER_UNI
         values = values[1:]
     if len(values) == 0 or frame_time <= 0:
         raise MocapFileError(f"{path}: no frames of motion (or a frame time of {frame_time})")
+    if units is None:
+        rest = np.zeros((len(names), 3))
+        for j, p in enumerate(parents):
+            rest[j] = offsets[j] if p < 0 else rest[p] + offsets[j]
+        tips = np.array([rest[j] + off for j, off in end_sites]).reshape(-1, 3)
+        heights = np.concatenate([rest[:, 1], tips[:, 1]])
+        units = length_unit(float(heights.max() - heights.min()))
     offsets_m = np.array(offsets) * units
     rest = np.zeros((len(names), 3))
     for j, off in first_child.items():

@@ -1,7 +1,8 @@
 """Raw motion capture (BVH, ASF/AMC) to the SMPL-H motion contract of :mod:`generators.motion.base`.
 
 Each SMPL-H body joint takes the global rotation of the source segment that starts at the
-same joint (:data:`CMU_BVH`, :data:`ACCLAIM`), mapped to the world frame and corrected for
+same joint, found by the segment names of the file's family (:data:`NAMINGS`: CMU's
+MotionBuilder, 3dsMax and Daz BVH conversions, Acclaim ASF/AMC), mapped to the world frame and corrected for
 the two skeletons' rest poses, so that the world direction of every *chord* of
 :data:`REST_CHORDS` (a joint to the next mapped joint: upper arm, forearm, thigh, shin, the
 three spine segments, the neck) is the performer's:
@@ -10,7 +11,8 @@ three spine segments, the neck) is the performer's:
 
 where ``t`` is the SMPL-H zero-pose direction of the chord (legs down and arms sideways: the
 T-pose; spine and neck in the upright posture the body models rest in), ``r`` the source's
-rest chord (the CMU skeleton stands with its legs 20 deg apart and its neck upright) and
+rest chord (the CMU skeleton stands with its legs 20 deg apart and its neck upright; CMU's
+3dsMax conversion rests with its arms hanging down) and
 ``p`` its posed chord. ``S`` is the smallest rotation that closes the gap where a chord spans
 more than one source segment (the neck: lower and upper neck); it is the identity elsewhere.
 Other joints keep K = I (both skeletons rest upright, facing +z, left = +x); unmapped SMPL-H
@@ -25,6 +27,7 @@ a body of another size scales the displacements.
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,21 +39,45 @@ from generators.motion.skeleton import JOINT_INDEX, NUM_JOINTS, SMPLH_JOINTS, SM
 
 W = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])  # R_x(+90 deg)
 
-# SMPL-H joint -> the source segment starting there. CMU's BVH conversion ("MotionBuilder-friendly").
-CMU_BVH = {
-    "pelvis": "Hips", "spine1": "LowerBack", "spine2": "Spine", "spine3": "Spine1", "neck": "Neck", "head": "Head",
-    **{f"{side}_{joint}": f"{Side}{segment}" for side, Side in (("left", "Left"), ("right", "Right"))
-       for joint, segment in (("hip", "UpLeg"), ("knee", "Leg"), ("ankle", "Foot"), ("foot", "ToeBase"),
-                              ("collar", "Shoulder"), ("shoulder", "Arm"), ("elbow", "ForeArm"), ("wrist", "Hand"))},
-}
-# Acclaim ASF/AMC names (CMU and HDM05 originals).
-ACCLAIM = {
-    "pelvis": "root", "spine1": "lowerback", "spine2": "upperback", "spine3": "thorax", "neck": "lowerneck",
-    "head": "head",
-    **{f"{side}_{joint}": f"{s}{segment}" for side, s in (("left", "l"), ("right", "r"))
-       for joint, segment in (("hip", "femur"), ("knee", "tibia"), ("ankle", "foot"), ("foot", "toes"),
-                              ("collar", "clavicle"), ("shoulder", "humerus"), ("elbow", "radius"), ("wrist", "wrist"))},
-}
+@dataclass(frozen=True)
+class SkeletonNaming:
+    """How one family of files names its segments: SMPL-H body joint -> the source segment that
+    starts at that joint. A joint left out (``spine2`` where the source has two spine segments,
+    the feet where it has no toes) follows its parent rigidly; the chords of :data:`REST_CHORDS`
+    then run to the next joint the naming maps."""
+
+    name: str
+    segments: dict[str, str]
+
+
+def _sides(left: str, right: str, segments: dict[str, str]) -> dict[str, str]:
+    """``{joint: segment}`` for both sides: ``left`` / ``right`` prefix the segment names."""
+    return {f"{side}_{joint}": f"{prefix}{segment}" for side, prefix in (("left", left), ("right", right))
+            for joint, segment in segments.items()}
+
+
+# CMU's three public BVH conversions (cgspeed) and the Acclaim originals (CMU and HDM05).
+NAMINGS = (
+    SkeletonNaming("MotionBuilder", {
+        "pelvis": "Hips", "spine1": "LowerBack", "spine2": "Spine", "spine3": "Spine1", "neck": "Neck", "head": "Head",
+        **_sides("Left", "Right", {"hip": "UpLeg", "knee": "Leg", "ankle": "Foot", "foot": "ToeBase",
+                                   "collar": "Shoulder", "shoulder": "Arm", "elbow": "ForeArm", "wrist": "Hand"})}),
+    SkeletonNaming("3dsMax", {
+        "pelvis": "Hips", "spine1": "lowerback", "spine2": "Chest", "spine3": "Chest2", "neck": "lowerneck",
+        "head": "Head",
+        **_sides("Left", "Right", {"hip": "Hip", "knee": "Knee", "ankle": "Ankle", "foot": "Toe",
+                                   "collar": "Collar", "shoulder": "Shoulder", "elbow": "Elbow", "wrist": "Wrist"})}),
+    SkeletonNaming("Daz", {
+        "pelvis": "hip", "spine1": "abdomen", "spine3": "chest", "neck": "neck", "head": "head",
+        **_sides("l", "r", {"hip": "Thigh", "knee": "Shin", "ankle": "Foot",
+                            "collar": "Collar", "shoulder": "Shldr", "elbow": "ForeArm", "wrist": "Hand"})}),
+    SkeletonNaming("Acclaim", {
+        "pelvis": "root", "spine1": "lowerback", "spine2": "upperback", "spine3": "thorax", "neck": "lowerneck",
+        "head": "head",
+        **_sides("l", "r", {"hip": "femur", "knee": "tibia", "ankle": "foot", "foot": "toes",
+                            "collar": "clavicle", "shoulder": "humerus", "elbow": "radius", "wrist": "wrist"})}),
+)
+
 # SMPL-H zero-pose directions (canonical frame: y up, facing +z, left = +x) of the chords from a
 # joint to the next mapped joint (None: along the joint's own segment). Limbs: the T-pose. Spine
 # and neck: Anny's rest chords at its mean phenotype (spine05-spine03, spine03-spine02,
@@ -72,14 +99,32 @@ LIMBS = {"left_upper_arm": ("left_shoulder", "left_elbow"), "left_forearm": ("le
          "spine": ("pelvis", "neck"), "neck": ("neck", "head")}
 
 
-def joint_map(clip: MocapClip) -> dict[str, str]:
-    """The map whose names the clip uses (BVH or Acclaim); an error names what is missing."""
-    for table in (CMU_BVH, ACCLAIM):
-        if set(table.values()) <= set(clip.names):
-            return table
-    missing = min((sorted(set(t.values()) - set(clip.names)) for t in (CMU_BVH, ACCLAIM)), key=len)
-    raise MocapFileError(f"skeleton lacks the segments {missing[:6]} of the CMU/HDM05 skeletons "
-                         f"(it has {', '.join(clip.names[:8])}...)")
+def naming_of(clip: MocapClip) -> SkeletonNaming:
+    """The naming (:data:`NAMINGS`) whose segments the clip has; an error names the closest one
+    and what it lacks."""
+    names = set(clip.names)
+    for naming in NAMINGS:
+        if set(naming.segments.values()) <= names:
+            return naming
+    closest = min(NAMINGS, key=lambda n: len(set(n.segments.values()) - names))
+    missing = sorted(set(closest.segments.values()) - names)
+    raise MocapFileError(f"skeleton matches none of the namings {', '.join(n.name for n in NAMINGS)}: closest is "
+                         f"{closest.name}, which needs the segments {missing[:6]} (it has {', '.join(clip.names[:8])}...)")
+
+
+def rest_chord(joint: str, mapped: set[str]) -> tuple[str | None, np.ndarray | None]:
+    """The chord of ``joint`` (:data:`REST_CHORDS`) where only the joints ``mapped`` exist: its end
+    joint (``None``: the joint's own segment) and SMPL-H zero-pose unit direction (``None``: no
+    chord). A chord whose end is not mapped runs on to the next mapped joint, its direction the
+    normalised sum of the chords it spans (the spine chords are within 10 deg of each other)."""
+    if joint not in REST_CHORDS:
+        return None, None
+    end, direction = REST_CHORDS[joint]
+    total = np.array(direction)
+    while end is not None and end not in mapped:
+        end, more = REST_CHORDS[end]
+        total = total + more
+    return end, total / np.linalg.norm(total)
 
 
 def rest_positions(clip: MocapClip) -> np.ndarray:
@@ -93,9 +138,25 @@ def rest_positions(clip: MocapClip) -> np.ndarray:
     return p
 
 
+def rest_direction(clip: MocapClip, segment: int, rest: np.ndarray) -> np.ndarray:
+    """The rest direction of ``segment``: its own (from its first child or end site), or where
+    that has no length (CMU's hands start a zero-length finger base) the direction to its
+    nearest descendant that lies elsewhere; zero if none does."""
+    if np.linalg.norm(clip.rest_directions[segment]) > 1e-9:
+        return clip.rest_directions[segment]
+    queue = [c for c in range(len(clip.names)) if clip.parents[c] == segment]
+    while queue:
+        child = queue.pop(0)
+        offset = rest[child] - rest[segment]
+        if np.linalg.norm(offset) > 1e-9:
+            return offset / np.linalg.norm(offset)
+        queue += [c for c in range(len(clip.names)) if clip.parents[c] == child]
+    return clip.rest_directions[segment]
+
+
 def global_rotations_from(clip: MocapClip) -> np.ndarray:
     """``(T, 52, 3, 3)`` SMPL-H global rotations (world, z up) that pose the clip's skeleton."""
-    table = joint_map(clip)
+    table = naming_of(clip).segments
     segment_of = {JOINT_INDEX[joint]: clip.index(name) for joint, name in table.items()}
     rest = rest_positions(clip)
     out = np.empty((clip.num_frames, NUM_JOINTS, 3, 3))
@@ -104,14 +165,14 @@ def global_rotations_from(clip: MocapClip) -> np.ndarray:
             out[:, j] = out[:, parent]
             continue
         segment, g = segment_of[j], clip.rotations[:, segment_of[j]]
-        end, direction = REST_CHORDS.get(SMPLH_JOINTS[j], (None, None))
-        chord = clip.rest_directions[segment] if end is None else rest[segment_of[JOINT_INDEX[end]]] - rest[segment]
+        end, direction = rest_chord(SMPLH_JOINTS[j], set(table))
+        chord = rest_direction(clip, segment, rest) if end is None else rest[segment_of[JOINT_INDEX[end]]] - rest[segment]
         if direction is not None and np.linalg.norm(chord) > 1e-9:
             chord = chord / np.linalg.norm(chord)
             if end is not None:
                 posed = clip.positions[:, segment_of[JOINT_INDEX[end]]] - clip.positions[:, segment]
                 g = align_directions(g @ chord, posed) @ g
-            g = g @ align_directions(np.array(direction)[None], chord[None])[0]
+            g = g @ align_directions(direction[None], chord[None])[0]
         out[:, j] = W @ g
     return out
 
@@ -125,7 +186,7 @@ def to_motion(clip: MocapClip, sequence_id: str, subject_id: str, source: str, l
         local[:, j] = np.swapaxes(g[:, parent], 1, 2) @ g[:, j]
     poses = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_rotvec().reshape(clip.num_frames, NUM_JOINTS, 3)
     rest = rest_positions(clip)
-    root = clip.index(joint_map(clip)["pelvis"])
+    root = clip.index(naming_of(clip).segments["pelvis"])
     height = rest[root, 1] - rest[:, 1].min()
     trans = clip.positions[:, root] @ W.T - np.array([0.0, 0.0, height])
     return MotionSequence(sequence_id, subject_id, source, label, float(clip.fps), poses, trans,
@@ -142,11 +203,12 @@ def limb_directions(points: np.ndarray) -> dict[str, np.ndarray]:
 
 
 def source_joint_positions(clip: MocapClip) -> np.ndarray:
-    """``(T, 22, 3)`` world (z up) positions of the SMPL-H body joints on the source skeleton."""
-    table = joint_map(clip)
+    """``(T, 22, 3)`` world (z up) positions of the SMPL-H body joints on the source skeleton (a
+    joint its naming leaves out sits on its parent)."""
+    table = naming_of(clip).segments
     out = np.zeros((clip.num_frames, 22, 3))
-    for joint, segment in table.items():
-        out[:, JOINT_INDEX[joint]] = clip.positions[:, clip.index(segment)] @ W.T
+    for j, joint in enumerate(SMPLH_JOINTS[:22]):
+        out[:, j] = clip.positions[:, clip.index(table[joint])] @ W.T if joint in table else out[:, SMPLH_PARENTS[j]]
     return out
 
 
