@@ -87,11 +87,22 @@ def cmd_validate(args) -> int:
 
 
 def cmd_show(args) -> int:
+    from generators.dataset import open_dataset
     from generators.render import default_samples, render_samples
 
-    root = _dataset_arg(args)
-    ids = args.sample or default_samples(root)
-    print(render_samples(root, ids, Path(args.out), args.observation))
+    method = None
+    if args.method:
+        from baselines.registry import make_method
+
+        method = make_method(args.method, _params(args.param or [], [args.method]).get(args.method))
+    if not 0.0005 <= args.spacing <= 0.05:
+        raise UserError(f"--spacing {args.spacing}: give the slice grid spacing in metres, 0.0005 to 0.05")
+    dataset = open_dataset(_dataset_arg(args), validate=False)
+    if args.observation and args.observation not in dataset.observations:
+        raise UserError(f"{dataset.root} holds no observation {args.observation!r}; it holds: "
+                        f"{', '.join(dataset.observations)}")
+    ids = args.sample or default_samples(dataset)
+    print(render_samples(dataset, ids, Path(args.out), args.observation, method, args.method, args.spacing))
     return 0
 
 
@@ -592,12 +603,16 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--data", help="dataset directory DIR/<dataset>/<version> (a bare DIR also works, for one release)")
     v.set_defaults(func=cmd_validate)
 
-    s = sub.add_parser("show", help="draw samples: body, keypoints, surface points, queries coloured by SDF")
+    s = sub.add_parser("show", help="draw samples: the shaded body from the front and the side beside SDF slices "
+                                    "through the pelvis; with --method, its prediction and error slices")
     s.add_argument("path", nargs="?", help=argparse.SUPPRESS)
     s.add_argument("--data", help="dataset directory DIR/<dataset>/<version> (a bare DIR also works, for one release)")
     s.add_argument("--sample", action="append", help="sample id (repeatable; default: 3 test samples)")
-    s.add_argument("--observation", help="camera profile to draw beside the body: its view pyramids, observed points "
-                                         "and estimated keypoints (default tof-2, or the first stored; 'ideal': none)")
+    s.add_argument("--observation", help="the profile whose estimated keypoints and observed points are overlaid, and "
+                                         "which a --method sees (default tof-2, or the first stored)")
+    s.add_argument("--method", help="a registered method: draw its prediction and error beside the ground truth")
+    s.add_argument("--param", action="append", metavar="KEY=VALUE", help="method parameter (repeatable)")
+    s.add_argument("--spacing", type=float, default=0.0025, help="slice grid spacing in metres (default 0.0025)")
     s.add_argument("--out", required=True, help="PNG file to write")
     s.set_defaults(func=cmd_show)
 

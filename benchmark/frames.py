@@ -17,11 +17,10 @@ import numpy as np
 from baselines.base import Camera, Mesh, Observation, read_only
 from generators.errors import UserError
 from generators.plan import rng_for
-from generators.render import require_dataset
+from generators.dataset import require_dataset, require_valid
 from generators.leakage import identity_of
 from generators.sensors.profiles import IDEAL, CameraModel
 from generators.sampling import SurfaceSampler, sample_queries, stratum_counts
-from generators.validate import validate_dataset
 
 
 @dataclass(frozen=True)
@@ -106,12 +105,7 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
     ``check`` the dataset must pass :func:`generators.validate.validate_dataset` first."""
     import pyarrow.parquet as pq
 
-    root = require_dataset(Path(root))
-    if check:
-        problems = validate_dataset(root)
-        if problems:
-            more = f" (and {len(problems) - 1} more; run: python cli.py validate {root})" if len(problems) > 1 else ""
-            raise UserError(f"{root} fails validation: {problems[0]}{more}")
+    root = require_valid(Path(root)) if check else require_dataset(Path(root))
     card = json.loads((root / "dataset.json").read_text())
     stored_q = card["config"]["queries"]
     if not 1 <= queries <= stored_q:

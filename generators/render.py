@@ -1,142 +1,197 @@
-"""``show``: pictures of samples (body, keypoints, surface points, queries coloured by SDF, and
-what one observation profile's cameras saw of the body)."""
+"""``show``: pictures of samples, the way people in this field look at a body and its field.
+
+Per sample, two rows: the posed body as a shaded mesh seen from the front, then from its
+right, each beside an SDF slice through the pelvis in that view's plane (frontal, sagittal;
+:mod:`generators.slices`): colour by signed distance, the zero level set drawn as a contour,
+the keypoints near the plane and the observed points on it overlaid. With a method
+(``show --method NAME``) each row goes on with the method's prediction on the same slice and
+its error (prediction - ground truth), as in the paper's Figure 2.
+"""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from generators.dataset import Dataset
 from generators.errors import UserError
+from generators.slices import SlicePlane, slice_plane, zero_contours
+
+SDF_RANGE = 0.25       # m: the colour scale of the distance slices
+ERROR_RANGE = 0.05     # m: the colour scale of the error slices
+NEAR_PLANE = 0.01      # m: observed points this close to a slice are drawn on it
+KEYPOINT_NEAR = 0.12   # m: keypoints this close to a slice are drawn on it
 
 
-def require_dataset(root: Path) -> Path:
-    """``root`` if it is a dataset directory, else a :class:`UserError` saying what to pass."""
-    root = Path(root)
-    if not (root / "manifest.parquet").exists():
-        raise UserError(f"{root} is not a dataset directory (no manifest.parquet); pass DIR/<dataset>/<version>")
-    return root
-
-
-def load_sample(root: Path, sample_id: str) -> dict[str, np.ndarray]:
-    """All stored arrays of one sample (and ``faces`` when its mesh is stored)."""
-    import pyarrow.parquet as pq
-
-    manifest = pq.read_table(root / "manifest.parquet", columns=["sample_id", "shard", "row"]).to_pydict()
-    try:
-        i = manifest["sample_id"].index(sample_id)
-    except ValueError:
-        raise UserError(f"no sample {sample_id!r} in {root}; sample ids are in manifest.parquet") from None
-    with np.load(root / "shards" / f"{manifest['shard'][i]}.npz") as z:
-        sample = {k: z[k][manifest["row"][i]] for k in z.files}
-    if "vertices" in sample:
-        sample["faces"] = np.load(root / "faces.npy")
-    return sample
-
-
-def default_samples(root: Path, count: int = 3) -> list[str]:
+def default_samples(dataset: Dataset, count: int = 3) -> list[str]:
     """The first variant-0 samples of the test split (or of any split if it is empty)."""
-    import pyarrow.parquet as pq
-
-    m = pq.read_table(require_dataset(root) / "manifest.parquet", columns=["sample_id", "split", "shape_variant"]).to_pydict()
-    ids = [s for s, sp, v in zip(m["sample_id"], m["split"], m["shape_variant"]) if sp == "test" and v == 0]
-    return (ids or m["sample_id"])[:count]
+    rows = dataset.manifest()
+    test = rows[(rows["split"] == "test") & (rows["shape_variant"] == 0)]
+    return list((test if len(test) else rows)["sample_id"][:count])
 
 
-def default_observation(card: dict) -> str | None:
-    """The camera profile ``show`` draws when none is named, from the dataset ``card``: ``tof-2``
-    if stored, else the first stored camera profile (``None`` for a dataset of ``ideal`` alone)."""
+def default_observation(card: dict) -> str:
+    """The profile whose observation ``show`` overlays when none is named: ``tof-2`` if stored,
+    else the first stored camera profile, else ``ideal``."""
     stored = [p for p in card["config"].get("observations", []) if p != "ideal"]
-    return "tof-2" if "tof-2" in stored else (stored[0] if stored else None)
+    return "tof-2" if "tof-2" in stored else (stored[0] if stored else "ideal")
 
 
-def frustum_lines(pose: np.ndarray, camera: dict, depth: float) -> list[np.ndarray]:
-    """The edges ``(2, 3)`` of a camera's view pyramid cut at ``depth`` m, world frame."""
-    w, h = camera["width"], camera["height"]
-    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
-    local = np.stack([(corners[:, 0] - camera["cx"]) / camera["fx"] * depth,
-                      (corners[:, 1] - camera["cy"]) / camera["fy"] * depth, np.full(4, depth)], axis=1)
-    world = local @ pose[:3, :3].T + pose[:3, 3]
-    return [np.stack([pose[:3, 3], c]) for c in world] + [np.stack([world[i], world[(i + 1) % 4]]) for i in range(4)]
+@dataclass(frozen=True)
+class SliceField:
+    """One slice: its plane, the ground truth ``sdf (H, W)`` and a method's ``prediction (H, W)``
+    (``None`` without one), metres."""
+
+    plane: SlicePlane
+    sdf: np.ndarray
+    prediction: np.ndarray | None = None
+
+    def near_body_mae(self, within: float = 0.1) -> float:
+        """Mean |prediction - sdf| where the ground truth is within ``within`` m of the surface."""
+        near = np.abs(self.sdf) < within
+        return float(np.abs(self.prediction[near] - self.sdf[near]).mean())
 
 
-def _draw_observation(ax, s: dict, profile: str, cameras: list[dict]) -> None:
-    """The body, the observed points (coloured by camera distance), the estimated keypoints
-    (hollow where the estimator's confidence is low) and each camera's view pyramid."""
-    points, kp = s[f"{profile}/surface_points"], s[f"{profile}/keypoints"]
-    confidence, poses = s[f"{profile}/keypoint_confidence"], s[f"{profile}/camera_poses"].astype(np.float64)
-    if "vertices" in s:
-        v = s["vertices"][::6]
-        ax.scatter(v[:, 0], v[:, 1], v[:, 2], s=0.2, c="0.8")
-    distance = np.linalg.norm(points - poses[0, :3, 3], axis=1)
-    ax.scatter(points[:, 0], points[:, 1], points[:, 2], s=0.6, c=distance, cmap="viridis")
-    sure = confidence == 1.0
-    ax.scatter(kp[sure, 0], kp[sure, 1], kp[sure, 2], s=12, c="crimson", depthshade=False)
-    ax.scatter(kp[~sure, 0], kp[~sure, 1], kp[~sure, 2], s=14, facecolors="none", edgecolors="crimson", depthshade=False)
-    for pose, camera in zip(poses, cameras):
-        to_body = np.linalg.norm(points.mean(0) - pose[:3, 3])
-        for edge in frustum_lines(pose, camera, to_body):
-            ax.plot(edge[:, 0], edge[:, 1], edge[:, 2], c="tab:blue", lw=0.6)
-    scene = np.concatenate([points, poses[:, :3, 3]])
-    lo, hi = scene.min(0), scene.max(0)
-    half = (hi - lo).max() / 2 + 0.2
-    for setter, c in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), (lo + hi) / 2):
-        setter(c - half, c + half)
-    ax.set_box_aspect((1, 1, 1))
-    ax.view_init(elev=25, azim=-60)
+def slice_fields(sample: dict, faces: np.ndarray, method=None, state=None, spacing: float = 0.0025,
+                 planes: tuple[str, ...] = ("frontal", "sagittal"), keypoints: np.ndarray | None = None
+                 ) -> list[SliceField]:
+    """The ground truth (and ``method``'s prediction from its prepared ``state``) on each plane
+    through ``sample``'s pelvis. The planes follow the true ``keypoints`` (default: the sample's)."""
+    from generators.ground_truth import MeshSDF
+
+    if "vertices" not in sample:
+        raise UserError(f"sample {sample['sample_id']} is in split {sample['split']!r}, which stores no mesh; "
+                        "show a val or test sample (or generate with --train-vertices)")
+    truth = MeshSDF(sample["vertices"], faces)
+    kp = sample["keypoints"] if keypoints is None else keypoints
+    out = []
+    for name in planes:
+        plane = slice_plane(name, kp, sample["vertices"], spacing)
+        points = plane.points()
+        sdf = truth(points).reshape(plane.shape)
+        prediction = None if method is None else \
+            np.asarray(method.query(state, points.astype(np.float32)), np.float64).reshape(plane.shape)
+        out.append(SliceField(plane, sdf, prediction))
+    return out
+
+
+def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, plane: SlicePlane, title: str) -> None:
+    """The closed mesh shaded (Lambert, a light over the viewer's left shoulder), seen along
+    the plane's normal (orthographic, painter's order, back faces culled) in its (u, v) frame."""
+    from matplotlib.collections import PolyCollection
+
+    tri = vertices[faces].astype(np.float64)
+    normals = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    view = plane.normal
+    front = normals @ view > 0
+    u, v, depth = plane.project(tri[front].reshape(-1, 3))
+    polygons = np.stack([u, v], axis=1).reshape(-1, 3, 2)
+    order = np.argsort(depth.reshape(-1, 3).mean(1))
+    light = view + 0.5 * plane.v_axis - 0.4 * plane.u_axis
+    light /= np.linalg.norm(light)
+    shade = 0.25 + 0.75 * np.clip(normals[front] @ light, 0, 1)
+    colours = np.outer(shade, [0.86, 0.78, 0.72])
+    ax.add_collection(PolyCollection(polygons[order], facecolors=colours[order], edgecolors="none"))
+    ax.set_xlim(plane.u[0], plane.u[-1])
+    ax.set_ylim(plane.v[0], plane.v[-1])
+    _frame(ax, title)
+
+
+def _frame(ax, title: str) -> None:
+    ax.set_aspect("equal")
+    ax.set_title(title, fontsize=7)
     ax.tick_params(labelsize=5)
-    missing = int((confidence == 0).sum())
-    ax.set_title(f"{profile}: {len(cameras)} camera(s), {len(points)} observed points\n"
-                 f"estimated keypoints ({int((~sure).sum())} low confidence, {missing} missing)", fontsize=7)
 
 
-def render_samples(root: Path, sample_ids: list[str], out: Path, observation: str | None = None) -> Path:
-    """Per sample, like the paper's Fig. 2: the body with its 32 keypoints and 2,048 surface
-    points, and the query points coloured by signed distance; then, for a camera profile
-    (``observation``, default :func:`default_observation`), what its cameras saw: the view
-    pyramids, the observed points over the body and the estimated keypoints."""
-    import json
+def _overlay(ax, plane: SlicePlane, keypoints: np.ndarray, confidence: np.ndarray, points: np.ndarray | None,
+             near_only: bool) -> None:
+    """Keypoints (crimson; hollow where the estimator is unsure) and observed points (black)
+    in the plane's frame; on a slice only those near it."""
+    present = np.isfinite(keypoints).all(1)
+    ku, kv, koff = plane.project(np.where(present[:, None], keypoints, 0.0))
+    show = present & ((np.abs(koff) < KEYPOINT_NEAR) if near_only else True)
+    sure = confidence == 1.0
+    ax.scatter(ku[show & sure], kv[show & sure], s=7, c="crimson", zorder=3)
+    ax.scatter(ku[show & ~sure], kv[show & ~sure], s=9, facecolors="none", edgecolors="crimson", lw=0.7, zorder=3)
+    if points is not None:
+        pu, pv, poff = plane.project(points)
+        keep = np.abs(poff) < NEAR_PLANE if near_only else np.ones(len(pu), bool)
+        ax.scatter(pu[keep], pv[keep], s=0.8 if near_only else 0.3, c="k", zorder=3, linewidths=0)
 
+
+def _colorbar(fig, image, ax, label: str) -> None:
+    bar = fig.colorbar(image, ax=ax, shrink=0.7)
+    bar.set_label(label, fontsize=6)
+    bar.ax.tick_params(labelsize=5)
+
+
+def _contour(ax, plane: SlicePlane, field: np.ndarray, **style) -> None:
+    for line in zero_contours(plane, field):
+        u, v, _ = plane.project(line)
+        ax.plot(u, v, **style)
+
+
+def draw_slice(ax, fig, plane: SlicePlane, field: np.ndarray, title: str, truth: np.ndarray | None = None) -> None:
+    """``field (H, W)`` on ``plane`` coloured by signed distance (blue inside, red outside), its
+    zero level set in black and, for a prediction, the ground truth's (``truth``) dashed."""
+    extent = (plane.u[0], plane.u[-1], plane.v[0], plane.v[-1])
+    image = ax.imshow(field, origin="lower", extent=extent, cmap="RdBu_r", vmin=-SDF_RANGE, vmax=SDF_RANGE,
+                      interpolation="nearest")
+    ax.contour(plane.u, plane.v, field, levels=[-0.1, -0.05, 0.05, 0.1, 0.2], colors="0.35", linewidths=0.3)
+    if truth is not None:
+        _contour(ax, plane, truth, c="lime", lw=0.8, ls="--")
+    _contour(ax, plane, field, c="k", lw=0.9)
+    _colorbar(fig, image, ax, "SDF (m), + outside")
+    _frame(ax, title)
+
+
+def draw_error(ax, fig, plane: SlicePlane, error: np.ndarray, truth: np.ndarray, title: str) -> None:
+    """Prediction - ground truth on ``plane`` (purple: predicted too close / inside, orange: too
+    far), with the true zero level set."""
+    extent = (plane.u[0], plane.u[-1], plane.v[0], plane.v[-1])
+    image = ax.imshow(error, origin="lower", extent=extent, cmap="PuOr_r", vmin=-ERROR_RANGE, vmax=ERROR_RANGE,
+                      interpolation="nearest")
+    _contour(ax, plane, truth, c="k", lw=0.8)
+    _colorbar(fig, image, ax, "prediction - truth (m)")
+    _frame(ax, title)
+
+
+def render_samples(dataset: Dataset, sample_ids: list[str], out: Path, observation: str | None = None,
+                   method=None, method_name: str | None = None, spacing: float = 0.0025) -> Path:
+    """The picture described in the module docstring for each of ``sample_ids``, overlaid with
+    what profile ``observation`` (default :func:`default_observation`) saw; with ``method`` (an
+    :class:`baselines.base.SDFMethod`) its prediction from that observation and its error."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    root = require_dataset(root)
-    card = json.loads((root / "dataset.json").read_text())
-    observation = observation or default_observation(card)
-    if observation == "ideal":
-        observation = None
-    if observation and observation not in card["config"].get("observations", []):
-        raise UserError(f"{root} holds no observation {observation!r}; it holds: "
-                        f"{', '.join(card['config'].get('observations', ['ideal']))}")
-    cols = 3 if observation else 2
-    fig = plt.figure(figsize=(4 * cols, 4.2 * len(sample_ids)))
+    observation = observation or default_observation(dataset.card)
+    cols = 4 if method is not None else 2
+    fig, axes = plt.subplots(2 * len(sample_ids), cols, figsize=(3.3 * cols, 5.6 * len(sample_ids)), squeeze=False)
     for k, sid in enumerate(sample_ids):
-        s = load_sample(root, sid)
-        centre = s["surface_points"].mean(0)
-        if observation:
-            _draw_observation(fig.add_subplot(len(sample_ids), cols, cols * k + 3, projection="3d"), s, observation,
-                              card["observations"][observation]["cameras"])
-        body_ax = fig.add_subplot(len(sample_ids), cols, cols * k + 1, projection="3d")
-        if "vertices" in s:
-            mesh = Poly3DCollection(s["vertices"][s["faces"]], facecolor=(0.8, 0.8, 0.85, 0.35), edgecolor="none")
-            body_ax.add_collection3d(mesh)
-        p = s["surface_points"]
-        body_ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=0.5, c="0.35")
-        kp = s["keypoints"]
-        body_ax.scatter(kp[:, 0], kp[:, 1], kp[:, 2], s=12, c="crimson", depthshade=False)
-        body_ax.set_title(f"{sid}\nbody, 32 keypoints, {len(p)} surface points", fontsize=7)
-        q_ax = fig.add_subplot(len(sample_ids), cols, cols * k + 2, projection="3d")
-        q, d = s["query_points"], s["sdf"]
-        near = np.abs(d) < 0.25
-        sc = q_ax.scatter(q[near, 0], q[near, 1], q[near, 2], s=1, c=np.clip(d[near], -0.1, 0.1), cmap="coolwarm",
-                          vmin=-0.1, vmax=0.1)
-        fig.colorbar(sc, ax=q_ax, shrink=0.6, label="SDF (m), + outside")
-        q_ax.set_title(f"{int(near.sum())} of {len(q)} queries with |SDF| < 0.25 m", fontsize=7)
-        for ax in (body_ax, q_ax):
-            frame_axes(ax, centre)
+        truth_sample = dataset.sample(sid)
+        seen = dataset.sample(sid, observation)
+        state = method.prepare(dataset.observation(seen, method.inputs)) if method is not None else None
+        fields = slice_fields(truth_sample, dataset.faces, method, state, spacing,
+                              keypoints=truth_sample["keypoints"])
+        points = None if observation == "ideal" else seen["surface_points"]
+        for row, f in enumerate(fields):
+            ax = axes[2 * k + row]
+            view = "front" if f.plane.name == "frontal" else "right side"
+            draw_mesh(ax[0], truth_sample["vertices"], dataset.faces, f.plane,
+                      f"{sid}\n{view}; {observation}: keypoints, observed points")
+            _overlay(ax[0], f.plane, seen["keypoints"], seen["keypoint_confidence"], points, near_only=False)
+            draw_slice(ax[1], fig, f.plane, f.sdf, f"{f.plane.name} slice through the pelvis: ground truth")
+            _overlay(ax[1], f.plane, seen["keypoints"], seen["keypoint_confidence"], points, near_only=True)
+            if method is not None:
+                draw_slice(ax[2], fig, f.plane, f.prediction, f"{method_name} from {observation}\n"
+                           "(ground-truth surface dashed)", truth=f.sdf)
+                draw_error(ax[3], fig, f.plane, f.prediction - f.sdf, f.sdf,
+                           f"error; MAE {1000 * f.near_body_mae():.1f} mm within 0.1 m of the body")
     return save_figure(fig, out)
 
 

@@ -41,7 +41,10 @@ def validate_dataset(root: Path) -> list[str]:
         return problems + ["faces.npy is missing"]
     if file_sha256(faces_path) != card["faces_sha256"]:
         problems.append("faces.npy: sha256 differs from the card")
-    faces = np.load(faces_path)
+    try:
+        faces = np.load(faces_path)
+    except (ValueError, OSError, EOFError) as exc:
+        return problems + [f"faces.npy: unreadable ({exc})"]
 
     hashes = {}
     for rel, expected in card["shards"].items():

@@ -10,6 +10,7 @@ from pathlib import Path
 from generators.errors import UserError
 from generators.writer import atomic_write
 from leaderboard.render import groups, markdown, page, plots
+from leaderboard.slices import dataset_of, method_slices
 from benchmark.calibration_record import verify_calibration
 from leaderboard.verify import read_record, verify_record
 
@@ -94,6 +95,11 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     staging.mkdir(parents=True)
     all_groups = groups(verified)
     plot_files = {g.slug: plots(g, staging) for g in all_groups}
+    for g in all_groups:
+        dataset = dataset_of(g.records, by_hash)
+        drawn = method_slices(g.records, dataset, staging / f"{g.slug}-slices.png", log) if dataset else None
+        if drawn:
+            plot_files[g.slug]["Each method's field: a frontal slice through one test body"] = drawn
     text = markdown(all_groups, built.skipped, studies).encode()
     atomic_write(staging / "LEADERBOARD.md", text)
     atomic_write(staging / "index.html", page(all_groups, plot_files, built.skipped, studies).encode())

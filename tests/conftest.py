@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 
-os.environ.setdefault("WARP_LOG_LEVEL", "error")
 
-from generators.plan import GenerateConfig  # noqa: E402
+from generators.plan import GenerateConfig
 
 # 9 procedural clips by 3 subjects: split by subject, one subject (3 sequences) in each split.
 SMALL = dict(sequences=9, frames_per_sequence=1, queries=600, shard_size=4, split_ratios=(0.6, 0.2, 0.2))

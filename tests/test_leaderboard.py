@@ -118,7 +118,9 @@ def test_leaderboard_renders_verified_records_and_skips_a_bad_one(results, small
     text = (tmp_path / "LEADERBOARD.md").read_text()
     assert "sensor track" in text and all(f"`{m}`" in text for m in METHODS) and "broken.json" in text
     pngs = sorted(p.name for p in (tmp_path / "site").glob("*.png"))
-    assert len(pngs) >= 3 and all(p.stat().st_size > 5000 for p in (tmp_path / "site").glob("*.png"))
+    assert len(pngs) >= 4 and all(p.stat().st_size > 5000 for p in (tmp_path / "site").glob("*.png"))
+    slices = [p for p in pngs if p.endswith("-slices.png")]        # one frontal slice per method
+    assert len(slices) == 1 and slices[0] in (tmp_path / "site" / "index.html").read_text()
 
 
 def test_a_robustness_table_puts_every_profile_side_by_side(results, small_dataset, tmp_path):
@@ -153,7 +155,7 @@ def test_page_loads_offline_in_headless_chromium(results, small_dataset, tmp_pat
     dom = run.stdout
     assert dom.count("<table") == 2 and all(m in dom for m in METHODS)      # the sensor and the oracle track
     loaded = re.search(r'data-images-loaded="(\d+)" data-images-total="(\d+)"', dom)
-    assert loaded and loaded.group(1) == loaded.group(2) == "3", dom[:300]
+    assert loaded and loaded.group(1) == loaded.group(2) == "4", dom[:300]      # 3 plots and the slices
     assert "ERR_FILE_NOT_FOUND" not in run.stderr
 
 

@@ -24,7 +24,7 @@ from baselines.nearest_point import winding_number
 from baselines.posefilm.local_features import frame_cloud, local_features
 from generators.errors import UserError
 from generators.plan import rng_for
-from generators.render import require_dataset
+from generators.dataset import require_dataset
 from generators.sampling import UNIFORM
 from generators.sensors.profiles import IDEAL
 

@@ -21,7 +21,7 @@ from generators.bodies.base import BodyModel
 from generators.errors import UserError
 from generators.motion.procedural import make_sequence
 from generators.motion.skeleton import JOINT_INDEX
-from generators.render import require_dataset
+from generators.dataset import require_dataset
 from generators.sampling import SurfaceSampler
 from generators.shard_builder import place_on_floor
 
