@@ -73,6 +73,14 @@ def _dataset_arg(args) -> Path:
     return Path(args.data or args.path)
 
 
+def cmd_doctor(args) -> int:
+    from generators.doctor import report, run_checks
+
+    checks = run_checks()
+    print(report(checks))
+    return 1 if any(c.required and not c.ok for c in checks) else 0
+
+
 def cmd_validate(args) -> int:
     from generators.validate import dataset_leakage, validate_dataset
 
@@ -597,6 +605,10 @@ def build_parser() -> argparse.ArgumentParser:
                                        "its workers must see --out at the same path")
     g.add_argument("--quiet", action="store_true", help="no progress bar")
     g.set_defaults(func=cmd_generate, on_interrupt="finished shards are kept; rerun the same command to resume")
+
+    dr = sub.add_parser("doctor", help="check the install: required and optional packages, the Anny cache, a GPU, "
+                                       "your licensed files; says what each missing piece would enable")
+    dr.set_defaults(func=cmd_doctor)
 
     v = sub.add_parser("validate", help="check schema, hashes, leakage, shapes, dtypes, NaNs (exit 1 on problems)")
     v.add_argument("path", nargs="?", help=argparse.SUPPRESS)

@@ -92,6 +92,7 @@ def test_killed_run_resumes_to_the_same_hash(small_dataset, tmp_path):
             assert z["sdf"].shape[0] > 0
     done = _cli(*args)
     assert done.returncode == 0, done.stderr
+    assert "Warp" not in done.stdout + done.stderr and "Kernel cache" not in done.stderr   # quiet by default
     assert _card(root)["content_hash"] == _card(small_dataset)["content_hash"]
     assert all(shards.joinpath(n).stat().st_mtime_ns == t for n, t in finished.items())  # not redone
 

@@ -1,0 +1,45 @@
+"""What the commands print: backends stay quiet unless --verbose; doctor reports the install."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], capture_output=True, text=True, cwd=ROOT,
+                          timeout=900, env={**os.environ, **(env or {})})
+
+
+def test_generate_prints_no_backend_banner_unless_verbose(tmp_path):
+    args = ["generate", "--sequences", "1", "--frames-per-sequence", "1", "--queries", "200", "--workers", "1",
+            "--observations", "ideal"]
+    quiet = _cli(*args, "--out", str(tmp_path / "a"))
+    assert quiet.returncode == 0, quiet.stderr
+    assert "Warp" not in quiet.stdout + quiet.stderr and "CUDA" not in quiet.stdout + quiet.stderr
+    assert quiet.stdout.strip().splitlines()[-1].endswith("synthetic/1.4.0")       # the dataset path, last
+    loud = _cli(*args, "--out", str(tmp_path / "b"), "--verbose")
+    assert loud.returncode == 0, loud.stderr
+    assert "Warp" in loud.stderr and "Warp" not in loud.stdout                     # shown, and off stdout
+
+
+def test_doctor_reports_every_piece_and_what_a_missing_one_enables(tmp_path):
+    ok = _cli("doctor")
+    assert ok.returncode == 0, ok.stdout + ok.stderr
+    for name in ("numpy", "anny", "pandas", "ompl", "Anny model cache", "CUDA GPU", "SMPL-H model files"):
+        assert any(line.split()[1:2] == [name.split()[0]] for line in ok.stdout.splitlines()), name
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "ompl.py").write_text("raise ImportError('simulated broken OMPL')\n")
+    off = _cli("doctor", env={"PYTHONPATH": str(broken)})
+    line = next(x for x in off.stdout.splitlines() if x.split()[1:2] == ["ompl"])
+    assert off.returncode == 0 and line.startswith("--") and "simulated broken OMPL" in line and "plan" in line
+    (broken / "pandas.py").write_text("raise ImportError('simulated missing pandas')\n")
+    missing = _cli("doctor", env={"PYTHONPATH": str(broken)})
+    assert missing.returncode == 1
+    assert any(x.startswith("MISSING pandas") for x in missing.stdout.splitlines())
+    assert "reinstall: pip install torch==2.13.0" in missing.stdout
