@@ -159,8 +159,7 @@ class Dataset:
     def samples(self, split: str | None = None, observation: str = IDEAL) -> Iterator[dict]:
         """Every sample of ``split`` (all if ``None``) in stored order, as ``observation`` saw it."""
         self._check(observation, split)
-        for i in self.indices(split):
-            yield self._sample(i, observation)
+        return (self._sample(i, observation) for i in self.indices(split))
 
     def observation(self, sample: dict, inputs: frozenset[str] = INPUTS) -> Observation:
         """What an :class:`baselines.base.SDFMethod` that declares ``inputs`` may see of ``sample``:
