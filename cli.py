@@ -106,9 +106,6 @@ def cmd_show(args) -> int:
     if not 0.0005 <= args.spacing <= 0.05:
         raise UserError(f"--spacing {args.spacing}: give the slice grid spacing in metres, 0.0005 to 0.05")
     dataset = open_dataset(_dataset_arg(args), validate=False)
-    if args.observation and args.observation not in dataset.observations:
-        raise UserError(f"{dataset.root} holds no observation {args.observation!r}; it holds: "
-                        f"{', '.join(dataset.observations)}")
     ids = args.sample or default_samples(dataset)
     print(render_samples(dataset, ids, Path(args.out), args.observation, method, args.method, args.spacing))
     return 0

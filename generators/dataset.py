@@ -38,6 +38,7 @@ from generators.plan import rng_for
 from generators.sensors.profiles import IDEAL, CameraModel
 
 OBSERVED = ("keypoints", "keypoint_confidence", "surface_points", "camera_poses")
+TRUTH = ("query_points", "sdf", "query_stratum", "surface_normals", "vertices")
 IDENTITY = ("sample_id", "split", "sequence_id", "subject", "motion", "frame_index", "shape_variant")
 
 
@@ -68,13 +69,34 @@ def open_dataset(root: str | Path, validate: bool = True, cache_shards: int = 2)
     return Dataset(require_valid(Path(root)) if validate else require_dataset(Path(root)), cache_shards)
 
 
+class _Shard:
+    """One shard's arrays, each decoded on first use (a sample of one profile needs a few of
+    them; the meshes and the other profiles stay on disk)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        with np.load(path) as z:
+            self.files = frozenset(z.files)
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def __contains__(self, key: str) -> bool:
+        return key in self.files
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        if key not in self._arrays:
+            with np.load(self.path) as z:
+                self._arrays[key] = z[key]
+        return self._arrays[key]
+
+
 class Dataset:
-    """A generated dataset, read shard by shard (the last ``cache_shards`` decoded shards kept)."""
+    """A generated dataset, read shard by shard (the last ``cache_shards`` shards kept, each array
+    decoded when first asked for)."""
 
     def __init__(self, root: Path, cache_shards: int = 2) -> None:
         self.root = Path(root)
         self.card: dict = json.loads((self.root / "dataset.json").read_text())
-        self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
+        self._cache: OrderedDict[str, _Shard] = OrderedDict()
         self._cache_shards = max(1, cache_shards)
 
     def __repr__(self) -> str:
@@ -116,18 +138,16 @@ class Dataset:
         if split is not None and split not in self.splits:
             raise UserError(f"split {split!r} of {self.root} has no samples; splits: {', '.join(self.splits)}")
 
-    def _shard(self, name: str) -> dict[str, np.ndarray]:
+    def _shard(self, name: str) -> "_Shard":
         if name in self._cache:
             self._cache.move_to_end(name)
             return self._cache[name]
-        with np.load(self.root / "shards" / f"{name}.npz") as z:
-            arrays = {k: z[k] for k in z.files}
-        self._cache[name] = arrays
+        shard = self._cache[name] = _Shard(self.root / "shards" / f"{name}.npz")
         while len(self._cache) > self._cache_shards:
             self._cache.popitem(last=False)
-        return arrays
+        return shard
 
-    def _sample(self, i: int, observation: str) -> dict:
+    def _sample(self, i: int, observation: str, truth: tuple[str, ...] = TRUTH) -> dict:
         rows = self._rows
         arrays = self._shard(rows["shard"][i])
         r = rows["row"][i]
@@ -138,7 +158,7 @@ class Dataset:
             if prefix + k in arrays:
                 sample[k] = arrays[prefix + k][r]
         sample.setdefault("keypoint_confidence", np.ones(len(sample["keypoints"]), np.float32))
-        for k in ("query_points", "sdf", "query_stratum", "surface_normals", "vertices"):
+        for k in truth:
             if k in arrays:
                 sample[k] = arrays[k][r]
         return sample
@@ -207,7 +227,7 @@ class SDFSamples(torch.utils.data.Dataset):
         self.epoch = epoch
 
     def __getitem__(self, i: int) -> dict:
-        s = self.dataset._sample(self._index[i], self.observation)
+        s = self.dataset._sample(self._index[i], self.observation, truth=("query_points", "sdf", "query_stratum"))
         keep = slice(None) if self.queries is None else \
             np.sort(rng_for(self.seed, "dataset-queries", self.epoch, i).permutation(len(s["sdf"]))[:self.queries])
         item = {k: torch.from_numpy(np.ascontiguousarray(s[k])) for k in ("keypoints", "keypoint_confidence",

@@ -11,7 +11,6 @@ import importlib
 import importlib.metadata
 import os
 import shutil
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -125,8 +124,7 @@ def run_checks() -> list[Check]:
     for module, dist, use in OPTIONAL:
         ok, detail = _package(module, dist)
         checks.append(Check(module, ok, detail, use))
-    extra: list[Callable[[], Check]] = [_anny_cache, _gpu, _smplh, _chromium]
-    checks += [f() for f in extra]
+    checks += [_anny_cache(), _gpu(), _smplh(), _chromium()]
     checks.append(_licensed("HSDF_AMASS_DIR", "AMASS motion", "generate --dataset cmu|grab|humaneva|hdm05 "
                                                               "(or pass --amass-dir)"))
     checks.append(_licensed("HSDF_MOCAP_DIR", "raw mocap files", "generate --dataset cmu-mocap|hdm05-mocap "

@@ -10,6 +10,7 @@ its error (prediction - ground truth), as in the paper's Figure 2.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -54,27 +55,28 @@ class SliceField:
         return float(np.abs(self.prediction[near] - self.sdf[near]).mean())
 
 
-def slice_fields(sample: dict, faces: np.ndarray, method=None, state=None, spacing: float = 0.0025,
-                 planes: tuple[str, ...] = ("frontal", "sagittal"), keypoints: np.ndarray | None = None
-                 ) -> list[SliceField]:
-    """The ground truth (and ``method``'s prediction from its prepared ``state``) on each plane
-    through ``sample``'s pelvis. The planes follow the true ``keypoints`` (default: the sample's)."""
+def truth_slices(sample: dict, faces: np.ndarray, spacing: float = 0.0025,
+                 planes: tuple[str, ...] = ("frontal", "sagittal")) -> list[SliceField]:
+    """The ground truth on each plane through ``sample``'s pelvis (the planes follow its
+    keypoints: pass the ``ideal`` sample, whose keypoints are exact)."""
     from generators.ground_truth import MeshSDF
 
     if "vertices" not in sample:
         raise UserError(f"sample {sample['sample_id']} is in split {sample['split']!r}, which stores no mesh; "
                         "show a val or test sample (or generate with --train-vertices)")
     truth = MeshSDF(sample["vertices"], faces)
-    kp = sample["keypoints"] if keypoints is None else keypoints
     out = []
     for name in planes:
-        plane = slice_plane(name, kp, sample["vertices"], spacing)
-        points = plane.points()
-        sdf = truth(points).reshape(plane.shape)
-        prediction = None if method is None else \
-            np.asarray(method.query(state, points.astype(np.float32)), np.float64).reshape(plane.shape)
-        out.append(SliceField(plane, sdf, prediction))
+        plane = slice_plane(name, sample["keypoints"], sample["vertices"], spacing)
+        out.append(SliceField(plane, truth(plane.points()).reshape(plane.shape)))
     return out
+
+
+def predicted(field: SliceField, method, state) -> SliceField:
+    """``field`` with ``method``'s prediction (from its prepared ``state``) on the same grid."""
+    points = field.plane.points().astype(np.float32)
+    prediction = np.asarray(method.query(state, points), np.float64).reshape(field.plane.shape)
+    return dataclasses.replace(field, prediction=prediction)
 
 
 def draw_mesh(ax, vertices: np.ndarray, faces: np.ndarray, plane: SlicePlane, title: str) -> None:
@@ -175,9 +177,10 @@ def render_samples(dataset: Dataset, sample_ids: list[str], out: Path, observati
     for k, sid in enumerate(sample_ids):
         truth_sample = dataset.sample(sid)
         seen = dataset.sample(sid, observation)
-        state = method.prepare(dataset.observation(seen, method.inputs)) if method is not None else None
-        fields = slice_fields(truth_sample, dataset.faces, method, state, spacing,
-                              keypoints=truth_sample["keypoints"])
+        fields = truth_slices(truth_sample, dataset.faces, spacing)
+        if method is not None:
+            state = method.prepare(dataset.observation(seen, method.inputs))
+            fields = [predicted(f, method, state) for f in fields]
         points = None if observation == "ideal" else seen["surface_points"]
         for row, f in enumerate(fields):
             ax = axes[2 * k + row]

@@ -1,9 +1,8 @@
 """The leaderboard's picture of each method's field: one frontal SDF slice through the pelvis of
 one test body, as the method predicts it from what its record's observation profile saw.
 
-One panel per method (its record under ``tof-1`` where it has one, the realistic camera, else
-its first profile), beside the ground truth; the true zero level set is dashed on every panel,
-and each title gives the mean error within 0.1 m of the body on that slice. Methods whose
+One panel per method of a board table (one observation profile), beside the ground truth;
+the true zero level set is dashed on every panel, and each title gives the mean error within 0.1 m of the body on that slice. Methods whose
 record scores the ground truth itself (MAE under :data:`SAME_AS_TRUTH`: the exact engines
 ``exact-gt``, ``trimesh-gt``) are named on the ground-truth panel instead of drawn again.
 """
@@ -14,21 +13,17 @@ from pathlib import Path
 
 from generators.dataset import Dataset
 from generators.errors import UserError
-from generators.render import default_samples, draw_slice, save_figure, slice_fields
+from generators.render import default_samples, draw_slice, predicted, save_figure, truth_slices
 
-PREFERRED_PROFILE = "tof-1"
 SPACING = 0.005        # m: coarser than show's, as every method of the board draws one
 SAME_AS_TRUTH = 1e-4   # m: a record's MAE below this is the ground truth's field
 
 
 def records_to_draw(records: list[dict]) -> list[dict]:
-    """One record per method name, in board order: the ``tof-1`` one where there is one."""
+    """One record per method name (its first), in board order."""
     chosen: dict[str, dict] = {}
     for r in records:
-        name = r["method"]["name"]
-        if name not in chosen or (r["dataset"]["observation"] == PREFERRED_PROFILE
-                                  and chosen[name]["dataset"]["observation"] != PREFERRED_PROFILE):
-            chosen[name] = r
+        chosen.setdefault(r["method"]["name"], r)
     return list(chosen.values())
 
 
@@ -48,7 +43,7 @@ def method_slices(records: list[dict], dataset: Dataset, out: Path, log=lambda _
     import matplotlib.pyplot as plt
 
     sid = default_samples(dataset, 1)[0]
-    truth = dataset.sample(sid)
+    truth = truth_slices(dataset.sample(sid), dataset.faces, SPACING, planes=("frontal",))[0]
     drawn = []
     to_draw = records_to_draw(records)
     exact = [r["method"]["name"] for r in to_draw if r["metrics"]["overall"]["mae"] < SAME_AS_TRUTH]
@@ -57,7 +52,7 @@ def method_slices(records: list[dict], dataset: Dataset, out: Path, log=lambda _
         try:
             method = _method_of(record)
             state = method.prepare(dataset.observation(dataset.sample(sid, profile), method.inputs))
-            field = slice_fields(truth, dataset.faces, method, state, SPACING, planes=("frontal",))[0]
+            field = predicted(truth, method, state)
         except (UserError, ValueError, RuntimeError) as exc:
             log(f"slice of {record['method']['name']} not drawn: {exc}")
             continue
@@ -69,9 +64,8 @@ def method_slices(records: list[dict], dataset: Dataset, out: Path, log=lambda _
     fig, axes = plt.subplots(rows, cols, figsize=(3.0 * cols, 4.6 * rows), squeeze=False)
     for ax in axes.flat[len(drawn) + 1:]:
         ax.axis("off")
-    first = drawn[0][2]
     same = f" = {', '.join(exact)}" if exact else ""
-    draw_slice(axes.flat[0], fig, first.plane, first.sdf, f"{sid}\nground truth{same}, frontal slice")
+    draw_slice(axes.flat[0], fig, truth.plane, truth.sdf, f"{sid}\nground truth{same}, frontal slice")
     for ax, (name, profile, field) in zip(axes.flat[1:], drawn):
         mae = field.near_body_mae()
         draw_slice(ax, fig, field.plane, field.prediction, f"{name} ({profile})\nMAE {1000 * mae:.1f} mm "

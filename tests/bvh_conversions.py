@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from generators.motion.mocap import rest_direction, rest_positions
+from generators.motion.mocap import rest_positions
 from generators.motion.mocap_clip import MocapClip
 from generators.motion.skeleton import align_directions
 
@@ -103,7 +103,7 @@ def write_conversion(clip: MocapClip, skeleton: list[Segment], path: Path, metre
         for child in children.get(seg.name, []):
             emit(child, depth + 1)
         if seg.name not in children:
-            tip = correction[seg.name].T @ rest_direction(clip, src[seg.source], rest) * 0.05 / metres_per_unit
+            tip = correction[seg.name].T @ clip.rest_directions[src[seg.source]] * 0.05 / metres_per_unit
             lines.extend([f"{pad}\tEnd Site", f"{pad}\t{{", f"{pad}\t\tOFFSET {' '.join(f'{v:.6f}' for v in tip)}",
                           f"{pad}\t}}"])
         lines.append(f"{pad}}}")

@@ -12,7 +12,7 @@ import pytest
 
 from generators.dataset import open_dataset
 from generators.ground_truth import MeshSDF
-from generators.render import slice_fields
+from generators.render import truth_slices
 from generators.slices import body_axes, slice_plane, zero_contours
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -30,7 +30,7 @@ def test_the_slice_zero_contour_lies_on_the_mesh_within_1_mm(test_sample):
     at least 3 m long in the frontal plane: legs, trunk and head)."""
     ds, sample = test_sample
     truth = MeshSDF(sample["vertices"], ds.faces)
-    for field in slice_fields(sample, ds.faces):
+    for field in truth_slices(sample, ds.faces):
         lines = zero_contours(field.plane, field.sdf)
         points = np.concatenate(lines)
         assert truth.unsigned(points).max() < 1e-3, field.plane.name

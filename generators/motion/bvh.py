@@ -47,6 +47,22 @@ class _Tokens:
             raise MocapFileError(f"{self.path}: bad number in the hierarchy ({exc})") from None
 
 
+def _rest_direction(joint: int, kids: dict[int, list[tuple[int | None, list[float]]]]) -> np.ndarray:
+    """Unit direction from ``joint`` to its first child or end site (file order) that lies
+    elsewhere, breadth-first through children of no length (CMU's hands start a finger base
+    where they start); zero if none does. ``kids[j]``: (child joint, or ``None`` for an end
+    site, its offset) in file order."""
+    queue = [(child, np.asarray(offset, float)) for child, offset in kids.get(joint, [])]
+    while queue:
+        child, relative = queue.pop(0)
+        norm = np.linalg.norm(relative)
+        if norm > 0:
+            return relative / norm
+        if child is not None:
+            queue += [(c, relative + offset) for c, offset in kids.get(child, [])]
+    return np.zeros(3)
+
+
 def length_unit(rest_height: float) -> float:
     """Metres per file unit: the :data:`LENGTH_UNITS` entry that puts a rest skeleton
     ``rest_height`` units tall closest (in ratio) to :data:`STATURE_M`."""
@@ -57,7 +73,8 @@ def length_unit(rest_height: float) -> float:
 
 def read_bvh(path: Path, drop_first: bool = False, units: float | None = None) -> MocapClip:
     """Read ``path``; lengths times ``units`` are metres (``None``: inferred by :func:`length_unit`).
-    End sites give the rest direction of their joint and are not segments themselves."""
+    End sites give the rest direction of their joint (:func:`_rest_direction`) and are not
+    segments themselves."""
     path = Path(path)
     try:
         text = path.read_text(encoding="latin-1")
@@ -72,8 +89,7 @@ def read_bvh(path: Path, drop_first: bool = False, units: float | None = None) -
     parents: list[int] = []
     offsets: list[list[float]] = []
     channels: list[list[str]] = []
-    first_child: dict[int, list[float]] = {}
-    end_sites: list[tuple[int, list[float]]] = []
+    kids: dict[int, list[tuple[int | None, list[float]]]] = {}   # (child joint or None for an end site, offset)
 
     def joint(parent: int) -> None:
         index = len(names)
@@ -99,13 +115,12 @@ def read_bvh(path: Path, drop_first: bool = False, units: float | None = None) -
             if word == "JOINT":
                 child = len(names)
                 joint(index)
-                first_child.setdefault(index, offsets[child])
+                kids.setdefault(index, []).append((child, offsets[child]))
             elif word == "End":
                 tokens.next("Site")
                 tokens.next("{")
                 tokens.next("OFFSET")
-                end_sites.append((index, tokens.floats(3)))
-                first_child.setdefault(index, end_sites[-1][1])
+                kids.setdefault(index, []).append((None, tokens.floats(3)))
                 tokens.next("}")
             else:
                 raise MocapFileError(f"{path}: unexpected {word!r} in joint {names[index]}")
@@ -130,17 +145,14 @@ def read_bvh(path: Path, drop_first: bool = False, units: float | None = None) -
     if len(values) == 0 or frame_time <= 0:
         raise MocapFileError(f"{path}: no frames of motion (or a frame time of {frame_time})")
     if units is None:
-        rest = np.zeros((len(names), 3))
+        at_rest = np.zeros((len(names), 3))
         for j, p in enumerate(parents):
-            rest[j] = offsets[j] if p < 0 else rest[p] + offsets[j]
-        tips = np.array([rest[j] + off for j, off in end_sites]).reshape(-1, 3)
-        heights = np.concatenate([rest[:, 1], tips[:, 1]])
+            at_rest[j] = offsets[j] if p < 0 else at_rest[p] + offsets[j]
+        tips = np.array([at_rest[j] + off for j, items in kids.items() for c, off in items if c is None]).reshape(-1, 3)
+        heights = np.concatenate([at_rest[:, 1], tips[:, 1]])
         units = length_unit(float(heights.max() - heights.min()))
     offsets_m = np.array(offsets) * units
-    rest = np.zeros((len(names), 3))
-    for j, off in first_child.items():
-        norm = np.linalg.norm(off)
-        rest[j] = np.asarray(off) / norm if norm > 0 else 0.0
+    rest = np.array([_rest_direction(j, kids) for j in range(len(names))])
     rotations = np.empty((len(values), len(names), 3, 3))
     positions = np.empty((len(values), len(names), 3))
     column = 0

@@ -114,9 +114,10 @@ def naming_of(clip: MocapClip) -> SkeletonNaming:
 
 def rest_chord(joint: str, mapped: set[str]) -> tuple[str | None, np.ndarray | None]:
     """The chord of ``joint`` (:data:`REST_CHORDS`) where only the joints ``mapped`` exist: its end
-    joint (``None``: the joint's own segment) and SMPL-H zero-pose unit direction (``None``: no
-    chord). A chord whose end is not mapped runs on to the next mapped joint, its direction the
-    normalised sum of the chords it spans (the spine chords are within 10 deg of each other)."""
+    joint (``None``: the joint's own segment) and SMPL-H zero-pose direction (``None``: no chord;
+    not normalised: :func:`align_directions` takes any length). A chord whose end is not mapped
+    runs on to the next mapped joint, its direction the sum of the unit chords it spans (the
+    spine chords are within 10 deg of each other)."""
     if joint not in REST_CHORDS:
         return None, None
     end, direction = REST_CHORDS[joint]
@@ -124,7 +125,7 @@ def rest_chord(joint: str, mapped: set[str]) -> tuple[str | None, np.ndarray | N
     while end is not None and end not in mapped:
         end, more = REST_CHORDS[end]
         total = total + more
-    return end, total / np.linalg.norm(total)
+    return end, total
 
 
 def rest_positions(clip: MocapClip) -> np.ndarray:
@@ -136,22 +137,6 @@ def rest_positions(clip: MocapClip) -> np.ndarray:
             bone = clip.rotations[0, parent].T @ (clip.positions[0, j] - clip.positions[0, parent])
             p[j] = p[parent] + bone
     return p
-
-
-def rest_direction(clip: MocapClip, segment: int, rest: np.ndarray) -> np.ndarray:
-    """The rest direction of ``segment``: its own (from its first child or end site), or where
-    that has no length (CMU's hands start a zero-length finger base) the direction to its
-    nearest descendant that lies elsewhere; zero if none does."""
-    if np.linalg.norm(clip.rest_directions[segment]) > 1e-9:
-        return clip.rest_directions[segment]
-    queue = [c for c in range(len(clip.names)) if clip.parents[c] == segment]
-    while queue:
-        child = queue.pop(0)
-        offset = rest[child] - rest[segment]
-        if np.linalg.norm(offset) > 1e-9:
-            return offset / np.linalg.norm(offset)
-        queue += [c for c in range(len(clip.names)) if clip.parents[c] == child]
-    return clip.rest_directions[segment]
 
 
 def global_rotations_from(clip: MocapClip) -> np.ndarray:
@@ -166,7 +151,7 @@ def global_rotations_from(clip: MocapClip) -> np.ndarray:
             continue
         segment, g = segment_of[j], clip.rotations[:, segment_of[j]]
         end, direction = rest_chord(SMPLH_JOINTS[j], set(table))
-        chord = rest_direction(clip, segment, rest) if end is None else rest[segment_of[JOINT_INDEX[end]]] - rest[segment]
+        chord = clip.rest_directions[segment] if end is None else rest[segment_of[JOINT_INDEX[end]]] - rest[segment]
         if direction is not None and np.linalg.norm(chord) > 1e-9:
             chord = chord / np.linalg.norm(chord)
             if end is not None:

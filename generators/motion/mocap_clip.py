@@ -29,7 +29,8 @@ class MocapClip:
     Attributes:
         names: ``J`` segment names as the file spells them.
         parents: ``(J,)`` index of each segment's parent, -1 for the root.
-        rest_directions: ``(J, 3)`` unit direction of each segment at rest (zero where it has no length).
+        rest_directions: ``(J, 3)`` unit direction of each segment at rest, towards its first child
+            that lies elsewhere (zero where none does).
         rotations: ``(T, J, 3, 3)`` global rotation of each segment (identity at rest).
         positions: ``(T, J, 3)`` metres, where each segment starts.
         fps: frames per second.
