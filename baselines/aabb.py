@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.base import Observation, SDFMethod
+from baselines.base import SDFMethod
 from baselines.geometry import box_sdf
+from core.types import Observation
 
 
 class AxisAlignedBox(SDFMethod):

@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.base import Observation, SDFMethod
-from baselines.geometry import BODY_SEGMENTS, capsule_gradient, capsule_sdf, fill_missing_keypoints, segment_distances, skeleton, stature
+from baselines.base import SDFMethod
+from baselines.geometry import (capsule_gradient, capsule_sdf, fill_missing_keypoints, segment_distances, skeleton,
+                                stature)
+from core.types import Observation
 
 # Radius / stature for each of BODY_SEGMENTS, in order.
 RADIUS_FRACTIONS = np.array([

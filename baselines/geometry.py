@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from generators.motion.skeleton import KEYPOINT_JOINTS, SMPLH_PARENTS
+
 # Keypoint indices (positions in the 32-keypoint array, docs/ARCHITECTURE.md, protocol): 0-21 are SMPL-H joints
 # 0-21; 22 is the left middle1 (SMPL-H 25), 27 the right middle1 (SMPL-H 40).
 PELVIS, L_HIP, R_HIP, SPINE1, L_KNEE, R_KNEE, SPINE2, L_ANKLE, R_ANKLE, SPINE3 = range(10)
@@ -29,8 +31,6 @@ LINK_SEGMENTS = ((PELVIS, L_HIP), (PELVIS, R_HIP), (SPINE3, L_COLLAR), (SPINE3, 
 def _keypoint_parents() -> list[int]:
     """The parent of each of the 32 keypoints among the keypoints (-1 for the pelvis): the
     nearest SMPL-H ancestor that is a keypoint."""
-    from generators.motion.skeleton import KEYPOINT_JOINTS, SMPLH_PARENTS
-
     index = {j: i for i, j in enumerate(KEYPOINT_JOINTS)}
     parents = []
     for joint in KEYPOINT_JOINTS:

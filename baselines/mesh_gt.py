@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from baselines.base import Observation, SDFMethod
+from baselines.base import SDFMethod
+from core.types import Observation
 from generators.ground_truth import MeshSDF
 
 

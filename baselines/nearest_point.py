@@ -22,8 +22,9 @@ import igl
 import numpy as np
 from scipy.spatial import cKDTree
 
-from baselines.base import Observation, SDFMethod
+from baselines.base import SDFMethod
 from baselines.geometry import BODY_SEGMENTS, LINK_SEGMENTS, fill_missing_keypoints, segment_distances, skeleton
+from core.types import Observation
 
 SIGNS = ("normal", "wn")
 

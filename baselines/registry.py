@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 
 from baselines.base import DEVICES, SDFMethod
-from generators.errors import UserError
+from core.errors import UserError
 
 ENTRY_POINT_GROUP = "humansdf.methods"
 

@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from baselines.base import Observation, SDFMethod
+from baselines.base import SDFMethod
+from core.types import Observation
 from generators.ground_truth import WindingNumber
 
 

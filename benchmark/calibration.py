@@ -2,7 +2,7 @@
 distance so that it claims more clearance than exists at most a fraction ``alpha`` of the time.
 
 The violation of a prediction ``pred`` at a point with true distance ``gt`` (metres) under margin
-``m`` is ``pred - m > gt``, counted over the points within :data:`benchmark.metrics.SAFETY_RANGE_M`
+``m`` is ``pred - m > gt``, counted over the points within :data:`core.metrics.SAFETY_RANGE_M`
 of the body (|gt| < 0.25 m), where a collision check acts. On the calibration split (val) the
 scores ``s = pred - gt`` of those n points give the margin
 
@@ -25,7 +25,7 @@ calibration set is too small for ``alpha`` and the margin is infinite. Three var
 
 Points of one frame (and frames of one sequence) are not independent: the guarantee holds in
 expectation over draws of subjects, and the test split's achieved rate, with its 95 % interval
-over test sequences (:mod:`benchmark.intervals`), says how it held on ours. Pure functions: the
+over test sequences (:mod:`core.intervals`), says how it held on ours. Pure functions: the
 leaderboard recomputes a record from the predictions it stores.
 """
 
@@ -35,9 +35,9 @@ import math
 
 import numpy as np
 
-from benchmark import intervals
-from benchmark.metrics import SAFETY_RANGE_M
-from generators.errors import UserError
+from core import intervals
+from core.errors import UserError
+from core.metrics import SAFETY_RANGE_M
 
 ALPHAS = (0.01, 0.001)
 # Bands of the predicted distance (metres): pred < 1 cm (touching or inside), 1-5 cm, 5-25 cm, beyond.

@@ -11,14 +11,15 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines.registry import make_method
 from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
 from benchmark.evaluate import MethodFailure, predict
-from benchmark.frames import EvalSet, load_eval_set
 from benchmark.records import environment, method_block, write_checked
-from baselines.registry import make_method
-from generators.errors import UserError
-from generators.leakage import training_overlap
-from generators.writer import file_sha256, write_npz
+from core.errors import UserError
+from core.files import file_sha256, write_npz
+from core.metrics import metric_differences
+from dataset.frames import EvalSet, load_eval_set
+from dataset.leakage import training_overlap
 from schemas import schema_errors
 
 RECORD_VERSION = "1.0.0"
@@ -114,8 +115,6 @@ def write_calibration(path: Path, record: dict, predictions: dict[str, np.ndarra
 def verify_calibration(path: Path, record: dict, data_root: Path) -> list[str]:
     """What is wrong with a calibration record: its predictions file, its dataset, its frames,
     and every figure recomputed from the stored predictions and the dataset's ground truth."""
-    from leaderboard.verify import _differences
-
     card = json.loads((Path(data_root) / "dataset.json").read_text())
     ds, problems = record["dataset"], []
     for key in ("name", "version", "content_hash"):
@@ -136,7 +135,7 @@ def verify_calibration(path: Path, record: dict, data_root: Path) -> list[str]:
     val, test = load_splits(Path(data_root), ds["observation"], protocol, check=False)
     if list(stored["val_sample_ids"]) != val.sample_ids or list(stored["test_sample_ids"]) != test.sample_ids:
         return ["the frames in the predictions are not those the protocol selects from the dataset"]
-    problems += _differences(results_of(val, test, stored, p), record["results"], "results")
+    problems += metric_differences(results_of(val, test, stored, p), record["results"], "results")
     for data in (val, test):
         leak = training_overlap(record["method"].get("training_data"), data.identity)
         if leak:

@@ -1,7 +1,7 @@
 """The evaluation runner: every method on the same frames and queries, accuracy then timing.
 
 The harness owns the ground truth and the clock: a method gets only the inputs it declares
-(:meth:`benchmark.frames.EvalSet.observation`), and its output is checked for shape and
+(:meth:`dataset.frames.EvalSet.observation`), and its output is checked for shape and
 finiteness before any metric is taken. A method that raises or returns bad output is marked
 failed, with the frame; the run goes on with the other methods.
 """
@@ -15,12 +15,12 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.registry import make_method
-from benchmark.frames import EvalSet
-from benchmark.metrics import evaluate_predictions
 from benchmark.records import method_block, new_record
 from benchmark.timing import MIN_RUNS, Measurement, clock_for
-from generators.errors import UserError
-from generators.leakage import training_overlap
+from core.errors import UserError
+from core.metrics import evaluate_predictions
+from dataset.frames import EvalSet
+from dataset.leakage import training_overlap
 
 REFERENCE = "trimesh-gt"
 SIZES = (1000, 5000, 20000, 50000)

@@ -23,11 +23,12 @@ import numpy as np
 from baselines.base import GRADIENT_STEP_M, SDFMethod
 from baselines.registry import make_method
 from benchmark.evaluate import MethodFailure, call_method, checked
-from benchmark.frames import EvalSet
-from benchmark.metrics import BANDS
 from benchmark.records import environment, method_block, write_checked
+from benchmark.report import markdown_table
 from benchmark.timing import Measurement, clock_for
-from generators.errors import UserError
+from core.errors import UserError
+from core.metrics import BANDS
+from dataset.frames import EvalSet
 from generators.ground_truth import MeshSDF
 from schemas import schema_errors
 
@@ -72,7 +73,7 @@ def angle_stats(angles: np.ndarray, zero: np.ndarray) -> dict:
 
 def gradient_metrics(pred: np.ndarray, true: np.ndarray, gt: np.ndarray) -> dict:
     """``{"overall", "per_band"}`` angle statistics of gradients ``pred`` against ``true`` ``(N, 3)``,
-    per band of ``|gt| (N,)`` (:data:`benchmark.metrics.BANDS`); points with no true direction
+    per band of ``|gt| (N,)`` (:data:`core.metrics.BANDS`); points with no true direction
     (on the surface) are left out."""
     pred, true, gt = pred.reshape(-1, 3), true.reshape(-1, 3), np.abs(gt.ravel())
     keep = np.linalg.norm(true, axis=1) > 0.5
@@ -198,6 +199,4 @@ def gradient_rows(record: dict) -> list[list[str]]:
 
 
 def gradient_table(record: dict) -> str:
-    from benchmark.report import markdown_table
-
     return "\n".join(markdown_table(GRADIENT_COLUMNS, gradient_rows(record)))

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import SDFMethod
-from generators.writer import write_json, write_npz
+from core.files import write_json, write_npz
 from schemas import schema_errors
 
 RECORD_VERSION = "1.0.0"

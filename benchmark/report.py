@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from benchmark.calibration import PRED_BANDS
+from core.intervals import separated
+
 
 def markdown_table(columns, rows, code_first: bool = False) -> list[str]:
     """A markdown table's lines (the first cell of each row in backticks with ``code_first``)."""
@@ -23,8 +26,6 @@ def ranking_marks(records: list[dict], key: str = "mae") -> list[str]:
     """For records in ranking order (best first): ``≈`` where a record's interval of the overall
     ``key`` overlaps the one ranked just above it (the order of the two is not resolved by the
     data), else an empty string."""
-    from benchmark.intervals import separated
-
     marks, above = [], None
     for r in records:
         ci = (r["metrics"]["overall"].get("ci95") or {}).get(key)
@@ -88,8 +89,6 @@ def margin_text(variant: str, block: dict) -> str:
     if variant == "global":
         return _f(block["margin_m"], ".4f")
     if variant == "per_band":
-        from benchmark.calibration import PRED_BANDS
-
         return " / ".join(_f(block["band_margins_m"][name], ".3f") for name, _, _ in PRED_BANDS)
     return f"{_f(block['spread_scale'], '.2f')} x spread"
 

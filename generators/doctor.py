@@ -14,6 +14,10 @@ import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
+from core.errors import UserError
+from generators.bodies.anny_body import DEFAULT_CACHE
+from generators.bodies.smplh_body import model_files
+
 INSTALL = "pip install torch==2.13.0 -e '.[dev]'"
 
 
@@ -61,8 +65,6 @@ OPTIONAL = (
 
 
 def _anny_cache() -> Check:
-    from generators.bodies.anny_body import DEFAULT_CACHE
-
     cache = Path(os.environ.get("ANNY_CACHE_DIR") or DEFAULT_CACHE)
     built = cache.is_dir() and any(cache.iterdir())
     detail = f"{cache} ({'built' if built else 'not built yet'})"
@@ -91,9 +93,6 @@ def _smplh() -> Check:
     check = _licensed("HSDF_SMPLH_DIR", "SMPL-H model files", "--body smplh (or pass --smplh-dir)")
     if not check.ok:
         return check
-    from generators.bodies.smplh_body import model_files
-    from generators.errors import UserError
-
     try:
         files = model_files(Path(os.environ["HSDF_SMPLH_DIR"]))
     except UserError as exc:

@@ -14,7 +14,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
 from typing import Callable, Iterator
 
-from generators.errors import UserError
+from core.errors import UserError
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from __future__ import annotations
 import igl
 import numpy as np
 
-from generators.errors import UserError
+from core.errors import UserError
 
 EXACT_BAND = 0.05
 BURIED_OFFSET_M = 1e-5   # how far off its outer side a triangle's centroid is tested for being buried

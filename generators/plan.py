@@ -6,14 +6,14 @@ disk), so every shard can be built, rebuilt or resumed independently and identic
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
+from core.errors import UserError
+from core.seeds import rng_for
 from generators.bodies.base import BodyModel
-from generators.errors import UserError
 from generators.motion import MotionSequence, procedural_sequence
 from generators.motion.amass import SUBSETS as AMASS_DATASETS
 from generators.motion.amass import amass_files, read_amass, subset_dir
@@ -121,12 +121,6 @@ class GenerateConfig:
             if d[key] is None:
                 del d[key]
         return d
-
-
-def rng_for(seed: int, *keys: str | int) -> np.random.Generator:
-    """A generator determined by the seed and the keys (strings are hashed stably)."""
-    words = [seed] + [k if isinstance(k, int) else int(hashlib.sha256(k.encode()).hexdigest()[:15], 16) for k in keys]
-    return np.random.default_rng(words)
 
 
 def _files(config: GenerateConfig) -> tuple:

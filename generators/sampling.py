@@ -6,8 +6,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-NEAR, MID, UNIFORM = 0, 1, 2
-STRATUM_NAMES = ("near", "mid", "uniform")
+from core.types import MID, NEAR, UNIFORM
+
 NEAR_OFFSET_M = 0.03      # near: surface points moved along the face normal by U(-0.03, 0.03)
 MID_OFFSET_M = 0.25       # mid: surface points moved by U(-0.25, 0.25) on each axis
 BOX_MARGIN_M = 0.5        # uniform: in the mesh's bounding box grown by 0.5 on every side

@@ -9,12 +9,13 @@ from functools import lru_cache
 
 import numpy as np
 
+from core.seeds import rng_for
+from core.types import IDEAL
 from generators.bodies import BodyModel, load_body_model
 from generators.ground_truth import MeshSDF
-from generators.plan import GenerateConfig, SampleSpec, load_motion, rng_for
+from generators.plan import GenerateConfig, SampleSpec, load_motion
 from generators.sampling import SurfaceSampler, sample_queries
 from generators.sensors.observe import SampleKey, observation_arrays, observe
-from generators.sensors.profiles import IDEAL
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ import hashlib
 import os
 from pathlib import Path
 
-from generators.errors import UserError
-from generators.writer import atomic_write
+from core.errors import UserError
+from core.files import atomic_write
 
 TEMP_MARK = ".tmp-"
 

@@ -7,12 +7,13 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from generators.errors import UserError
-from generators.writer import atomic_write
-from leaderboard.render import groups, markdown, page, plots
-from leaderboard.slices import dataset_of, method_slices
 from benchmark.calibration_record import verify_calibration
+from core.errors import UserError
+from core.files import atomic_write
+from leaderboard.render import groups, markdown, page
 from leaderboard.verify import read_record, verify_record
+from pictures.board import board_plots
+from pictures.method_slices import dataset_of, method_slices
 
 SITE_FILES = ("index.html", "LEADERBOARD.md")
 
@@ -94,7 +95,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     all_groups = groups(verified)
-    plot_files = {g.slug: plots(g, staging) for g in all_groups}
+    plot_files = {g.slug: board_plots(g.records, g.slug, staging) for g in all_groups}
     for g in all_groups:
         dataset = dataset_of(g.records, by_hash)
         drawn = method_slices(g.records, dataset, staging / f"{g.slug}-slices.png", log) if dataset else None

@@ -17,14 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark.metrics import evaluate_predictions
 from benchmark.timing import MIN_RUNS
-from generators.errors import UserError
-from generators.leakage import training_overlap
-from generators.writer import file_sha256
+from core.errors import UserError
+from core.files import file_sha256
+from core.metrics import RELATIVE_TOLERANCE, evaluate_predictions, metric_differences
+from dataset.frames import load_eval_set
+from dataset.leakage import training_overlap
 from schemas import schema_errors
 
-RELATIVE_TOLERANCE = 1e-9
 SCHEMA_OF_KIND = {"planning": "planning_result", "calibration": "calibration_result", "gradients": "gradient_result"}
 
 
@@ -53,29 +53,8 @@ def read_record(path: Path) -> tuple[dict | None, list[str]]:
     return record, [f"schema: {e}" for e in schema_errors(SCHEMA_OF_KIND.get(kind, "result"), record)]
 
 
-def _differences(recomputed, stored, where: str = "metrics") -> list[str]:
-    """Where two metric trees differ (numbers beyond a relative 1e-9)."""
-    if isinstance(recomputed, dict) and isinstance(stored, dict):
-        out = []
-        for key in sorted(set(recomputed) | set(stored)):
-            if key not in stored or key not in recomputed:
-                out.append(f"{where}.{key} is {'missing from the record' if key not in stored else 'not recomputed'}")
-            else:
-                out += _differences(recomputed[key], stored[key], f"{where}.{key}")
-        return out
-    if isinstance(recomputed, list) and isinstance(stored, list) and len(recomputed) == len(stored):
-        return [d for i, (a, b) in enumerate(zip(recomputed, stored)) for d in _differences(a, b, f"{where}[{i}]")]
-    if recomputed is None or stored is None:
-        return [] if recomputed is stored else [f"{where}: record {stored}, recomputed {recomputed}"]
-    if not np.isclose(float(recomputed), float(stored), rtol=RELATIVE_TOLERANCE, atol=1e-12):
-        return [f"{where}: record {stored}, recomputed {recomputed}"]
-    return []
-
-
 def verify_record(path: Path, data_root: Path) -> Checked:
     """Verify the record in ``path`` against the dataset in ``data_root``."""
-    from benchmark.frames import load_eval_set
-
     path = Path(path)
     record, problems = read_record(path)
     if record is None or problems:
@@ -108,7 +87,7 @@ def verify_record(path: Path, data_root: Path) -> Checked:
     elif not (np.array_equal(stored["sdf"], data.sdf) and np.array_equal(stored["stratum"], data.stratum)):
         problems.append("the ground truth in the predictions is not the dataset's")
     else:
-        problems += _differences(evaluate_predictions(stored["pred"], data.sdf, data.stratum, data.groups(),
+        problems += metric_differences(evaluate_predictions(stored["pred"], data.sdf, data.stratum, data.groups(),
                                                       record["protocol"]["seed"]), record["metrics"])
     leak = training_overlap(record["method"].get("training_data"), data.identity)
     if leak:

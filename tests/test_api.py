@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 import torch
 
-from generators.dataset import open_dataset
-from generators.errors import UserError
+from core.errors import UserError
+from dataset.reader import open_dataset
 
 ROOT = Path(__file__).resolve().parent.parent
 

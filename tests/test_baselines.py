@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from baselines.base import Mesh, Observation
 from baselines.geometry import BODY_SEGMENTS, capsule_sdf, skeleton
 from baselines.registry import make_method
-from generators.errors import UserError
+from core.errors import UserError
+from core.types import Mesh, Observation
 
 
 def test_aabb_is_the_exact_sdf_of_the_grown_box():

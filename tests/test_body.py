@@ -3,11 +3,11 @@ import numpy as np
 import torch
 import trimesh
 
+from core.seeds import rng_for
 from generators.bodies.anny_body import KEYPOINT_BONES
 from generators.ground_truth import MeshSDF, check_closed
 from generators.motion import MOTION_TYPES, procedural_sequences
 from generators.motion.skeleton import KEYPOINT_JOINTS, NUM_KEYPOINTS, SMPLH_JOINTS
-from generators.plan import rng_for
 
 
 def _upright_zero_pose(n=1):

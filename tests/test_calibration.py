@@ -77,7 +77,7 @@ def test_a_spread_that_knows_where_the_error_is_gives_tighter_margins_at_the_sam
 
 
 def test_too_few_calibration_points_for_alpha_is_a_clear_error():
-    from generators.errors import UserError
+    from core.errors import UserError
 
     split = {"pred": np.zeros(500), "gt": np.full(500, 0.1), "groups": np.zeros(500, int), "spread": None}
     assert calibrate(split, split, alphas=(0.01,))["0.01"]["global"]["margin_m"] == 0.0
@@ -126,9 +126,9 @@ def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_data
 
 def test_a_calibrated_margin_is_subtracted_from_the_field(small_dataset, tmp_path):
     from baselines.registry import make_method
-    from benchmark.frames import load_eval_set
     from benchmark.planning.margins import Margin, MarginedMethod, calibrated_margin
-    from generators.errors import UserError
+    from core.errors import UserError
+    from dataset.frames import load_eval_set
 
     fitted = {"global": 0.02, "per_band": {"lt_1cm": 0.01, "1_5cm": 0.02, "5_25cm": 0.03, "ge_25cm": 0.04},
               "normalised": None}

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from leaderboard.curves import extrapolate, read_curve
+from pictures.curves import extrapolate, read_curve
 
 
 def _posefilm_record(path, maes, batch=64, queries=256, steps_per_epoch=70, threads=1):

@@ -8,8 +8,9 @@ import json
 import numpy as np
 import pytest
 
-from baselines.base import Observation, SDFMethod
+from baselines.base import SDFMethod
 from benchmark.gradients import angle_errors, gradient_metrics
+from core.types import Observation
 from generators.ground_truth import MeshSDF
 
 
@@ -55,7 +56,7 @@ def test_central_differences_recover_the_analytic_gradient():
 @pytest.mark.parametrize("name", ["capsules19", "posefilm"])
 def test_own_gradients_agree_with_central_differences(small_dataset, name):
     from baselines.registry import make_method
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     method = make_method(name)
     assert type(method).gradient is not SDFMethod.gradient                 # analytic / autograd

@@ -134,9 +134,9 @@ def test_torus_matches_brute_force_distance_and_analytic_inside():
 
 
 def test_posed_anny_matches_trimesh(anny_body):
-    from baselines.base import Mesh, Observation
     from baselines.mesh_gt import TrimeshGT
-    from benchmark.gt_bench import bench_body
+    from benchmark.profilers.gt import bench_body
+    from core.types import Mesh, Observation
 
     v, f = bench_body()
     rng = np.random.default_rng(4)

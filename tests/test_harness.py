@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from benchmark.evaluate import EvalConfig, evaluate_methods
-from benchmark.frames import load_eval_set
-from benchmark.metrics import evaluate_predictions
 from benchmark.records import validation_errors, write_result
-from generators.errors import UserError
+from core.errors import UserError
+from core.metrics import evaluate_predictions
+from dataset.frames import load_eval_set
 
 REPO = Path(__file__).resolve().parent.parent
 FAST = EvalConfig(sizes=(200,), warmup=1, runs=3, budget_s=None)
@@ -218,7 +218,7 @@ def test_the_budget_never_cuts_the_reference_below_three_runs(eval_set):
 def test_a_method_trained_on_the_test_split_is_refused(small_dataset, eval_set, plugin):
     import humansdf_test_plugin as mod
 
-    from generators.leakage import split_identity
+    from dataset.leakage import split_identity
 
     mod.TrainedOnTest.identity = split_identity(small_dataset, "test")
     with pytest.raises(UserError, match="may not be scored on this split: it was trained on 3 of the 3 sequences"):
@@ -313,7 +313,7 @@ def test_cli_refuses_a_dataset_that_fails_validation(small_dataset, tmp_path):
 
 def test_method_lists_expand_all_and_sensor_once_each():
     from baselines.registry import BUILTIN
-    from cli import _method_names
+    from commands.options import method_names as _method_names
 
     sensor = _method_names("sensor")
     assert "skelshell-tof1" in sensor and "posefilm" in sensor and "exact-gt" not in sensor and "voxel32" not in sensor

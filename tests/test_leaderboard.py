@@ -10,8 +10,8 @@ import subprocess
 import pytest
 
 from benchmark.evaluate import EvalConfig, evaluate_methods
-from benchmark.frames import load_eval_set
 from benchmark.records import write_result
+from dataset.frames import load_eval_set
 
 METHODS = ["aabb", "capsules19", "nearest-point", "trimesh-gt"]
 
@@ -92,7 +92,7 @@ def test_verify_checks_intervals_timing_and_speedups(results, small_dataset, tmp
 
 
 def test_verify_fails_a_record_trained_on_the_test_split(results, small_dataset, tmp_path):
-    from generators.leakage import split_identity
+    from dataset.leakage import split_identity
     from leaderboard.verify import verify_record
 
     def trained_on(split):

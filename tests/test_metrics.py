@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from benchmark.metrics import accuracy, evaluate_predictions, safety
 from benchmark.timing import PerfCounterClock, measure
+from core.metrics import accuracy, evaluate_predictions, safety
 
 
 def test_accuracy_by_hand():
@@ -86,7 +86,7 @@ def _bootstrap_by_repetition(pred, gt, groups, weights):
 
 
 def test_sequence_bootstrap_equals_resampling_whole_sequences():
-    from benchmark.intervals import accuracy_ci, replicate_weights
+    from core.intervals import accuracy_ci, replicate_weights
 
     rng = np.random.default_rng(0)
     groups = np.repeat(np.arange(6), 50)                       # 6 sequences of 50 points

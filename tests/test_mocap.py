@@ -8,17 +8,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from bvh_conversions import DAZ, HANGING, MAX3DS, write_conversion
+from motion_files import amass_file
 
+from core.errors import UserError
 from generators import protocol_version
-from generators.errors import UserError
 from generators.motion.asf_amc import read_amc, read_asf
 from generators.motion.bvh import read_bvh
 from generators.motion.mocap import (LIMBS, global_rotations_from, limb_directions, naming_of, source_joint_positions,
                                      to_motion)
 from generators.motion.mocap_clip import METRES_PER_UNIT, MocapFileError, axis_rotations
 from generators.motion.skeleton import JOINT_INDEX
-from bvh_conversions import DAZ, HANGING, MAX3DS, write_conversion
-from motion_files import amass_file
 
 MOCAP = Path(__file__).resolve().parent / "data" / "mocap"   # real takes, attribution in its README
 
@@ -206,9 +206,9 @@ def test_an_unknown_skeleton_is_one_line_naming_what_is_missing(tmp_path):
 
 @pytest.mark.parametrize("naming", ["3dsMax", "Daz"])
 def test_3dsmax_and_daz_named_bvh_generate_valid_datasets(tmp_path, cmu_conversions, naming):
+    from dataset.validate import validate_dataset
     from generators.pipeline import generate
     from generators.plan import GenerateConfig
-    from generators.validate import validate_dataset
 
     config = GenerateConfig(dataset="cmu-mocap", mocap_dir=str(cmu_conversions[1][naming].parent),
                             frames_per_sequence=2, queries=300, split_ratios=(0.0, 0.0, 1.0))
@@ -257,9 +257,9 @@ def test_root_displacement_scales_to_the_body(anny_body):
 def test_mocap_datasets_generate_and_validate(tmp_path):
     import json
 
+    from dataset.validate import validate_dataset
     from generators.pipeline import generate
     from generators.plan import GenerateConfig
-    from generators.validate import validate_dataset
 
     mocap = tmp_path / "hdm05"
     mocap.mkdir()
@@ -294,9 +294,9 @@ def test_amass_subsets_generate_on_anny_with_the_file_quirks(tmp_path):
 
     import pyarrow.parquet as pq
 
+    from dataset.validate import validate_dataset
     from generators.pipeline import generate
     from generators.plan import GenerateConfig, default_split
-    from generators.validate import validate_dataset
 
     actor = tmp_path / "amass" / "HDM05" / "dg"
     actor.mkdir(parents=True)

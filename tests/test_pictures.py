@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from generators.dataset import open_dataset
+from dataset.reader import open_dataset
 from generators.ground_truth import MeshSDF
-from generators.render import truth_slices
-from generators.slices import body_axes, slice_plane, zero_contours
+from pictures.samples import truth_slices
+from pictures.slices import body_axes, slice_plane, zero_contours
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -7,20 +7,19 @@ import sys
 import time
 from pathlib import Path
 
+import igl
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-
-from generators.errors import UserError
-import igl
 import trimesh
 
+from core.errors import UserError
+from core.files import file_sha256, write_json, write_npz
+from dataset.validate import validate_dataset
 from generators import protocol_version
 from generators.pipeline import generate
 from generators.plan import GenerateConfig
-from generators.validate import validate_dataset
-from generators.writer import file_sha256, write_json, write_npz
 
 ROOT = Path(__file__).resolve().parents[1]
 CLI_SMALL = ["--sequences", "9", "--frames-per-sequence", "1", "--queries", "600", "--split-ratios", "0.6/0.2/0.2",
@@ -128,7 +127,7 @@ def test_validate_catches_a_leaked_sequence(small_dataset, tmp_path):
 
 def _rehash(ds: Path) -> None:
     """Make the card agree with an edited manifest, as a careless tool (or a cheat) would."""
-    from generators.writer import content_hash
+    from generators.identity import content_hash
 
     card = _card(ds)
     card["manifest_sha256"] = file_sha256(ds / "manifest.parquet")
@@ -170,7 +169,7 @@ def test_an_edited_card_config_fails_validation(small_dataset, tmp_path):
 
 
 def test_splits_are_by_subject_and_subjects_perform_several_motions(small_dataset):
-    from generators.validate import dataset_leakage
+    from dataset.validate import dataset_leakage
 
     report = dataset_leakage(small_dataset)
     assert report.split_by == "subject" and report.subjects_in_several_splits == ()
@@ -186,7 +185,7 @@ def test_validate_catches_a_nan(small_dataset, tmp_path):
     arrays["sdf"][0, 5] = np.nan
     card = _card(ds)
     card["shards"][rel] = write_npz(ds / rel, arrays)
-    from generators.writer import content_hash
+    from generators.identity import content_hash
 
     card["content_hash"] = content_hash(card)
     write_json(ds / "dataset.json", card)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from baselines.posefilm.model import VARIANTS, ModelConfig, PoseFiLM, parameter_count
-from generators.errors import UserError
+from core.errors import UserError
 
 
 def _inputs(batch=2, queries=50, seed=0):
@@ -133,7 +133,8 @@ def test_resume_continues_identically(small_dataset, tmp_path):
 
 
 def test_divergence_stops_and_keeps_the_last_good_checkpoint(small_dataset, tmp_path):
-    from baselines.posefilm.train import TrainingDiverged, train
+    from baselines.posefilm.train import train
+    from baselines.training import TrainingDiverged
 
     with pytest.raises(TrainingDiverged, match="at step"):
         train(small_dataset, tmp_path / "nan", _tiny(lr=1e30, epochs=20, warmup_epochs=0), progress=False)
@@ -190,7 +191,7 @@ def test_export_round_trips(tmp_path, tiny_checkpoint, fmt):
 def test_posefilm_method_in_the_harness(small_dataset, tiny_checkpoint, tmp_path):
     from baselines.posefilm.export import export_weights
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     shipped = export_weights(tiny_checkpoint, tmp_path / "small.pt")
     assert shipped.stat().st_size < tiny_checkpoint.stat().st_size   # fp16
@@ -213,7 +214,7 @@ def test_shipped_checkpoint_beats_an_untrained_model(small_dataset, tmp_path):
     from baselines.posefilm.method import SHIPPED, WEIGHTS_DIR
     from baselines.posefilm.train import load_checkpoint, save_checkpoint
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     shipped = load_checkpoint(WEIGHTS_DIR / SHIPPED)
     assert shipped["dataset"]["content_hash"] and shipped["training"]["best"]["val_mae"] > 0
@@ -250,7 +251,7 @@ def test_local_features_describe_the_nearest_points():
 def test_local_variant_trains_and_runs_in_the_harness(small_dataset, tmp_path):
     from baselines.posefilm.train import train
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     record = train(small_dataset, tmp_path / "local", _tiny(epochs=1, model={"variant": "local", "neighbours": 4},
                                                             loss={"sdf_norm": "l1", "sign": 0.01}), progress=False)
@@ -283,7 +284,7 @@ def test_optimised_paths_agree_with_the_eager_model(small_dataset):
     from baselines.posefilm.method import SHIPPED, WEIGHTS_DIR, PoseFiLMMethod
     from baselines.posefilm.model import centre_on_pelvis
     from baselines.posefilm.train import load_checkpoint, model_from_checkpoint
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     data = load_eval_set(small_dataset, frames=1, queries=300)
     obs = data.observation(0, frozenset({"keypoints", "surface_points"}))
@@ -301,8 +302,8 @@ def test_optimised_paths_agree_with_the_eager_model(small_dataset):
 
 
 def test_stage_bench_times_every_stage(small_dataset):
-    from benchmark.frames import load_eval_set
-    from benchmark.posefilm_bench import run_stage_bench
+    from benchmark.profilers.posefilm import run_stage_bench
+    from dataset.frames import load_eval_set
 
     data = load_eval_set(small_dataset, frames=1, queries=300)
     rows = run_stage_bench(data, "posefilm-synthetic.pt", (100, 300), warmup=1, runs=3)
@@ -316,7 +317,7 @@ def test_untrained_local_variant_starts_at_the_nearest_point_wn_baseline(small_d
     from baselines.nearest_point import NearestPoint
     from baselines.posefilm.local_features import frame_cloud, local_features
     from baselines.posefilm.model import centre_on_pelvis
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     data = load_eval_set(small_dataset, frames=1, queries=300)
     obs = data.observation(0, frozenset({"keypoints", "surface_points"}))

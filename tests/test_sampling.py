@@ -2,7 +2,7 @@ import numpy as np
 from scipy import stats
 
 from generators.ground_truth import MeshSDF
-from generators.sampling import (MID_OFFSET_M, NEAR_OFFSET_M, SurfaceSampler, sample_queries, stratum_counts)
+from generators.sampling import MID_OFFSET_M, NEAR_OFFSET_M, SurfaceSampler, sample_queries, stratum_counts
 
 
 def test_face_counts_are_proportional_to_area():
@@ -30,7 +30,7 @@ def test_uniform_within_triangle():
 
 
 def test_strata_proportions_and_ranges(anny_body):
-    from benchmark.gt_bench import bench_body
+    from benchmark.profilers.gt import bench_body
 
     v, f = bench_body()
     points, stratum = sample_queries(SurfaceSampler(v, f), 10000, np.random.default_rng(2))

@@ -11,11 +11,11 @@ import time
 
 import pytest
 
+from dataset.validate import validate_dataset
 from generators import protocol_version
 from generators.executors import Executor
 from generators.pipeline import generate
 from generators.plan import GenerateConfig
-from generators.validate import validate_dataset
 
 distributed = pytest.importorskip("distributed", reason="scale-out needs the dist extra (pip install '.[dist]')")
 
@@ -122,7 +122,7 @@ def test_two_gloo_processes_train_what_one_does_and_write_once(small_dataset, tm
 
 
 def test_generate_bench_runs_the_executors_side_by_side():
-    from benchmark.generate_bench import CMU_PROTOCOL_SAMPLES, run_generate_bench
+    from benchmark.profilers.generate import CMU_PROTOCOL_SAMPLES, run_generate_bench
 
     result = run_generate_bench(GenerateConfig(sequences=3, frames_per_sequence=1, queries=500, split_ratios=(0.4, 0.3, 0.3),
                                                split_by="sequence"))

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from baselines.geometry import fill_missing_keypoints
-from generators.plan import rng_for
+from core.seeds import rng_for
 from generators.sensors.checks import expected_mpjpe, keypoint_mpjpe, plane, plane_axial_std, seen_fraction
 from generators.sensors.depth import RayCaster, depth_view
 from generators.sensors.keypoints import ar1_state, estimate_keypoints
@@ -151,8 +151,8 @@ def test_fill_missing_keypoints_uses_the_nearest_present_ancestor(posed):
 def test_a_dataset_stores_every_profile_and_validate_checks_them(small_dataset, tmp_path):
     import shutil
 
-    from generators.validate import validate_dataset
-    from generators.writer import file_sha256, npz_bytes
+    from core.files import file_sha256, npz_bytes
+    from dataset.validate import validate_dataset
 
     card = json.loads((small_dataset / "dataset.json").read_text())
     assert card["config"]["observations"] == list(PROFILES)
@@ -173,7 +173,7 @@ def test_a_dataset_stores_every_profile_and_validate_checks_them(small_dataset, 
     arrays["stereo-1/keypoint_confidence"] = arrays["stereo-1/keypoint_confidence"][:, :31]
     (broken / shard).write_bytes(npz_bytes(arrays))
     card["shards"][shard] = file_sha256(broken / shard)
-    from generators.writer import content_hash
+    from generators.identity import content_hash
     card["content_hash"] = content_hash(card)
     (broken / "dataset.json").write_text(json.dumps(card))
     problems = validate_dataset(broken)

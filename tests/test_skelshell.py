@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.base import Camera, Observation
 from baselines.geometry import capsule_sdf, fill_missing_keypoints, skeleton
 from baselines.skelshell.features import (CELL_PX, FREE_CLIP, SCALE, capsule_table, feature_count, frame_state,
                                           query_feature_count, query_features)
 from baselines.skelshell.model import FoldedNet, NetConfig, SkelShellNet
-from generators.errors import UserError
+from core.errors import UserError
+from core.types import Camera, Observation
 from generators.sensors.profiles import AZURE_NFOV
 
 TINY = {"method": "skelshell", "queries": 128, "epochs": 2, "batch_size": 512, "val_frames": 3, "val_queries": 200,
@@ -21,8 +21,8 @@ TINY = {"method": "skelshell", "queries": 128, "epochs": 2, "batch_size": 512, "
 
 
 def _frame(small_dataset, observation="tof-1", frame=0):
-    from benchmark.frames import load_eval_set
     from baselines.skelshell.train import INPUTS
+    from dataset.frames import load_eval_set
 
     data = load_eval_set(small_dataset, "val", frames=2, queries=300, observation=observation, check=False)
     return data.observation(frame, INPUTS), np.array(data.query_points[frame]), data
@@ -121,7 +121,7 @@ def test_training_resumes_identically_and_runs_in_the_harness(small_dataset, tmp
     from baselines.skelshell.method import SkelShell
     from baselines.skelshell.train import SkelShellConfig, load_checkpoint, train
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     config = SkelShellConfig.from_dict({**TINY, "observation": "tof-1"})
     straight = train(small_dataset, tmp_path / "a", config)
@@ -173,7 +173,7 @@ def test_shipped_checkpoints_beat_the_capsules_they_start_from(small_dataset, na
     """The shipped weights (trained on the --seed 1 set, whose people the seed-0 test split does
     not hold) are far better than the keypoint capsules under the profile they were trained for."""
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     data = load_eval_set(small_dataset, frames=3, queries=300, observation=observation)
     ours, capsules = evaluate_methods([name, "capsules19"], data, EvalConfig(timing=False))
@@ -210,9 +210,9 @@ def test_the_two_readings_of_the_paper_loss_have_the_optimum_the_derivation_give
 
 
 def test_bench_skelshell_times_every_stage(small_dataset, tmp_path):
-    from benchmark.frames import load_eval_set
-    from benchmark.skelshell_bench import run_skelshell_bench
+    from benchmark.profilers.skelshell import run_skelshell_bench
     from cli import main
+    from dataset.frames import load_eval_set
 
     data = load_eval_set(small_dataset, frames=1, queries=300, observation="tof-2")
     rows = run_skelshell_bench(data, "skelshell-tof2.pt", (100, 300), warmup=1, runs=3)
@@ -227,7 +227,7 @@ def test_bench_skelshell_times_every_stage(small_dataset, tmp_path):
 def test_the_spread_grows_where_the_observed_points_are_far(small_dataset):
     from baselines.registry import make_method
     from baselines.skelshell.method import SPREAD
-    from benchmark.frames import load_eval_set
+    from dataset.frames import load_eval_set
 
     method = make_method("skelshell-tof1")
     data = load_eval_set(small_dataset, frames=2, queries=600, observation="tof-1")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from generators.errors import UserError
+from core.errors import UserError
 from generators.motion.skeleton import KEYPOINT_JOINTS, NUM_JOINTS, SMPLH_PARENTS
 
 pytest.importorskip("smplx")
@@ -113,11 +113,11 @@ def test_amass_on_smplh_generates_a_valid_dataset_with_the_sequence_betas(tmp_pa
     import json
 
     import pyarrow.parquet as pq
+    from motion_files import amass_file
 
+    from dataset.validate import validate_dataset
     from generators.pipeline import generate
     from generators.plan import GenerateConfig
-    from generators.validate import validate_dataset
-    from motion_files import amass_file
 
     subject = tmp_path / "amass" / "CMU" / "01"
     subject.mkdir(parents=True)

@@ -78,7 +78,7 @@ def test_procedural_subjects_and_motion_types_are_independent():
 
 
 def test_synthetic_splits_share_no_subject_and_no_subject_motion_pair():
-    from generators.leakage import leakage_report
+    from dataset.leakage import leakage_report
     from generators.motion.procedural import procedural_sequence
 
     clips = [procedural_sequence(i, 200, 1) for i in range(200)]

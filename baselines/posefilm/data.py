@@ -12,7 +12,6 @@ winding-number octree (23 MB) is not.
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections import OrderedDict
 from pathlib import Path
 
@@ -22,11 +21,12 @@ import torch
 from baselines.geometry import fill_missing_keypoints
 from baselines.nearest_point import winding_number
 from baselines.posefilm.local_features import frame_cloud, local_features
-from generators.errors import UserError
-from generators.plan import rng_for
-from generators.dataset import require_dataset
-from generators.sampling import UNIFORM
-from generators.sensors.profiles import IDEAL
+from core.errors import UserError
+from core.seeds import rng_for
+from core.shards import Shard, observed_key, shard_path
+from core.types import IDEAL, UNIFORM
+from dataset.reader import check_observation, read_card, read_manifest, require_dataset
+
 
 class ShardSamples(torch.utils.data.Dataset):
     """The samples of one split.
@@ -46,20 +46,16 @@ class ShardSamples(torch.utils.data.Dataset):
 
     def __init__(self, root: Path, split: str, queries: int, seed: int = 0, uniform_only: bool = False,
                  cache_shards: int = 8, neighbours: int = 0, observation: str = IDEAL) -> None:
-        import pyarrow.parquet as pq
-
         self.root = require_dataset(Path(root))
-        self.card = json.loads((self.root / "dataset.json").read_text())
-        m = pq.read_table(self.root / "manifest.parquet", columns=["split", "shard", "row"]).to_pydict()
+        self.card = read_card(self.root)
+        m = read_manifest(self.root, ["split", "shard", "row"])
         self.index = [(s, r) for sp, s, r in zip(m["split"], m["shard"], m["row"]) if sp == split]
         self.split, self.queries, self.seed, self.uniform_only = split, queries, seed, uniform_only
         self.cache_shards, self.neighbours = cache_shards, neighbours
         self._cache: OrderedDict[str, dict[str, np.ndarray]] = OrderedDict()
         self.epoch = 0
-        profiles = self.card["config"].get("observations", [IDEAL])
-        if observation not in profiles:
-            raise UserError(f"{self.root} holds no observation {observation!r}; it holds: {', '.join(profiles)}")
-        self.observed = {k: k if observation == IDEAL else f"{observation}/{k}" for k in ("keypoints", "surface_points")}
+        check_observation(self.root, self.card, observation)
+        self.observed = {k: observed_key(k, observation) for k in ("keypoints", "surface_points")}
         stored = self.card["config"]["queries"]
         if queries > stored:
             raise UserError(f"{queries} queries per sample asked, the dataset stores {stored}")
@@ -76,9 +72,10 @@ class ShardSamples(torch.utils.data.Dataset):
         if name in self._cache:
             self._cache.move_to_end(name)
             return self._cache[name]
-        with np.load(self.root / "shards" / f"{name}.npz") as z:
-            arrays = {k: z[k] for k in ("query_points", "sdf", "query_stratum")}
-            arrays.update({k: z[stored] for k, stored in self.observed.items()})
+        stored = Shard(shard_path(self.root, name)).arrays(("query_points", "sdf", "query_stratum",
+                                                            *self.observed.values()))
+        arrays = {k: stored[k] for k in ("query_points", "sdf", "query_stratum")}
+        arrays.update({k: stored[key] for k, key in self.observed.items()})
         if np.isnan(arrays["keypoints"]).any():
             arrays["keypoints"] = np.stack([fill_missing_keypoints(k) for k in arrays["keypoints"]]).astype(np.float32)
         if self.neighbours:                         # per row: (point cloud, winding numbers), built on first use

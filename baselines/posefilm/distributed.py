@@ -17,7 +17,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from generators.errors import UserError
+from core.errors import UserError
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ from torch import nn
 
 from baselines.posefilm.model import PoseFiLM
 from baselines.posefilm.train import CHECKPOINT_FORMAT, load_checkpoint, model_from_checkpoint, save_checkpoint
-from generators.errors import UserError
+from core.errors import UserError
 
 FORMATS = ("torchscript", "onnx")
 

@@ -20,12 +20,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from baselines.base import Observation, SDFMethod
-from baselines.run_files import resolve_checkpoint as find_checkpoint
+from baselines.base import SDFMethod
 from baselines.geometry import fill_missing_keypoints
-from baselines.posefilm.model import PELVIS, FoldedPointNet, centre_on_pelvis, parameter_count
 from baselines.posefilm.local_features import frame_cloud, local_features
+from baselines.posefilm.model import PELVIS, FoldedPointNet, centre_on_pelvis, parameter_count
 from baselines.posefilm.train import load_checkpoint, model_from_checkpoint, neighbours
+from baselines.training import resolve_checkpoint as find_checkpoint
+from core.types import Observation
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 SHIPPED = "posefilm-synthetic.pt"
@@ -67,7 +68,7 @@ class PoseFiLMMethod(SDFMethod):
         return self._parameters
 
     def training_data(self) -> dict:
-        """The checkpoint's training split (:func:`generators.leakage.split_identity`) and the
+        """The checkpoint's training split (:func:`dataset.leakage.split_identity`) and the
         observation profile it trained on."""
         return self._training_data
 

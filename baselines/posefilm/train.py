@@ -1,16 +1,13 @@
 """Training PoseFiLM: AdamW, warm-up then cosine, gradient clipping, validation every N epochs,
 early stopping, best and last checkpoints, resumable after a kill, seeded.
 
-A run directory holds ``last.pt`` (everything to resume, written after every epoch),
-``best.pt`` (the weights with the best validation loss), ``log.csv`` (one row per epoch) and
-``training.json`` (config, dataset hash, curves, best validation metrics). Every write is
-atomic. Training draws depend only on (seed, epoch), so a resumed run continues exactly as an
-uninterrupted one would have.
+The run directory's files, resuming and the guards are :class:`baselines.training.TrainingRun`'s
+(``best.pt`` holds the weights with the best validation loss). Training draws depend only on
+(seed, epoch), so a resumed run continues exactly as an uninterrupted one would have.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -21,18 +18,19 @@ import numpy as np
 import torch
 from torch.nn.parallel import DistributedDataParallel
 
-from baselines.run_files import config_from_dict, read_checkpoint, save_checkpoint, write_log
+from baselines.geometry import fill_missing_keypoints
 from baselines.posefilm.data import ShardSamples
 from baselines.posefilm.distributed import (Ranks, TrainStep, global_batchnorm, local_slice, mean_over_ranks, setup,
-                                           share_of_sum, teardown)
+                                            share_of_sum, teardown)
 from baselines.posefilm.local_features import frame_cloud, local_features
 from baselines.posefilm.losses import LossWeights, training_loss
 from baselines.posefilm.model import ModelConfig, PoseFiLM, centre_on_pelvis, parameter_count
-from generators.errors import UserError
-from baselines.geometry import fill_missing_keypoints
-from generators.leakage import split_identity
-from generators.plan import rng_for
-from generators.writer import write_json
+from baselines.training import TrainingRun, config_from_dict, read_checkpoint
+from core.errors import UserError
+from core.metrics import accuracy
+from core.seeds import rng_for
+from dataset.frames import load_eval_set
+from dataset.leakage import split_identity
 
 CHECKPOINT_FORMAT = "humansdf-posefilm/1"
 LOG_COLUMNS = ("epoch", "step", "lr", "loss", "sdf", "sign", "chamfer", "latent", "val_loss", "val_mae",
@@ -74,15 +72,6 @@ class TrainConfig:
 
     def to_dict(self) -> dict:
         return asdict(self)
-
-
-class TrainingDiverged(UserError):
-    """The loss became NaN or infinite; the last good checkpoint is kept."""
-
-
-def _resumable(config: dict) -> dict:
-    """The config without what may change on resume (the wall-clock budget)."""
-    return {k: v for k, v in config.items() if k != "max_minutes"}
 
 
 def learning_rate(step: int, steps_per_epoch: int, config: TrainConfig) -> float:
@@ -172,8 +161,6 @@ def validation_batches(val, config: TrainConfig) -> list[dict]:
 @torch.no_grad()
 def validate(model: PoseFiLM, batches: list[dict], config: TrainConfig, device: str | None = None) -> dict:
     """Loss, MAE and sign accuracy on the validation batches (:func:`validation_batches`)."""
-    from benchmark.metrics import accuracy
-
     model.eval()
     preds, losses = [], []
     for batch in batches:
@@ -201,14 +188,11 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
            log: Callable[[str], None], ranks: Ranks) -> dict:
     from tqdm import tqdm
 
-    from benchmark.frames import load_eval_set
-
-    if config.device == "cuda" and not torch.cuda.is_available():
-        raise UserError("device cuda: no CUDA GPU is visible to torch; set \"device\": \"cpu\" in the config")
     run = Path(run)
-    last = run / "last.pt"
-    if last.exists() and not resume:
-        raise UserError(f"{run} already holds a training run; pass --resume to continue it or choose another --out")
+    files = TrainingRun(run, CHECKPOINT_FORMAT, "PoseFiLM", config.to_dict(),
+                        {**split_identity(data_root, "train"), "observation": config.observation}, LOG_COLUMNS,
+                        {"epoch": 0, "step": 0, "history": [], "best": None, "stale": 0, "seconds": 0.0})
+    files.check_start(config.device, resume)
     train_set = ShardSamples(data_root, "train", config.queries, config.seed, config.uniform_only, config.cache_shards,
                              neighbours(config.model), config.observation)
     if len(train_set) < config.batch_size:
@@ -226,27 +210,12 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
         global_batchnorm(model, device)
         step_module = DistributedDataParallel(step_module, device_ids=[ranks.local_rank] if device != "cpu" else None)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    dataset = {**split_identity(data_root, "train"), "observation": config.observation}
-    state = {"epoch": 0, "step": 0, "history": [], "best": None, "stale": 0, "seconds": 0.0}
-    if resume and last.exists():
-        ckpt = load_checkpoint(last)
-        if _resumable(ckpt["train_config"]) != _resumable(json.loads(json.dumps(config.to_dict()))):
-            raise UserError(f"{last} was trained with another config; resume with the same --config")
-        if ckpt["dataset"]["content_hash"] != dataset["content_hash"]:
-            raise UserError(f"{last} was trained on another dataset (content hash {ckpt['dataset']['content_hash'][:12]}...)")
-        model.load_state_dict(ckpt["state_dict"])
-        optimiser.load_state_dict(ckpt["optimizer"])
-        state = ckpt["state"]
-        log(f"resuming {run} after epoch {state['epoch']}")
+    if resume:
+        files.resume(model, optimiser, log)
+    state, architecture = files.state, {"model_config": config.model.to_dict()}
     steps_per_epoch = len(train_set) // config.batch_size
 
-    def checkpoint(weights_only: bool = False) -> dict:
-        return {"format": CHECKPOINT_FORMAT, "model_config": config.model.to_dict(),
-                "train_config": json.loads(json.dumps(config.to_dict())), "dataset": dataset,
-                "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-                **({} if weights_only else {"optimizer": optimiser.state_dict(), "state": state})}
-
-    started = time.perf_counter() - state["seconds"]
+    started = files.clock()
     bar = tqdm(total=config.epochs, initial=state["epoch"], desc="train", unit="epoch", disable=not progress)
     model.train()
     while state["epoch"] < config.epochs and state["stale"] < config.patience:
@@ -261,9 +230,7 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             values = mean_over_ranks({"loss": float(loss.detach()), **terms}, ranks)
-            if not math.isfinite(values["loss"]):
-                raise TrainingDiverged(f"loss became {values['loss']} at step {state['step']} (epoch {epoch}); "
-                                       f"{last if last.exists() else 'no checkpoint'} holds the last good state")
+            files.check_finite(values["loss"], epoch)
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             optimiser.step()
             state["step"] += 1
@@ -277,27 +244,23 @@ def _train(data_root: Path, run: Path, config: TrainConfig, resume: bool, progre
                 state["best"] = {k: row[k] for k in ("epoch", "val_loss", "val_mae", "val_sign_accuracy")}
                 state["stale"] = 0
                 if ranks.main:
-                    save_checkpoint(run / "best.pt", checkpoint(weights_only=True))
+                    files.save_best(architecture, model)
             else:
                 state["stale"] += config.val_every
         state["seconds"] = time.perf_counter() - started
         row["seconds"] = state["seconds"]
         state["history"].append(row)
         if ranks.main:
-            save_checkpoint(last, checkpoint())
-            write_log(run / "log.csv", state["history"], LOG_COLUMNS)
+            files.end_epoch(architecture, model, optimiser)
         bar.update(1)
         bar.set_postfix(loss=f"{row['loss']:.4g}", **({"val_mae": f"{row['val_mae']:.4f}"} if "val_mae" in row else {}))
-        out_of_time = config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes
-        if mean_over_ranks({"out": float(out_of_time)}, ranks)["out"] > 0:     # every rank stops at the same epoch
+        if mean_over_ranks({"out": float(files.over_budget(config.max_minutes))}, ranks)["out"] > 0:   # every rank stops at the same epoch
             log(f"stopping after epoch {epoch + 1}: the {config.max_minutes} min budget is spent")
             break
     bar.close()
-    record = {"config": config.to_dict(), "dataset": dataset, "parameter_count": parameter_count(model),
+    record = {"config": config.to_dict(), "dataset": files.dataset, "parameter_count": parameter_count(model),
               "epochs": state["epoch"], "steps": state["step"], "seconds": state["seconds"], "best": state["best"],
               "stopped_early": state["stale"] >= config.patience, "torch": torch.__version__,
               "device": config.device, "threads": torch.get_num_threads(), "processes": ranks.world,
               "history": state["history"]}
-    if ranks.main:
-        write_json(run / "training.json", record)
-    return record
+    return files.finish(record) if ranks.main else record

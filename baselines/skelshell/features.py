@@ -36,10 +36,9 @@ import numpy as np
 import pykdtree
 from pykdtree.kdtree import KDTree
 
-from baselines.base import Observation
 from baselines.capsules import RADIUS_FRACTIONS
 from baselines.geometry import BODY_SEGMENTS, L_HIP, NECK, PELVIS, R_HIP, fill_missing_keypoints, skeleton, stature
-from generators.sensors.profiles import CameraModel
+from core.types import CameraModel, Observation
 
 SCALE = 10.0
 CELL_PX = 10            # depth-map cell, pixels

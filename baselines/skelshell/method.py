@@ -15,11 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Observation, SDFMethod
-from baselines.run_files import resolve_checkpoint
+from baselines.base import SDFMethod
 from baselines.skelshell.features import capsule_table, frame_state, query_features, single_threaded_kdtree
 from baselines.skelshell.model import FoldedNet, parameter_count
 from baselines.skelshell.train import INPUTS, load_checkpoint, model_from_checkpoint
+from baselines.training import resolve_checkpoint
+from core.types import Observation
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
 CHUNK = 4096            # queries per block in query()

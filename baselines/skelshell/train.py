@@ -1,14 +1,13 @@
 """Training SkelShell: per-query features computed once from the train split (the method's own
 ``prepare`` and feature code), then the small network fitted to them with AdamW and a cosine
-schedule; validation every epoch on fixed val frames; ``best.pt`` (lowest val MAE) and
-``last.pt`` (everything to resume) written atomically after every epoch, with ``log.csv`` and
-``training.json``. Kill it and rerun with ``--resume``: the features are recomputed (they are
+schedule; validation every epoch on fixed val frames. The run directory's files, resuming and
+the guards are :class:`baselines.training.TrainingRun`'s (``best.pt`` holds the weights of the
+lowest val MAE). Kill it and rerun with ``--resume``: the features are recomputed (they are
 deterministic) and training continues after the last finished epoch, in the same order.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -18,13 +17,13 @@ from typing import Callable
 import numpy as np
 import torch
 
-from baselines.run_files import config_from_dict, read_checkpoint, save_checkpoint, write_log
 from baselines.skelshell.features import capsule_table, frame_state, query_features
 from baselines.skelshell.model import NetConfig, SkelShellNet, parameter_count
-from generators.errors import UserError
-from generators.leakage import split_identity
-from generators.plan import rng_for
-from generators.writer import write_json
+from baselines.training import TrainingRun, config_from_dict, read_checkpoint
+from core.metrics import accuracy, safety
+from core.seeds import rng_for
+from dataset.frames import load_eval_set
+from dataset.leakage import split_identity
 
 CHECKPOINT_FORMAT = "humansdf-skelshell/1"
 INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
@@ -77,7 +76,7 @@ class FeatureTable:
 
 
 def feature_table(data, k: int) -> FeatureTable:
-    """The features of every frame and query of an :class:`benchmark.frames.EvalSet`, each frame
+    """The features of every frame and query of an :class:`dataset.frames.EvalSet`, each frame
     seen as the method sees it (:meth:`EvalSet.observation` with :data:`INPUTS`)."""
     features, nearest, prior = [], [], []
     for i in range(len(data.sample_ids)):
@@ -136,14 +135,11 @@ def model_from_checkpoint(ckpt: dict) -> SkelShellNet:
 def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = False,
           log: Callable[[str], None] = lambda _: None) -> dict:
     """Train on ``data_root``'s train split, validate on its val split; returns the training record."""
-    from benchmark.frames import load_eval_set
-    from benchmark.metrics import accuracy, safety
-
-    run, last = Path(run), Path(run) / "last.pt"
-    if config.device == "cuda" and not torch.cuda.is_available():
-        raise UserError("device cuda: no CUDA GPU is visible to torch; set \"device\": \"cpu\" in the config")
-    if last.exists() and not resume:
-        raise UserError(f"{run} already holds a training run; pass --resume to continue it or choose another --out")
+    run = Path(run)
+    files = TrainingRun(run, CHECKPOINT_FORMAT, "SkelShell", config.to_dict(),
+                        {**split_identity(data_root, "train"), "observation": config.observation}, LOG_COLUMNS,
+                        {"epoch": 0, "step": 0, "history": [], "best": None, "seconds": 0.0})
+    files.check_start(config.device, resume)
     started = time.perf_counter()
     frames = config.train_frames or split_size(data_root, "train")
     train_set = load_eval_set(data_root, "train", frames=frames, queries=config.queries, seed=config.seed,
@@ -159,28 +155,13 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
     model.set_normalisation(torch.from_numpy(table.features[::7]))
     model.to(config.device)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
-    dataset = {**split_identity(data_root, "train"), "observation": config.observation}
-    state = {"epoch": 0, "step": 0, "history": [], "best": None, "seconds": 0.0}
-    if resume and last.exists():
-        ckpt = load_checkpoint(last)
-        if ckpt["train_config"] != json.loads(json.dumps(config.to_dict())):
-            raise UserError(f"{last} was trained with another config; resume with the same --config")
-        if ckpt["dataset"]["content_hash"] != dataset["content_hash"]:
-            raise UserError(f"{last} was trained on another dataset")
-        model.load_state_dict(ckpt["state_dict"])
-        optimiser.load_state_dict(ckpt["optimizer"])
-        state = ckpt["state"]
-        log(f"resuming {run} after epoch {state['epoch']}")
+    if resume:
+        files.resume(model, optimiser, log)
+    state, architecture = files.state, {"net_config": config.net.to_dict()}
     run.mkdir(parents=True, exist_ok=True)
     rows, steps_per_epoch = len(table.sdf), len(table.sdf) // config.batch_size
     tensors = [torch.from_numpy(a).to(config.device) for a in (table.features, table.nearest, table.capsule, table.sdf)]
-    clock = time.perf_counter() - state["seconds"]
-
-    def checkpoint(full: bool) -> dict:
-        return {"format": CHECKPOINT_FORMAT, "net_config": config.net.to_dict(),
-                "train_config": json.loads(json.dumps(config.to_dict())), "dataset": dataset,
-                "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
-                **({"optimizer": optimiser.state_dict(), "state": state} if full else {})}
+    clock = files.clock()
 
     while state["epoch"] < config.epochs:
         order = torch.from_numpy(rng_for(config.seed, "skelshell-order", state["epoch"]).permutation(rows)).to(config.device)
@@ -193,8 +174,7 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
                 group["lr"] = lr
             x, d, s, g = (t[pick] for t in tensors)
             loss = loss_of(model(x, d, s), g, config.miss_weight)
-            if not torch.isfinite(loss):
-                raise UserError(f"loss became {float(loss)} at step {state['step']}; {last} holds the last good epoch")
+            files.check_finite(float(loss), state["epoch"])
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
@@ -213,17 +193,15 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
         state["history"].append(row)
         if state["best"] is None or row["val_mae"] < state["best"]["val_mae"]:
             state["best"] = {k: row[k] for k in ("epoch", "val_mae", "val_sign_accuracy", "val_missed_contact_rate")}
-            save_checkpoint(run / "best.pt", checkpoint(full=False))
-        save_checkpoint(last, checkpoint(full=True))
-        write_log(run / "log.csv", state["history"], LOG_COLUMNS)
+            files.save_best(architecture, model)
+        files.end_epoch(architecture, model, optimiser)
         log(f"epoch {state['epoch']}: loss {row['loss']:.5f}, val MAE {row['val_mae']:.4f} m, sign "
             f"{100 * row['val_sign_accuracy']:.2f} %, missed {100 * row['val_missed_contact_rate']:.2f} %")
-        if config.max_minutes is not None and state["seconds"] > 60 * config.max_minutes:
+        if files.over_budget(config.max_minutes):
             log(f"stopping after epoch {state['epoch']}: the {config.max_minutes} min budget is spent")
             break
-    record = {"config": config.to_dict(), "dataset": dataset, "parameter_count": parameter_count(model),
+    record = {"config": config.to_dict(), "dataset": files.dataset, "parameter_count": parameter_count(model),
               "epochs": state["epoch"], "steps": state["step"], "seconds": state["seconds"] + feature_seconds,
               "feature_seconds": feature_seconds, "best": state["best"], "torch": torch.__version__,
               "threads": torch.get_num_threads(), "history": state["history"]}
-    write_json(run / "training.json", record)
-    return record
+    return files.finish(record)

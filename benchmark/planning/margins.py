@@ -16,9 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Observation, SDFMethod
+from baselines.base import SDFMethod
 from benchmark.calibration import VARIANTS, best_variant, point_margins
-from generators.errors import UserError
+from core.errors import UserError
+from core.types import Observation
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ from typing import Callable
 import numpy as np
 
 from benchmark.planning.robot import JOINT_LIMITS
-from generators.errors import UserError
+from core.errors import UserError
 
 PLANNERS = ("rrtconnect", "rrt")
 Validity = Callable[[np.ndarray], np.ndarray]

@@ -19,16 +19,17 @@ import numpy as np
 
 from baselines.mesh_gt import ExactGT
 from baselines.registry import make_method
-from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.calibration import PRED_BANDS
+from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
 from benchmark.planning.margins import Margin, MarginedMethod
 from benchmark.planning.robot import SphereModel
 from benchmark.planning.scene import CONTROL_HZ, PERSON_MOTION, DatasetPeople, make_scene
 from benchmark.planning.sensing import observe_track
 from benchmark.records import environment, method_block, write_checked
+from benchmark.report import markdown_table
+from core.types import IDEAL
 from generators.bodies import load_body_model
-from generators.sensors.profiles import IDEAL
 from schemas import schema_errors
 
 UNSOLVABLE = ("start_in_collision", "goal_in_collision")
@@ -173,6 +174,4 @@ def planning_rows(record: dict) -> list[list[str]]:
 
 def planning_table(record: dict) -> str:
     """The summaries as a markdown table, one row per method."""
-    from benchmark.report import markdown_table
-
     return "\n".join(markdown_table(PLANNING_COLUMNS, planning_rows(record)))

@@ -13,16 +13,18 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Camera, Mesh, Observation
 from baselines.mesh_gt import ExactGT
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.robot import JOINT_LIMITS, SphereModel
+from core.errors import UserError
+from core.shards import Shard, shard_path
+from core.types import Mesh, Observation, cameras_at
+from dataset.reader import read_manifest, require_dataset
 from generators.bodies.base import BodyModel
-from generators.errors import UserError
 from generators.motion.procedural import make_sequence
 from generators.motion.skeleton import JOINT_INDEX
-from generators.dataset import require_dataset
 from generators.sampling import SurfaceSampler
+from generators.sensors.profiles import PROFILES
 from generators.shard_builder import place_on_floor
 
 CONTROL_HZ = 30.0
@@ -71,10 +73,7 @@ class PersonTrack:
         if self.observed_points is None:
             return Observation.for_inputs(inputs, keypoints=self.keypoints[frame],
                                           surface_points=self.surface_points[frame], mesh=mesh)
-        from generators.sensors.profiles import PROFILES
-
-        cameras = tuple(Camera(pose.astype(np.float64), model)
-                        for pose, (_, model) in zip(self.camera_poses[frame], PROFILES[self.profile].cameras))
+        cameras = cameras_at(self.camera_poses[frame], [model for _, model in PROFILES[self.profile].cameras])
         return Observation.for_inputs(inputs, keypoints=self.observed_keypoints[frame],
                                       surface_points=self.observed_points[frame], mesh=mesh,
                                       keypoint_confidence=self.keypoint_confidence[frame], cameras=cameras)
@@ -167,11 +166,8 @@ class DatasetPeople:
     frame order (the split must store meshes: val and test do)."""
 
     def __init__(self, root: Path, split: str = "test") -> None:
-        import pyarrow.parquet as pq
-
         self.root, self.split = require_dataset(Path(root)), split
-        m = pq.read_table(self.root / "manifest.parquet",
-                          columns=["sequence_id", "split", "shape_variant", "frame_index", "shard", "row"]).to_pydict()
+        m = read_manifest(self.root, ["sequence_id", "split", "shape_variant", "frame_index", "shard", "row"])
         rows: dict[str, list] = {}
         for seq, sp, var, frame, shard, row in zip(*m.values()):
             if sp == split and var == 0:
@@ -185,11 +181,11 @@ class DatasetPeople:
         sequence = list(self.sequences)[int(rng.integers(len(self.sequences)))]
         arrays = {"vertices": [], "keypoints": [], "surface_points": []}
         for _, shard, row in self.sequences[sequence]:
-            with np.load(self.root / "shards" / f"{shard}.npz") as z:
-                if "vertices" not in z.files:
-                    raise UserError(f"{shard} stores no meshes, which scoring needs; take people from val or test")
-                for key in arrays:
-                    arrays[key].append(z[key][row])
+            stored = Shard(shard_path(self.root, shard))
+            if "vertices" not in stored:
+                raise UserError(f"{shard} stores no meshes, which scoring needs; take people from val or test")
+            for key, rows in stored.arrays(arrays).items():
+                arrays[key].append(rows[row])
         return placement.track(sequence, *(np.stack(arrays[k]) for k in arrays), self.faces)
 
 

@@ -16,9 +16,10 @@ import math
 import numpy as np
 
 from benchmark.planning.scene import CONTROL_HZ, PersonTrack
-from generators.errors import UserError
+from core.errors import UserError
+from core.types import IDEAL
 from generators.sensors.observe import SampleKey, observe
-from generators.sensors.profiles import IDEAL, PROFILES
+from generators.sensors.profiles import PROFILES
 from generators.sensors.rig import PELVIS, facing, rig_draw
 
 

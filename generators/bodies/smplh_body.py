@@ -22,8 +22,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from core.errors import UserError
 from generators.bodies.base import BodyBatch, BodyModel
-from generators.errors import UserError
 from generators.motion.skeleton import KEYPOINT_JOINTS, NUM_JOINTS
 
 GENDERS = {"male": 0.0, "female": 1.0, "neutral": 0.5}

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from generators.errors import UserError
+from core.errors import UserError
 from generators.motion.base import MotionSequence
 from generators.motion.mocap_clip import MocapFileError
 from generators.motion.skeleton import NUM_JOINTS

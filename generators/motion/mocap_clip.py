@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from generators.errors import UserError
+from core.errors import UserError
 
 INCHES_PER_UNIT = 1 / 0.45          # CMU / HDM05: ``:units length 0.45`` (BVH conversions use the same units)
 METRES_PER_UNIT = 0.0254 * INCHES_PER_UNIT

@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-from generators.errors import UserError
+from core.errors import UserError
 from generators.motion.asf_amc import read_amc, read_asf
 from generators.motion.base import MotionSequence
 from generators.motion.bvh import read_bvh

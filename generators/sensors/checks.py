@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from generators.plan import rng_for
+from core.seeds import rng_for
+from core.types import CameraModel
+from generators.sampling import sample_surface
 from generators.sensors.depth import RayCaster, depth_view, project
 from generators.sensors.keypoints import ar1_state, estimate_keypoints
-from generators.sensors.profiles import JOINT_SIGMA_MULTIPLIER, CameraModel, KeypointModel
+from generators.sensors.profiles import JOINT_SIGMA_MULTIPLIER, KeypointModel
 
 CENTRAL_PX = 120        # the plane check reads pixels within 120 px of the image centre (incidence < 14 deg)
 
@@ -39,8 +41,6 @@ def seen_fraction(vertices: np.ndarray, faces: np.ndarray, poses: list[np.ndarra
                   samples: int = 20_000, seed: int = 0) -> float:
     """Share of the surface area (``samples`` area-weighted points) that at least one camera at
     ``poses`` (world-from-camera) has in its image, in range and unoccluded."""
-    from generators.sampling import sample_surface
-
     points = sample_surface(vertices, faces, samples, np.random.default_rng(seed)).points
     caster = RayCaster(vertices, faces)
     seen = np.zeros(len(points), bool)

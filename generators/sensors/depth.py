@@ -15,9 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.types import CameraModel
 from generators.sensors.profiles import (DEPTH_STEP_M, EDGE_JUMP_M, FLYING_FRACTION, TOF_OFFSET_BASE_M,
-                                         TOF_OFFSET_PER_M, CameraModel, dropout_probability, lateral_sigma_px,
-                                         stereo_sigma_z, tof_sigma_z)
+                                         TOF_OFFSET_PER_M, dropout_probability, lateral_sigma_px, stereo_sigma_z,
+                                         tof_sigma_z)
 
 CELL_PX = 4
 STEREO_VISIBILITY_TOLERANCE_M = 0.002

@@ -12,10 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from generators.plan import rng_for
+from core.seeds import rng_for
+from core.types import IDEAL
 from generators.sensors.depth import DepthView, RayCaster, depth_view
 from generators.sensors.keypoints import ar1_state, estimate_keypoints, occluded_joints
-from generators.sensors.profiles import IDEAL, POINTS_PER_OBSERVATION, PROFILES
+from generators.sensors.profiles import POINTS_PER_OBSERVATION, PROFILES
 from generators.sensors.rig import RigDraw, camera_poses, rig_draw
 from schemas import load_schema
 

@@ -8,41 +8,12 @@ the protocol: results under one name compare across releases.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import numpy as np
 
-
-@dataclass(frozen=True)
-class CameraModel:
-    """A pinhole depth camera (no lens distortion: the depth pipeline undistorts).
-
-    ``width x height`` pixels, focal lengths ``fx, fy`` and principal point ``cx, cy`` in pixels,
-    valid range ``z_min..z_max`` metres along the optical axis. ``kind`` is ``"tof"`` (one ray
-    origin) or ``"stereo"`` (a point must be seen from both origins, ``baseline`` metres apart
-    along the camera's x axis).
-    """
-
-    name: str
-    kind: str
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    z_min: float
-    z_max: float
-    baseline: float = 0.0
-
-    def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "CameraModel":
-        """The model a dataset card describes (other keys, such as the camera's rig role, ignored)."""
-        return cls(**{f.name: d[f.name] for f in fields(cls)})
-
+from core.errors import UserError
+from core.types import IDEAL, CameraModel
 
 # Azure Kinect DK, NFOV unbinned: 640 x 576, 75 x 65 deg, 0.5-3.86 m (Microsoft hardware specification).
 AZURE_NFOV = CameraModel("azure-kinect-nfov", "tof", 640, 576, 504.0, 504.0, 320.0, 288.0, 0.5, 3.86)
@@ -112,7 +83,6 @@ PROFILES: dict[str, Profile] = {p.name: p for p in (
     Profile("stereo-1", (("A", REALSENSE_D435),), RGBD),
     Profile("tof-1-mono", (("A", AZURE_NFOV),), MONO),
 )}
-IDEAL = "ideal"
 
 
 def tof_sigma_z(z: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -152,8 +122,6 @@ def dropout_probability(theta: np.ndarray) -> np.ndarray:
 
 def parse_profiles(text: str | list[str] | tuple[str, ...]) -> tuple[str, ...]:
     """Profile names from ``"ideal,tof-1"`` (or a list), validated, in :data:`PROFILES` order, ``ideal`` always first."""
-    from generators.errors import UserError
-
     names = [n.strip() for n in (text.split(",") if isinstance(text, str) else text) if n.strip()]
     unknown = [n for n in names if n not in PROFILES]
     if unknown:

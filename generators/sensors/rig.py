@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from generators.plan import rng_for
+from core.seeds import rng_for
 
 PELVIS, L_HIP, R_HIP, SPINE2 = 0, 1, 2, 6
 BASE_DISTANCE_M = (0.8, 1.6)

@@ -9,7 +9,7 @@ import numpy as np
 from benchmark.planning.execute import SceneOutcome
 from benchmark.planning.robot import flange_positions, forward_kinematics
 from benchmark.planning.scene import CONTROL_HZ, Scene
-from generators.render import save_figure
+from pictures.samples import save_figure
 
 
 def _draw(ax, scene: Scene, q: np.ndarray, step: int, title: str) -> None:

@@ -1,4 +1,4 @@
-"""Atomic, byte-deterministic writers for shards, the manifest and the dataset card.
+"""Atomic, byte-deterministic files: shards, the manifest, the dataset card, records, checkpoints.
 
 Every file is written to ``<name>.tmp-<pid>`` in its final directory and renamed into place,
 so no partial file is ever visible under its final name. NPZ archives carry a fixed zip
@@ -85,18 +85,3 @@ def file_sha256(path: Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             h.update(chunk)
     return h.hexdigest()
-
-
-LOCAL_CONFIG_KEYS = ("mocap_dir", "amass_dir", "smplh_dir")   # where the user's files lie: not what the data is
-
-
-def content_hash(card: dict) -> str:
-    """The dataset's identity: sha256 over the hash of every file that defines its data (each
-    shard, ``faces.npy``, ``manifest.parquet`` (the splits), one line each, sorted) and of the
-    config that made it (without the local folders it read from). Editing any of them, or the
-    card's config, changes it; ``validate`` recomputes it."""
-    config = {k: v for k, v in card["config"].items() if k not in LOCAL_CONFIG_KEYS}
-    lines = [f"{name} {digest}" for name, digest in card["shards"].items()]
-    lines += [f"faces.npy {card['faces_sha256']}", f"manifest.parquet {card['manifest_sha256']}",
-              f"config {hashlib.sha256(json_bytes(config)).hexdigest()}"]
-    return hashlib.sha256("\n".join(sorted(lines)).encode()).hexdigest()

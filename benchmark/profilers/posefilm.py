@@ -8,21 +8,23 @@ evaluation set and the harness's timing points, in eager mode at the given preci
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from benchmark.frames import EvalSet
-from generators.errors import UserError
+from baselines.posefilm.method import SHIPPED, PoseFiLMMethod
+from baselines.posefilm.model import centre_on_pelvis
+from benchmark.profilers import BenchOptions
+from benchmark.records import environment
 from benchmark.timing import StageRow, clock_for, measure, stage_timer
+from core.errors import UserError
+from dataset.frames import EvalSet, load_eval_set
 
 
 def run_stage_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], precision: str = "fp32",
                     device: str = "cpu", warmup: int = 10, runs: int = 100, seed: int = 0) -> list[StageRow]:
     """Time each stage of the ``checkpoint``'s model on ``data``'s frame 0."""
-    from baselines.posefilm.method import PoseFiLMMethod
-    from baselines.posefilm.model import centre_on_pelvis
-
     method = PoseFiLMMethod(checkpoint=checkpoint, precision=precision, device=device)
     model, clock = method.model, clock_for(device)
     if model.local_count:
@@ -52,10 +54,6 @@ def run_stage_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], prec
     return rows
 
 
-def rows_as_dicts(rows: list[StageRow]) -> list[dict]:
-    return [asdict(r) for r in rows]
-
-
 PATHS = (("eager fp32", "fp32", False), ("eager bf16", "bf16", False), ("compiled fp32", "fp32", True),
          ("compiled bf16", "bf16", True))
 
@@ -79,8 +77,6 @@ def run_path_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], devic
     """Every inference path of :class:`~baselines.posefilm.method.PoseFiLMMethod`, side by side."""
     import time
 
-    from baselines.posefilm.method import PoseFiLMMethod
-
     clock = clock_for(device)
     obs = data.observation(0, frozenset({"keypoints", "surface_points"}))
     points = {n: data.timing_points(0, n, seed, 0) for n in sizes}
@@ -100,3 +96,30 @@ def run_path_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], devic
         deviation = np.abs(pred - reference)
         rows.append(PathRow(label, prepare, query, speedup, float(deviation.max()), float(deviation.mean()), first))
     return rows
+
+
+def run(options: BenchOptions, log=print) -> dict:
+    """Every stage, then every inference path, of a PoseFiLM checkpoint on ``options.data``'s
+    test frame 0."""
+    if not options.data:
+        raise UserError("bench posefilm needs --data DIR/<dataset>/<version> (its test frame 0 is timed)")
+    sizes = options.sizes
+    data = load_eval_set(Path(options.data), frames=1, seed=options.seed)
+    checkpoint = options.checkpoint or SHIPPED
+    rows = run_stage_bench(data, checkpoint, sizes, options.precision, options.device, seed=options.seed)
+    log(f"{'stage':<28} {'per':<14} {'median ms':>10} {'p90 ms':>9}")
+    for r in rows:
+        log(f"{r.stage:<28} {r.per:<14} {r.median_ms:>10.3f} {r.p90_ms:>9.3f}")
+    paths = run_path_bench(data, checkpoint, sizes, options.device, seed=options.seed)
+    log(f"\n{'path':<14} {'prepare ms':>10} " + " ".join(f"{'q' + str(n) + ' ms':>10}" for n in sizes)
+        + " " + " ".join(f"{'x' + str(n):>7}" for n in sizes) + f" {'max |d| m':>10} {'mean |d| m':>10} {'first s':>8}")
+    for p in paths:
+        log(f"{p.path:<14} {p.prepare_ms:>10.3f} " + " ".join(f"{p.query_ms[str(n)]:>10.3f}" for n in sizes) + " "
+            + " ".join(f"{p.speedup[str(n)]:>7.2f}" for n in sizes)
+            + f" {p.max_deviation_m:>10.5f} {p.mean_deviation_m:>10.6f} {p.first_call_s:>8.1f}")
+    log("(x N: eager fp32's prepare + query time over the path's; |d|: deviation from eager fp32 on the frame's "
+        "queries)")
+    return {"bench": "posefilm", "checkpoint": checkpoint, "precision": options.precision,
+            "dataset": {k: data.dataset[k] for k in ("name", "version", "content_hash")},
+            "frame": data.sample_ids[0], "stages": [asdict(r) for r in rows],
+            "paths": [asdict(p) for p in paths], "environment": environment()}

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from generators.dataset import Dataset
-from generators.errors import UserError
-from generators.render import default_samples, draw_slice, predicted, save_figure, truth_slices
+from baselines.registry import make_method
+from core.errors import UserError
+from dataset.reader import Dataset
+from pictures.samples import default_samples, draw_slice, predicted, save_figure, truth_slices
 
 SPACING = 0.005        # m: coarser than show's, as every method of the board draws one
 SAME_AS_TRUTH = 1e-4   # m: a record's MAE below this is the ground truth's field
@@ -28,8 +29,6 @@ def records_to_draw(records: list[dict]) -> list[dict]:
 
 
 def _method_of(record: dict):
-    from baselines.registry import make_method
-
     params = {k: str(v) for k, v in record["method"]["params"].items() if v is not None}
     return make_method(record["method"]["name"], params)
 

@@ -2,7 +2,7 @@
 
 Per sample, two rows: the posed body as a shaded mesh seen from the front, then from its
 right, each beside an SDF slice through the pelvis in that view's plane (frontal, sagittal;
-:mod:`generators.slices`): colour by signed distance, the zero level set drawn as a contour,
+:mod:`pictures.slices`): colour by signed distance, the zero level set drawn as a contour,
 the keypoints near the plane and the observed points on it overlaid. With a method
 (``show --method NAME``) each row goes on with the method's prediction on the same slice and
 its error (prediction - ground truth), as in the paper's Figure 2.
@@ -16,9 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from generators.dataset import Dataset
-from generators.errors import UserError
-from generators.slices import SlicePlane, slice_plane, zero_contours
+from core.errors import UserError
+from dataset.reader import Dataset
+from generators.ground_truth import MeshSDF
+from generators.motion.skeleton import SMPLH_PARENTS
+from pictures.slices import SlicePlane, slice_plane, zero_contours
 
 SDF_RANGE = 0.25       # m: the colour scale of the distance slices
 ERROR_RANGE = 0.05     # m: the colour scale of the error slices
@@ -59,8 +61,6 @@ def truth_slices(sample: dict, faces: np.ndarray, spacing: float = 0.0025,
                  planes: tuple[str, ...] = ("frontal", "sagittal")) -> list[SliceField]:
     """The ground truth on each plane through ``sample``'s pelvis (the planes follow its
     keypoints: pass the ``ideal`` sample, whose keypoints are exact)."""
-    from generators.ground_truth import MeshSDF
-
     if "vertices" not in sample:
         raise UserError(f"sample {sample['sample_id']} is in split {sample['split']!r}, which stores no mesh; "
                         "show a val or test sample (or generate with --train-vertices)")
@@ -207,8 +207,6 @@ def render_retarget(source_joints: np.ndarray, vertices: np.ndarray, keypoints: 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from generators.motion.skeleton import SMPLH_PARENTS
 
     fig = plt.figure(figsize=(8, 4.2 * len(frames)))
     for k, frame in enumerate(frames):

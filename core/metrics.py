@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from benchmark import intervals
-from generators.sampling import STRATUM_NAMES
+from core import intervals
+from core.types import STRATUM_NAMES
 
 # Distance bands on |gt| (metres): contact, near, mid-range, far.
 BANDS = (("lt_1cm", 0.0, 0.01), ("1_5cm", 0.01, 0.05), ("5_25cm", 0.05, 0.25), ("ge_25cm", 0.25, np.inf))
 SAFETY_RANGE_M = 0.25
+RELATIVE_TOLERANCE = 1e-9    # a recomputed figure equals a recorded one within this
 
 
 def accuracy(pred: np.ndarray, gt: np.ndarray) -> dict:
@@ -63,7 +64,7 @@ def evaluate_predictions(pred: np.ndarray, gt: np.ndarray, stratum: np.ndarray, 
 
     With ``groups`` (the index of each point's test sequence, same shape as ``gt``), every
     block also carries ``ci95``: the 95 % bootstrap interval of each figure over sequences
-    (:mod:`benchmark.intervals`, seeded by ``seed``).
+    (:mod:`core.intervals`, seeded by ``seed``).
     """
     pred, gt, stratum = (np.asarray(x).ravel() for x in (pred, gt, stratum))
     pred64, gt64 = pred.astype(np.float64), gt.astype(np.float64)
@@ -81,3 +82,23 @@ def evaluate_predictions(pred: np.ndarray, gt: np.ndarray, stratum: np.ndarray, 
             out[block][name]["ci95"] = intervals.accuracy_ci(pred64[sel], gt64[sel], g[sel], weights)
         out["safety"]["ci95"] = intervals.safety_ci(pred64, gt64, g, weights, SAFETY_RANGE_M)
     return out
+
+
+def metric_differences(recomputed, stored, where: str = "metrics") -> list[str]:
+    """Where two metric trees differ (numbers beyond :data:`RELATIVE_TOLERANCE`), one line each,
+    named by their path from ``where``: what a verifier reports of a record it recomputed."""
+    if isinstance(recomputed, dict) and isinstance(stored, dict):
+        out = []
+        for key in sorted(set(recomputed) | set(stored)):
+            if key not in stored or key not in recomputed:
+                out.append(f"{where}.{key} is {'missing from the record' if key not in stored else 'not recomputed'}")
+            else:
+                out += metric_differences(recomputed[key], stored[key], f"{where}.{key}")
+        return out
+    if isinstance(recomputed, list) and isinstance(stored, list) and len(recomputed) == len(stored):
+        return [d for i, (a, b) in enumerate(zip(recomputed, stored)) for d in metric_differences(a, b, f"{where}[{i}]")]
+    if recomputed is None or stored is None:
+        return [] if recomputed is stored else [f"{where}: record {stored}, recomputed {recomputed}"]
+    if not np.isclose(float(recomputed), float(stored), rtol=RELATIVE_TOLERANCE, atol=1e-12):
+        return [f"{where}: record {stored}, recomputed {recomputed}"]
+    return []

@@ -14,12 +14,14 @@ from __future__ import annotations
 import json
 import tempfile
 import time
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
+from benchmark.profilers import BenchOptions
+from benchmark.records import environment
+from core.shards import Shard
 from generators.executors import Executor
 from generators.ground_truth import MeshSDF
 from generators.pipeline import generate
@@ -49,8 +51,8 @@ def ground_truth_order_speedup(root: Path, samples: int = 20) -> dict:
     (before) and in Z order (after), timed side by side; the results must be equal."""
     faces = np.load(root / "faces.npy")
     shard = next(p for p in sorted((root / "shards").glob("*.npz")) if not p.name.startswith("train-"))
-    with np.load(shard) as z:
-        vertices, queries = z["vertices"][:samples], z["query_points"][:samples]
+    stored = Shard(shard).arrays(("vertices", "query_points"))
+    vertices, queries = stored["vertices"][:samples], stored["query_points"][:samples]
     times = {"given_order_ms": 0.0, "z_order_ms": 0.0}
     for v, q in zip(vertices, queries):
         results = []
@@ -79,3 +81,26 @@ def run_generate_bench(config: GenerateConfig, workers: int = 2, dask: bool = Tr
     return {"config": config.to_dict(), "runs": runs, "ideal_only": ideal, "observations": observations,
             "cmu_protocol": {"samples": CMU_PROTOCOL_SAMPLES, "core_hours": CMU_PROTOCOL_SAMPLES * core / 3600,
                              "hours_on": {str(n): CMU_PROTOCOL_SAMPLES * core / 3600 / n for n in (1, 2, 16, 64)}}}
+
+
+def run(options: BenchOptions, log=print) -> dict:
+    """The executors side by side on a ``sequences`` x ``frames_per_sequence`` synthetic dataset."""
+    config = GenerateConfig(sequences=options.sequences, frames_per_sequence=options.frames_per_sequence,
+                            seed=options.seed)
+    result = run_generate_bench(config, workers=options.workers, dask=options.dask)
+    log(f"{'executor':<34} {'samples':>7} {'wall s':>7} {'samples/s':>9} {'core s/sample':>13}  "
+        + " ".join(f"{k + ' ms':>16}" for k in STAGES))
+    for r in result["runs"]:
+        ms = r["stage_ms_per_sample"]
+        log(f"{r['executor']:<34} {r['samples']:>7} {r['wall_s']:>7.1f} {r['samples_per_s']:>9.2f} "
+            f"{r['core_s_per_sample']:>13.3f}  " + " ".join(f"{ms[k]:>16.1f}" for k in ms))
+    gt = result["runs"][0]["gt_order"]
+    log(f"ground truth, {gt['queries']} queries: {gt['given_order_ms']:.1f} ms in the given order, "
+        f"{gt['z_order_ms']:.1f} ms in Z order ({gt['speedup']:.2f}x, identical values)")
+    obs = result["observations"]
+    log(f"observation profiles {','.join(obs['profiles'])}: {obs['samples_per_s']:.2f} samples/s against "
+        f"{obs['ideal_only_samples_per_s']:.2f} with ideal alone ({obs['rate_ratio']:.2f}x the rate, {obs['executor']})")
+    cmu = result["cmu_protocol"]
+    log(f"full CMU protocol ({cmu['samples']:,} samples): {cmu['core_hours']:.1f} core-hours; "
+        + ", ".join(f"{h:.2f} h on {n} cores" for n, h in cmu["hours_on"].items()))
+    return {"bench": "generate", **result, "environment": environment()}

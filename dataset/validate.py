@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import json
-import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from generators.leakage import LeakageReport, leakage_report
-from generators.sensors.profiles import IDEAL, PROFILES
-from generators.writer import content_hash, file_sha256
+from core.errors import UserError
+from core.files import file_sha256
+from core.shards import Shard
+from core.types import IDEAL
+from dataset.leakage import LeakageReport, leakage_report
+from generators.identity import content_hash
+from generators.sensors.profiles import PROFILES
 from schemas import load_schema
 
 
@@ -145,10 +148,9 @@ def _check_shard(path: Path, name: str, rows: int, sizes: dict, needs_vertices: 
     ``cameras[profile]`` cameras) present with its dtype, shape and values."""
     schema = load_schema("shard")
     try:
-        with np.load(path) as z:
-            arrays = {k: z[k] for k in z.files}
-    except (zipfile.BadZipFile, ValueError, OSError, EOFError) as exc:
-        return [f"{name}: unreadable ({exc})"]
+        arrays = Shard(path, name).arrays()
+    except UserError as exc:
+        return [str(exc)]
     problems = []
     sizes = {**sizes, "n": rows}
     wanted = dict(schema["arrays"])

@@ -29,15 +29,17 @@ from functools import cached_property
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
 import torch
 import torch.utils.data
 
-from baselines.base import INPUTS, Camera, Mesh, Observation
-from generators.errors import UserError
-from generators.plan import rng_for
-from generators.sensors.profiles import IDEAL, CameraModel
+from core.errors import UserError
+from core.seeds import rng_for
+from core.shards import OBSERVED, Shard, observed_key, shard_path
+from core.types import IDEAL, INPUTS, CameraModel, Mesh, Observation, cameras_at
+from dataset.validate import validate_dataset
 
-OBSERVED = ("keypoints", "keypoint_confidence", "surface_points", "camera_poses")
 TRUTH = ("query_points", "sdf", "query_stratum", "surface_normals", "vertices")
 IDENTITY = ("sample_id", "split", "sequence_id", "subject", "motion", "frame_index", "shape_variant")
 
@@ -51,10 +53,8 @@ def require_dataset(root: Path) -> Path:
 
 
 def require_valid(root: Path) -> Path:
-    """``root`` if it is a dataset that passes :func:`generators.validate.validate_dataset`, else
+    """``root`` if it is a dataset that passes :func:`dataset.validate.validate_dataset`, else
     a :class:`UserError` naming the first problem."""
-    from generators.validate import validate_dataset
-
     root = require_dataset(root)
     problems = validate_dataset(root)
     if problems:
@@ -69,24 +69,40 @@ def open_dataset(root: str | Path, validate: bool = True, cache_shards: int = 2)
     return Dataset(require_valid(Path(root)) if validate else require_dataset(Path(root)), cache_shards)
 
 
-class _Shard:
-    """One shard's arrays, each decoded on first use (a sample of one profile needs a few of
-    them; the meshes and the other profiles stay on disk)."""
+def read_card(root: Path) -> dict:
+    """The dataset card ``dataset.json`` of ``root``."""
+    return json.loads((Path(root) / "dataset.json").read_text())
 
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        with np.load(path) as z:
-            self.files = frozenset(z.files)
-        self._arrays: dict[str, np.ndarray] = {}
 
-    def __contains__(self, key: str) -> bool:
-        return key in self.files
+def read_manifest(root: Path, columns: list[str]) -> dict[str, list]:
+    """Columns of ``manifest.parquet``, one list each, in stored (sample) order."""
+    return pq.read_table(Path(root) / "manifest.parquet", columns=columns).to_pydict()
 
-    def __getitem__(self, key: str) -> np.ndarray:
-        if key not in self._arrays:
-            with np.load(self.path) as z:
-                self._arrays[key] = z[key]
-        return self._arrays[key]
+
+def observations_of(card: dict) -> tuple[str, ...]:
+    """The observation profiles every sample of the dataset holds (docs/SENSORS.md)."""
+    return tuple(card["config"].get("observations", [IDEAL]))
+
+
+def check_observation(root: Path, card: dict, observation: str) -> None:
+    """A :class:`UserError` unless the dataset at ``root`` holds profile ``observation``."""
+    held = observations_of(card)
+    if observation not in held:
+        raise UserError(f"{root} holds no observation {observation!r}; it holds: {', '.join(held)} "
+                        "(regenerate with --observations to add profiles)")
+
+
+def check_split(root: Path, splits: list[str], split: str) -> None:
+    """A :class:`UserError` unless ``split`` is among the manifest's ``splits`` column."""
+    if split not in splits:
+        present = [s for s in ("train", "val", "test") if s in splits]
+        raise UserError(f"split {split!r} of {root} has no samples; splits: {', '.join(present)}")
+
+
+def camera_models(card: dict, observation: str) -> list[CameraModel]:
+    """The models of profile ``observation``'s cameras, in stored order (none under ``ideal``)."""
+    return [CameraModel.from_dict(c) for c in card["observations"][observation]["cameras"]] \
+        if observation != IDEAL else []
 
 
 class Dataset:
@@ -95,8 +111,8 @@ class Dataset:
 
     def __init__(self, root: Path, cache_shards: int = 2) -> None:
         self.root = Path(root)
-        self.card: dict = json.loads((self.root / "dataset.json").read_text())
-        self._cache: OrderedDict[str, _Shard] = OrderedDict()
+        self.card: dict = read_card(self.root)
+        self._cache: OrderedDict[str, Shard] = OrderedDict()
         self._cache_shards = max(1, cache_shards)
 
     def __repr__(self) -> str:
@@ -109,7 +125,7 @@ class Dataset:
     @property
     def observations(self) -> tuple[str, ...]:
         """The observation profiles every sample holds (docs/SENSORS.md)."""
-        return tuple(self.card["config"].get("observations", [IDEAL]))
+        return observations_of(self.card)
 
     @property
     def splits(self) -> tuple[str, ...]:
@@ -122,27 +138,22 @@ class Dataset:
 
     @cached_property
     def _rows(self) -> dict[str, list]:
-        import pyarrow.parquet as pq
-
-        return pq.read_table(self.root / "manifest.parquet", columns=list(IDENTITY) + ["shard", "row"]).to_pydict()
+        return read_manifest(self.root, list(IDENTITY) + ["shard", "row"])
 
     def manifest(self):
         """Every sample's row (identity, shard, row, shape, pose, trans) as a pandas DataFrame."""
-        import pandas as pd
-
         return pd.read_parquet(self.root / "manifest.parquet")
 
     def _check(self, observation: str, split: str | None) -> None:
-        if observation not in self.observations:
-            raise UserError(f"{self.root} holds no observation {observation!r}; it holds: {', '.join(self.observations)}")
-        if split is not None and split not in self.splits:
-            raise UserError(f"split {split!r} of {self.root} has no samples; splits: {', '.join(self.splits)}")
+        check_observation(self.root, self.card, observation)
+        if split is not None:
+            check_split(self.root, list(self.splits), split)
 
-    def _shard(self, name: str) -> "_Shard":
+    def _shard(self, name: str) -> Shard:
         if name in self._cache:
             self._cache.move_to_end(name)
             return self._cache[name]
-        shard = self._cache[name] = _Shard(self.root / "shards" / f"{name}.npz")
+        shard = self._cache[name] = Shard(shard_path(self.root, name))
         while len(self._cache) > self._cache_shards:
             self._cache.popitem(last=False)
         return shard
@@ -151,12 +162,11 @@ class Dataset:
         rows = self._rows
         arrays = self._shard(rows["shard"][i])
         r = rows["row"][i]
-        prefix = "" if observation == IDEAL else f"{observation}/"
         sample = {k: rows[k][i] for k in IDENTITY}
         sample["observation"] = observation
         for k in OBSERVED:
-            if prefix + k in arrays:
-                sample[k] = arrays[prefix + k][r]
+            if observed_key(k, observation) in arrays:
+                sample[k] = arrays[observed_key(k, observation)][r]
         sample.setdefault("keypoint_confidence", np.ones(len(sample["keypoints"]), np.float32))
         for k in truth:
             if k in arrays:
@@ -184,9 +194,8 @@ class Dataset:
     def observation(self, sample: dict, inputs: frozenset[str] = INPUTS) -> Observation:
         """What an :class:`baselines.base.SDFMethod` that declares ``inputs`` may see of ``sample``:
         pass ``method.inputs``. The mesh is there only where the split stores it."""
-        models = [CameraModel.from_dict(c) for c in self.card["observations"][sample["observation"]]["cameras"]] \
-            if "camera_poses" in sample else []
-        cameras = tuple(Camera(pose.astype(np.float64), m) for pose, m in zip(sample.get("camera_poses", ()), models))
+        cameras = cameras_at(sample["camera_poses"], camera_models(self.card, sample["observation"])) \
+            if "camera_poses" in sample else ()
         mesh = Mesh(sample["vertices"], self.faces) if "vertices" in sample else None
         if "mesh" in inputs and mesh is None:
             raise UserError(f"split {sample['split']!r} stores no meshes, which oracle methods need")

@@ -15,11 +15,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from baselines.base import Mesh, Observation
 from baselines.mesh_gt import ExactGT, TrimeshGT
+from benchmark.profilers import BenchOptions
 from benchmark.timing import MIN_RUNS, PerfCounterClock, measure
-from generators.plan import GenerateConfig, rng_for
+from core.seeds import rng_for
+from core.types import Mesh, Observation
+from generators.bodies import load_body_model
+from generators.motion import procedural_sequence
+from generators.plan import GenerateConfig
 from generators.sampling import SurfaceSampler, sample_queries
+from generators.shard_builder import place_on_floor
 
 SIZES = (1000, 5000, 20000, 50000)
 
@@ -37,10 +42,6 @@ class GTBenchRow:
 
 def bench_body(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """A posed, floor-standing Anny body: (vertices (V, 3) float32, faces (F, 3))."""
-    from generators.bodies import load_body_model
-    from generators.motion import procedural_sequence
-    from generators.shard_builder import place_on_floor
-
     body = load_body_model("anny")
     config = GenerateConfig(sequences=10, seed=seed)
     motion = procedural_sequence(3, config.sequences, seed)  # index 3: raise_arm
@@ -75,5 +76,10 @@ def run_gt_bench(sizes: tuple[int, ...] = SIZES, seed: int = 0, log=print) -> li
     return rows
 
 
-def rows_as_dicts(rows: list[GTBenchRow]) -> list[dict]:
-    return [asdict(r) for r in rows]
+HEADER = f"{'queries':>7} {'ours_ms':>10} {'trimesh_ms':>12} {'speedup':>10} {'max|Δd| m':>12} {'sign':>8}"
+
+
+def run(options: BenchOptions, log=print) -> dict:
+    """Both engines at every query count of ``options``, a table row each as it is measured."""
+    log(HEADER)
+    return {"bench": "gt", "rows": [asdict(r) for r in run_gt_bench(options.sizes, seed=options.seed, log=log)]}

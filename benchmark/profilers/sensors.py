@@ -13,9 +13,13 @@ import time
 
 import numpy as np
 
+from benchmark.profilers import BenchOptions
+from benchmark.records import environment
+from generators.bodies import load_body_model
+from generators.motion import procedural_sequence
 from generators.sensors.checks import expected_mpjpe, keypoint_mpjpe, plane_axial_std, seen_fraction
 from generators.sensors.observe import SampleKey, observe
-from generators.sensors.profiles import MONO, PROFILES, RGBD, stereo_sigma_z, tof_sigma_z
+from generators.sensors.profiles import AZURE_NFOV, MONO, PROFILES, REALSENSE_D435, RGBD, stereo_sigma_z, tof_sigma_z
 from generators.sensors.rig import camera_poses, rig_draw
 
 SPEC_MPJPE_M = {"rgbd": 0.035, "mono": 0.060}     # the spec's approximate figures (root-relative for mono)
@@ -23,9 +27,6 @@ SPEC_MPJPE_M = {"rgbd": 0.035, "mono": 0.060}     # the spec's approximate figur
 
 def posed_bodies(count: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """``count`` procedural Anny bodies (vertices, faces, keypoints), one frame of each clip, on the floor."""
-    from generators.bodies import load_body_model
-    from generators.motion import procedural_sequence
-
     body = load_body_model("anny")
     out = []
     for i in range(count):
@@ -41,8 +42,6 @@ def posed_bodies(count: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray
 
 
 def run_sensor_bench(bodies: int = 8, seed: int = 0) -> dict:
-    from generators.sensors.profiles import AZURE_NFOV, REALSENSE_D435
-
     planes = []
     for camera, formula in ((AZURE_NFOV, lambda z: float(tof_sigma_z(np.array(z), np.array(0.0)))),
                             (REALSENSE_D435, lambda z: float(stereo_sigma_z(np.array(z), REALSENSE_D435)))):
@@ -72,17 +71,20 @@ def run_sensor_bench(bodies: int = 8, seed: int = 0) -> dict:
                                       "profiles": list(PROFILES)}}
 
 
-def print_sensor_bench(result: dict) -> None:
-    print(f"{'camera':<20} {'z m':>4} {'measured mm':>12} {'formula mm':>11} {'ratio':>6} {'pixels':>7}")
+def run(options: BenchOptions, log=print) -> dict:
+    """The sensor model against its specification, printed as it is measured."""
+    result = run_sensor_bench(seed=options.seed)
+    log(f"{'camera':<20} {'z m':>4} {'measured mm':>12} {'formula mm':>11} {'ratio':>6} {'pixels':>7}")
     for p in result["planes"]:
-        print(f"{p['camera']:<20} {p['distance_m']:>4.1f} {1000 * p['measured_sigma_m']:>12.2f} "
-              f"{1000 * p['formula_sigma_m']:>11.2f} {p['ratio']:>6.3f} {p['pixels']:>7}")
-    print("\nshare of the body surface in view (procedural bodies):")
+        log(f"{p['camera']:<20} {p['distance_m']:>4.1f} {1000 * p['measured_sigma_m']:>12.2f} "
+            f"{1000 * p['formula_sigma_m']:>11.2f} {p['ratio']:>6.3f} {p['pixels']:>7}")
+    log("\nshare of the body surface in view (procedural bodies):")
     for name, s in result["seen_fraction"].items():
-        print(f"  {name:<11} mean {100 * s['mean']:.1f} %  (min {100 * s['min']:.1f}, max {100 * s['max']:.1f})")
-    print("\nkeypoint error, every joint seen:")
+        log(f"  {name:<11} mean {100 * s['mean']:.1f} %  (min {100 * s['min']:.1f}, max {100 * s['max']:.1f})")
+    log("\nkeypoint error, every joint seen:")
     for name, k in result["keypoints"].items():
-        print(f"  {name:<5} MPJPE {1000 * k['mpjpe_m']:.1f} mm (its constants imply {1000 * k['expected_mpjpe_m']:.1f}), "
-              f"root-relative {1000 * k['root_relative_mpjpe_m']:.1f} mm; the spec quotes ~{1000 * k['spec_m']:.0f} mm")
+        log(f"  {name:<5} MPJPE {1000 * k['mpjpe_m']:.1f} mm (its constants imply {1000 * k['expected_mpjpe_m']:.1f}), "
+            f"root-relative {1000 * k['root_relative_mpjpe_m']:.1f} mm; the spec quotes ~{1000 * k['spec_m']:.0f} mm")
     t = result["observe_ms_per_sample"]
-    print(f"\nobserving one sample under {', '.join(t['profiles'])}: {t['median']:.0f} ms (median of {t['samples']})")
+    log(f"\nobserving one sample under {', '.join(t['profiles'])}: {t['median']:.0f} ms (median of {t['samples']})")
+    return {"bench": "sensors", **result, "environment": environment()}

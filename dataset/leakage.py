@@ -8,8 +8,12 @@ which a subject crosses splits, and report the overlap of a sequence-split one.
 
 from __future__ import annotations
 
+import json
 from collections import defaultdict
 from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import pyarrow.parquet as pq
 
 
 @dataclass(frozen=True)
@@ -90,11 +94,6 @@ def source_family(card: dict) -> str:
 
 def split_identity(root, split: str) -> dict:
     """:func:`identity_of` the split ``split`` of the dataset at ``root`` (reads its card and manifest)."""
-    import json
-    from pathlib import Path
-
-    import pyarrow.parquet as pq
-
     card = json.loads((Path(root) / "dataset.json").read_text())
     rows = pq.read_table(Path(root) / "manifest.parquet", columns=["split", "sequence_id", "subject"]).to_pydict()
     return identity_of(card, rows, split)

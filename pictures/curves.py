@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from generators.writer import atomic_write
+from core.files import atomic_write
 
 PAPER_MAE = 0.0088      # m, the paper's CMU test MAE (Table II)
 PAPER_QUERIES = 1000 * 4500 * 1024      # the paper's budget: 1,000 epochs of 4,500 samples x 1,024 queries
@@ -73,7 +73,6 @@ def plot_curves(curves: list[Curve], out: Path, target: float = PAPER_MAE) -> Pa
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
     from matplotlib.ticker import NullFormatter
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)

@@ -80,7 +80,7 @@ def accuracy_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: n
 
 
 def safety_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: np.ndarray, safety_range: float) -> dict:
-    """``ci95`` of the safety block (see :func:`benchmark.metrics.safety`)."""
+    """``ci95`` of the safety block (see :func:`core.metrics.safety`)."""
     inside = gt < 0
     near = np.abs(gt) < safety_range
     over = np.maximum(0.0, pred[near] - gt[near])

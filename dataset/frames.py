@@ -8,18 +8,18 @@ it and the predictions saved beside its record.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from baselines.base import Camera, Mesh, Observation, read_only
-from generators.errors import UserError
-from generators.plan import rng_for
-from generators.dataset import require_dataset, require_valid
-from generators.leakage import identity_of
-from generators.sensors.profiles import IDEAL, CameraModel
+from core.errors import UserError
+from core.seeds import rng_for
+from core.shards import OBSERVED, Shard, observed_key, shard_path
+from core.types import IDEAL, Camera, Mesh, Observation, cameras_at, read_only
+from dataset.leakage import identity_of
+from dataset.reader import (camera_models, check_observation, check_split, read_card, read_manifest, require_dataset,
+                            require_valid)
 from generators.sampling import SurfaceSampler, sample_queries, stratum_counts
 
 
@@ -34,7 +34,7 @@ class EvalSet:
     when the split stores no meshes, faces ``(Fc, 3)``, query_points ``(F, q, 3)``, sdf
     ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
     ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample); ``identity``
-    describes the whole split (:func:`generators.leakage.identity_of`), for the leakage check
+    describes the whole split (:func:`dataset.leakage.identity_of`), for the leakage check
     of learned methods.
     """
 
@@ -102,43 +102,37 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
     """``frames`` samples of ``split`` chosen by ``seed`` (all of them if the split has fewer),
     each with ``queries`` of its stored queries subsampled per stratum, observed as profile
     ``observation`` sees them (the frames and queries do not depend on the profile). With
-    ``check`` the dataset must pass :func:`generators.validate.validate_dataset` first."""
-    import pyarrow.parquet as pq
-
+    ``check`` the dataset must pass :func:`dataset.validate.validate_dataset` first."""
     root = require_valid(Path(root)) if check else require_dataset(Path(root))
-    card = json.loads((root / "dataset.json").read_text())
+    card = read_card(root)
     stored_q = card["config"]["queries"]
     if not 1 <= queries <= stored_q:
         raise UserError(f"--queries must be between 1 and the dataset's {stored_q} queries per sample, got {queries}")
     if frames < 1:
         raise UserError(f"--frames must be at least 1, got {frames}")
-    profiles = card["config"].get("observations", [IDEAL])
-    if observation not in profiles:
-        raise UserError(f"{root} holds no observation {observation!r}; it holds: {', '.join(profiles)} "
-                        "(regenerate with --observations to add profiles)")
-    prefix = "" if observation == IDEAL else f"{observation}/"
-    m = pq.read_table(root / "manifest.parquet", columns=["sample_id", "split", "shard", "row", "sequence_id", "subject"]).to_pydict()
+    check_observation(root, card, observation)
+    m = read_manifest(root, ["sample_id", "split", "shard", "row", "sequence_id", "subject"])
     in_split = [i for i, s in enumerate(m["split"]) if s == split]
     if not in_split:
-        raise UserError(f"split {split!r} of {root} has no samples; splits: {', '.join(sorted(set(m['split'])))}")
+        check_split(root, m["split"], split)
     chosen = sorted(rng_for(seed, "eval-frames", split).permutation(in_split)[:frames].tolist())
 
     faces = np.load(root / "faces.npy")
     parts: dict[str, list] = {k: [] for k in ("keypoints", "keypoint_confidence", "surface_points", "camera_poses",
                                               "vertices", "query_points", "sdf", "query_stratum")}
-    observed = ("keypoints", "keypoint_confidence", "surface_points", "camera_poses")
     by_shard: dict[str, list[int]] = {}
     for i in chosen:
         by_shard.setdefault(m["shard"][i], []).append(i)
     order = []
     for shard, rows in by_shard.items():
-        with np.load(root / "shards" / f"{shard}.npz") as z:
-            arrays = {k: z[k] for k in ("vertices", "query_points", "sdf", "query_stratum") if k in z.files}
-            arrays.update({k: z[prefix + k] for k in observed if prefix + k in z.files})
+        stored = Shard(shard_path(root, shard))
+        arrays = stored.arrays(("vertices", "query_points", "sdf", "query_stratum"))
+        arrays.update({k: stored[observed_key(k, observation)] for k in OBSERVED
+                       if observed_key(k, observation) in stored})
         for i in rows:
             r = m["row"][i]
             keep = subsample_queries(arrays["query_stratum"][r], queries, rng_for(seed, "eval-queries", m["sample_id"][i]))
-            for k in observed:
+            for k in OBSERVED:
                 if k in arrays:
                     parts[k].append(arrays[k][r])
             if "vertices" in arrays:
@@ -150,10 +144,9 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
     has_mesh = len(parts["vertices"]) == len(order)
     arrays = {k: read_only(np.stack(v)) for k, v in parts.items() if v and (k != "vertices" or has_mesh)}
     confidence = arrays.get("keypoint_confidence", read_only(np.ones(arrays["keypoints"].shape[:2], np.float32)))
-    models = [CameraModel.from_dict(m) for m in card["observations"][observation]["cameras"]] \
-        if "camera_poses" in arrays else []
-    cameras = tuple(tuple(Camera(read_only(pose.astype(np.float64)), model) for pose, model in
-                          zip(arrays["camera_poses"][f], models)) if models else () for f in range(len(order)))
+    models = camera_models(card, observation) if "camera_poses" in arrays else []
+    cameras = tuple(tuple(Camera(read_only(c.pose), c.model) for c in cameras_at(arrays["camera_poses"][f], models))
+                    if models else () for f in range(len(order)))
     return EvalSet(
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
                  "split": split, "observation": observation},

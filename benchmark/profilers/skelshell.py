@@ -8,18 +8,23 @@ evaluation set and the harness's timing points for that frame.
 
 from __future__ import annotations
 
+from dataclasses import asdict
+from pathlib import Path
+
 import numpy as np
 
-from benchmark.frames import EvalSet
+from baselines.skelshell.features import KDTree, capsule_distances, capsule_fit, depth_map, query_features
+from baselines.skelshell.method import SkelShell
+from benchmark.profilers import BenchOptions
+from benchmark.records import environment
 from benchmark.timing import StageRow, clock_for, stage_timer
+from core.errors import UserError
+from dataset.frames import EvalSet, load_eval_set
 
 
 def run_skelshell_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], warmup: int = 10, runs: int = 100,
                         seed: int = 0) -> list[StageRow]:
     """Time each stage of SkelShell with ``checkpoint`` on ``data``'s frame 0 (its observation profile)."""
-    from baselines.skelshell.features import KDTree, capsule_distances, capsule_fit, depth_map, query_features
-    from baselines.skelshell.method import SkelShell
-
     method, clock = SkelShell(checkpoint=checkpoint), clock_for("cpu")
     obs = data.observation(0, method.inputs)
     rows: list[StageRow] = []
@@ -41,3 +46,19 @@ def run_skelshell_bench(data: EvalSet, checkpoint: str, sizes: tuple[int, ...], 
         timed("network", per, lambda: method._net(q, bias))
         timed("query (all)", per, lambda: method.query(state, points))
     return rows
+
+
+def run(options: BenchOptions, log=print) -> dict:
+    """Every stage of a SkelShell checkpoint on ``options.data``'s test frame 0, as
+    ``options.observation`` sees it."""
+    if not options.data:
+        raise UserError("bench skelshell needs --data DIR/<dataset>/<version> (its test frame 0 is timed)")
+    data = load_eval_set(Path(options.data), frames=1, queries=1, seed=options.seed, observation=options.observation)
+    checkpoint = options.checkpoint or "skelshell-ideal.pt"
+    rows = run_skelshell_bench(data, checkpoint, options.sizes, seed=options.seed)
+    log(f"{'stage':<28} {'per':<16} {'median ms':>10} {'p90 ms':>9}")
+    for r in rows:
+        log(f"{r.stage:<28} {r.per:<16} {r.median_ms:>10.3f} {r.p90_ms:>9.3f}")
+    return {"bench": "skelshell", "checkpoint": checkpoint, "observation": options.observation,
+            "dataset": {k: data.dataset[k] for k in ("name", "version", "content_hash")},
+            "frame": data.sample_ids[0], "stages": [asdict(r) for r in rows], "environment": environment()}

@@ -1,0 +1,176 @@
+"""The training loop's bookkeeping, shared by every learned method (PoseFiLM, SkelShell).
+
+A run directory holds ``last.pt`` (everything to resume, written after every epoch),
+``best.pt`` (the weights of the best validation epoch), ``log.csv`` (one row per epoch) and
+``training.json`` (the training record). :class:`TrainingRun` owns them: the guards before a
+run starts (a device that is there, no run overwritten without ``--resume``), resuming (same
+config but for the wall-clock budget, same dataset), the checkpoints, the epoch log, the
+divergence guard and the budget. The methods keep their own data, model, loss and steps.
+Checkpoints are written atomically and read back with one-line errors; a checkpoint name is
+also looked up in a method's shipped ``weights/`` folder."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+
+import torch
+
+from core.errors import UserError
+from core.files import atomic_write, write_json
+
+
+def save_checkpoint(path: Path, obj: dict) -> None:
+    """``torch.save`` of ``obj`` to ``path``, atomically (temp file + rename)."""
+    buffer = io.BytesIO()
+    torch.save(obj, buffer)
+    atomic_write(Path(path), buffer.getvalue())
+
+
+def read_checkpoint(path: Path, fmt: str, kind: str) -> dict:
+    """The checkpoint at ``path`` whose ``format`` is ``fmt``; a clear error for a missing,
+    unreadable or foreign file (``kind`` names the method in it)."""
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise UserError(f"checkpoint {path} does not exist") from None
+    except Exception as exc:  # torch raises many types for truncated or foreign files
+        raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); is it a {kind} checkpoint?") from None
+    if not isinstance(ckpt, dict) or ckpt.get("format") != fmt:
+        raise UserError(f"{path} is not a {kind} checkpoint (format {ckpt.get('format') if isinstance(ckpt, dict) else None!r}, "
+                        f"expected {fmt!r})")
+    return ckpt
+
+
+def resolve_checkpoint(name: str, weights_dir: Path, kind: str) -> Path:
+    """A path, or the name of a checkpoint shipped in ``weights_dir``."""
+    path = Path(name)
+    if not path.exists() and (weights_dir / name).exists():
+        path = weights_dir / name
+    if not path.exists():
+        raise UserError(f"{kind} checkpoint {name} not found (shipped ones: "
+                        f"{', '.join(p.name for p in sorted(weights_dir.glob('*.pt'))) or 'none'}); "
+                        "pass --param checkpoint=PATH (python cli.py train writes RUN_DIR/best.pt)")
+    return path
+
+
+def write_log(path: Path, rows: list[dict], columns: tuple[str, ...]) -> None:
+    """``rows`` as CSV with ``columns`` (others ignored, missing ones empty), atomically."""
+    out = io.StringIO()
+    writer = csv.DictWriter(out, fieldnames=columns, extrasaction="ignore")
+    writer.writeheader()
+    writer.writerows(rows)
+    atomic_write(Path(path), out.getvalue().encode())
+
+
+def config_from_dict(cls, d: dict, nested: dict, kind: str):
+    """The config dataclass ``cls`` from a JSON object ``d``; keys in ``nested`` are built with
+    the class they map to. Unknown keys and bad values raise one :class:`UserError` line."""
+    known = {f.name for f in fields(cls)}
+    unknown = set(d) - known
+    if unknown:
+        raise UserError(f"unknown {kind} config keys: {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
+    try:
+        return cls(**{k: nested[k](**v) if k in nested else v for k, v in d.items()})
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"bad {kind} config: {exc}") from None
+
+
+RESUME_FREE = ("max_minutes",)      # config keys a resumed run may change: the budget, not the training
+
+
+class TrainingDiverged(UserError):
+    """The loss became NaN or infinite; the last good checkpoint is kept."""
+
+
+def plain(config: dict) -> dict:
+    """``config`` as JSON reads it back (tuples as lists), the form a checkpoint stores."""
+    return json.loads(json.dumps(config))
+
+
+@dataclass
+class TrainingRun:
+    """One training run in folder ``run``: checkpoints in format ``fmt`` of method ``kind``,
+    trained with ``config`` (its ``to_dict()``) on ``dataset`` (the train split's identity and
+    the observation profile). ``state`` is what resuming restores: ``epoch``, ``step``,
+    ``history`` (the epoch rows), ``best``, ``seconds`` (training time so far) and whatever
+    else the method keeps there."""
+
+    run: Path
+    fmt: str
+    kind: str
+    config: dict
+    dataset: dict
+    log_columns: tuple[str, ...]
+    state: dict = field(default_factory=dict)
+
+    @property
+    def last(self) -> Path:
+        return self.run / "last.pt"
+
+    def check_start(self, device: str, resume: bool) -> None:
+        """The guards before any work: a CUDA device is there if asked for, and a finished or
+        interrupted run is continued only with ``resume``."""
+        if device == "cuda" and not torch.cuda.is_available():
+            raise UserError("device cuda: no CUDA GPU is visible to torch; set \"device\": \"cpu\" in the config")
+        if self.last.exists() and not resume:
+            raise UserError(f"{self.run} already holds a training run; pass --resume to continue it or choose another --out")
+
+    def resume(self, model: torch.nn.Module, optimiser: torch.optim.Optimizer, log) -> None:
+        """Load ``last.pt`` into ``model``, ``optimiser`` and :attr:`state` when it exists; it must
+        come from the same config (but for :data:`RESUME_FREE`) and the same dataset."""
+        if not self.last.exists():
+            return
+        ckpt = read_checkpoint(self.last, self.fmt, self.kind)
+        if _resumable(ckpt["train_config"]) != _resumable(plain(self.config)):
+            raise UserError(f"{self.last} was trained with another config; resume with the same --config")
+        if ckpt["dataset"]["content_hash"] != self.dataset["content_hash"]:
+            raise UserError(f"{self.last} was trained on another dataset (content hash "
+                            f"{ckpt['dataset']['content_hash'][:12]}...)")
+        model.load_state_dict(ckpt["state_dict"])
+        optimiser.load_state_dict(ckpt["optimizer"])
+        self.state = ckpt["state"]
+        log(f"resuming {self.run} after epoch {self.state['epoch']}")
+
+    def clock(self) -> float:
+        """A ``time.perf_counter`` origin that counts the resumed run's earlier seconds."""
+        return time.perf_counter() - self.state["seconds"]
+
+    def checkpoint(self, architecture: dict, model: torch.nn.Module, optimiser: torch.optim.Optimizer | None) -> dict:
+        """The checkpoint of ``model`` (its ``architecture``: ``{"model_config": ...}``); with
+        ``optimiser``, everything to resume."""
+        return {"format": self.fmt, **architecture, "train_config": plain(self.config), "dataset": self.dataset,
+                "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+                **({"optimizer": optimiser.state_dict(), "state": self.state} if optimiser is not None else {})}
+
+    def check_finite(self, loss: float, epoch: int) -> None:
+        """:class:`TrainingDiverged` when ``loss`` is NaN or infinite."""
+        if not math.isfinite(loss):
+            raise TrainingDiverged(f"loss became {loss} at step {self.state['step']} (epoch {epoch}); "
+                                   f"{self.last if self.last.exists() else 'no checkpoint'} holds the last good state")
+
+    def save_best(self, architecture: dict, model: torch.nn.Module) -> None:
+        save_checkpoint(self.run / "best.pt", self.checkpoint(architecture, model, None))
+
+    def end_epoch(self, architecture: dict, model: torch.nn.Module, optimiser: torch.optim.Optimizer) -> None:
+        """After an epoch whose row is already in ``state["history"]``: ``last.pt`` and ``log.csv``."""
+        save_checkpoint(self.last, self.checkpoint(architecture, model, optimiser))
+        write_log(self.run / "log.csv", self.state["history"], self.log_columns)
+
+    def over_budget(self, max_minutes: float | None) -> bool:
+        """Whether the training time so far passes ``max_minutes`` (never when ``None``)."""
+        return max_minutes is not None and self.state["seconds"] > 60 * max_minutes
+
+    def finish(self, record: dict) -> dict:
+        """Write the training record ``training.json``; returns it."""
+        write_json(self.run / "training.json", record)
+        return record
+
+
+def _resumable(config: dict) -> dict:
+    return {k: v for k, v in config.items() if k not in RESUME_FREE}

@@ -1,0 +1,113 @@
+"""What several commands share: the argument parser that fails in one line, the values and
+options more than one command takes, and how a command writes a JSON file it was asked for."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from pathlib import Path
+
+from baselines.registry import available, make_method
+from core.errors import UserError
+from core.files import write_json
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage too)
+        raise UserError(f"{self.prog}: {message} (see --help)")
+
+
+def parse_ratios(text: str) -> tuple[float, float, float]:
+    try:
+        parts = tuple(float(x) for x in text.split("/"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected TRAIN/VAL/TEST like 0.9/0.05/0.05, got {text!r}") from None
+    if len(parts) != 3:
+        raise argparse.ArgumentTypeError(f"expected three numbers TRAIN/VAL/TEST, got {text!r}")
+    return parts
+
+
+def env(name: str, wanted: bool) -> str | None:
+    """An environment variable's value, only where the command needs it."""
+    return os.environ.get(name) if wanted else None
+
+
+def dataset_arg(args) -> Path:
+    """The dataset of ``validate`` and ``show``: ``--data DIR`` as in every other command, or
+    (the old spelling, kept for one release) the directory as the positional argument."""
+    if args.path and args.data and Path(args.path) != Path(args.data):
+        raise UserError(f"two datasets given ({args.path} and --data {args.data}); give one, with --data")
+    if not (args.path or args.data):
+        raise UserError("give the dataset directory with --data DIR/<dataset>/<version>")
+    return Path(args.data or args.path)
+
+
+def parse_sizes(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(s) for s in text.split(",") if s)
+    except ValueError:
+        raise UserError(f"--sizes {text!r}: expected query counts like 1000,20000") from None
+
+
+def write_json_out(out: str | None, payload: dict) -> None:
+    if out:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        write_json(Path(out), payload)
+        print(f"wrote {out}", file=sys.stderr)
+
+
+def parse_params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]]:
+    """``--param key=value`` (one method) or ``--param METHOD.key=value`` into {method: {key: value}}."""
+    out: dict[str, dict[str, str]] = {}
+    for pair in pairs:
+        key, eq, value = pair.partition("=")
+        if not eq or not key:
+            raise UserError(f"--param {pair!r}: expected key=value or METHOD.key=value")
+        method, dot, key = key.rpartition(".") if "." in key else ("", "", key)
+        if not method:
+            if len(names) != 1:
+                raise UserError(f"--param {pair!r}: with several methods, write METHOD.{key}={value}")
+            method = names[0]
+        if method not in names:
+            raise UserError(f"--param {pair!r}: {method!r} is not among the methods evaluated ({', '.join(names)})")
+        out.setdefault(method, {})[key] = value
+    return out
+
+
+def method_names(text: str) -> list[str]:
+    """``--method``: names, comma-separated, where ``all`` stands for every registered method and
+    ``sensor`` for every sensor-track one (each name once, in the order given)."""
+    names: list[str] = []
+    for item in (n for n in text.split(",") if n):
+        if item in ("all", "sensor"):
+            names += [n for n in available() if item == "all" or make_method(n).track == "sensor"]
+        else:
+            names.append(item)
+    if not names:
+        raise UserError("--method is empty; give a name, a comma list, 'all' or 'sensor'")
+    return list(dict.fromkeys(names))
+
+
+def read_config(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise UserError(f"config file {path} does not exist") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"config file {path} is not valid JSON: {exc}") from None
+
+
+def method_options(parser: argparse.ArgumentParser) -> None:
+    """``--param`` and ``--quiet``, as every command that runs methods takes them."""
+    parser.add_argument("--param", action="append", metavar="KEY=VALUE",
+                        help="method parameter (repeatable); METHOD.KEY=VALUE with several methods")
+    parser.add_argument("--quiet", action="store_true", help="no progress lines")
+
+
+def frame_options(parser: argparse.ArgumentParser, frames: int, what: str) -> None:
+    """``--frames``, ``--queries`` and ``--seed``: which frames and queries a command runs on."""
+    parser.add_argument("--frames", type=int, default=frames, help=f"{what} (default {frames})")
+    parser.add_argument("--queries", type=int, default=1000, help="queries per frame, subsampled per stratum (default 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="chooses the frames and queries (default 0)")

@@ -1,0 +1,91 @@
+"""``python cli.py plan``: its arguments and its handler."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from commands.options import method_names, method_options, parse_params
+from core.errors import UserError
+from generators.sensors.profiles import PROFILES
+
+NAME = "plan"
+HELP = "IRB120 motion planning around a moving person through SDF methods (OMPL)"
+ORACLE_EXACT = ("exact-gt", "trimesh-gt")     # exact fields: no error to calibrate, a zero margin
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--method", default="exact-gt,posefilm,capsules19,nearest-point,aabb",
+                        help="a method name, a comma list, or 'all' (every registered method, as in evaluate); "
+                             "default: exact-gt,posefilm,capsules19,nearest-point,aabb")
+    parser.add_argument("--scenes", type=int, default=50, help="seeded scenes (default 50)")
+    parser.add_argument("--seed", type=int, default=0, help="scene family (default 0)")
+    parser.add_argument("--data", help="take the person from this dataset's sequences (DIR/<dataset>/<version>); "
+                                       "default: the procedural forward arm raise")
+    parser.add_argument("--split", default="test", help="with --data: the split (one that stores meshes; default test)")
+    parser.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "rrt"))
+    parser.add_argument("--margin", default="0.03",
+                        help="safety margin in metres (default 0.03), or 'calibrated': each method's margin from its "
+                             "calibration record in --calibration (exact-gt and trimesh-gt keep 0)")
+    parser.add_argument("--calibration", help="with --margin calibrated: the folder of calibration records "
+                                              "(python cli.py calibrate --out DIR)")
+    parser.add_argument("--alpha", type=float, default=0.01, help="with --margin calibrated: the violation rate (default 0.01)")
+    parser.add_argument("--margin-variant", default="best", choices=("best", "global", "per_band", "normalised"),
+                        help="with --margin calibrated: which margin (default best: the least clearance given up on val)")
+    parser.add_argument("--observation", default="ideal",
+                        help=f"how the robot sees the person, one of: {', '.join(PROFILES)} (default ideal)")
+    parser.add_argument("--out", required=True, help="RESULT.json (schemas/planning_result.schema.json)")
+    parser.add_argument("--render", help="the executed paths of one scene: FILE.png (a strip per method) or FILE.gif "
+                                         "(an animation)")
+    parser.add_argument("--render-scene", type=int, default=0, help="the scene --render draws (default 0)")
+    method_options(parser)
+
+
+def run(args) -> int:
+    from benchmark.planning.execute import PlanningConfig
+    from benchmark.planning.run import planning_table, run_planning, write_record
+
+    names = method_names(args.method)
+    if args.scenes < 1:
+        raise UserError(f"--scenes {args.scenes}: give at least 1")
+    margins = {}
+    if args.margin == "calibrated":
+        from benchmark.planning.margins import calibrated_margin
+
+        if not args.calibration:
+            raise UserError("--margin calibrated needs --calibration DIR, the calibration records of the methods "
+                            "(python cli.py calibrate --out DIR)")
+        margins = {n: calibrated_margin(n, Path(args.calibration), args.observation, args.alpha, args.margin_variant)
+                   for n in names if n not in ORACLE_EXACT}
+        fixed = 0.0
+    else:
+        try:
+            fixed = float(args.margin)
+        except ValueError:
+            raise UserError(f"--margin {args.margin!r}: give metres (0.03) or 'calibrated'") from None
+    config = PlanningConfig(planner=args.planner, margin=fixed)
+    drawn = {}
+
+    def keep(scene, method, outcome):
+        if args.render and scene.index == args.render_scene:
+            drawn[method] = (scene, outcome)
+
+    log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    people = None
+    if args.data:
+        from benchmark.planning.scene import DatasetPeople
+
+        people = DatasetPeople(Path(args.data), args.split)
+    record = run_planning(names, args.scenes, args.seed, config, parse_params(args.param or [], names), log, keep, people,
+                          args.observation, margins)
+    write_record(Path(args.out), record)
+    print(planning_table(record))
+    print(f"wrote {args.out}")
+    if args.render:
+        from pictures.planning import render_runs
+
+        if not drawn:
+            raise UserError(f"--render-scene {args.render_scene} is not among the {args.scenes} scenes run")
+        scene = next(iter(drawn.values()))[0]
+        print(f"picture: {render_runs(scene, {m: o for m, (_, o) in drawn.items()}, Path(args.render))}")
+    return 0
