@@ -20,7 +20,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from pictures.curves import extrapolate, plot_curves, read_curve
+    from benchmark.learning_curves import extrapolate, read_curve
+    from pictures.curves import plot_curves
 
     curves = []
     for item in args.training:

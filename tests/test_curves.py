@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from pictures.curves import extrapolate, read_curve
+from benchmark.learning_curves import extrapolate, read_curve
 
 
 def _posefilm_record(path, maes, batch=64, queries=256, steps_per_epoch=70, threads=1):

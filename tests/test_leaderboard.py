@@ -160,12 +160,12 @@ def test_page_loads_offline_in_headless_chromium(results, small_dataset, tmp_pat
 
 
 def test_the_readme_example_method_registers_and_runs(small_dataset, tmp_path, monkeypatch):
-    """The package of README's "Add your method", installed as a dist-info on sys.path."""
+    """The package of docs/methods.md's "Add your method", installed as a dist-info on sys.path."""
     import importlib
     import sys
     from pathlib import Path
 
-    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    readme = (Path(__file__).resolve().parents[1] / "docs" / "methods.md").read_text()
     section = readme.split("## Add your method", 1)[1]
     toml, code = re.findall(r"```toml\n(.*?)```", section, re.S)[0], re.findall(r"```python\n(.*?)```", section, re.S)[0]
     entry = re.search(r'\[project.entry-points."humansdf.methods"\]\n(.*?)\n', toml).group(1)

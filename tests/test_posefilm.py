@@ -212,7 +212,8 @@ def test_shipped_checkpoint_beats_an_untrained_model(small_dataset, tmp_path):
     """The shipped weights (trained on a --seed 1 dataset, so the seed-0 test frames are unseen)
     score far better than the same architecture untrained."""
     from baselines.posefilm.method import SHIPPED, WEIGHTS_DIR
-    from baselines.posefilm.train import load_checkpoint, save_checkpoint
+    from baselines.posefilm.train import load_checkpoint
+    from baselines.training import save_checkpoint
     from benchmark.evaluate import EvalConfig, evaluate_methods
     from dataset.frames import load_eval_set
 

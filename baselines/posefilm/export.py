@@ -9,7 +9,8 @@ import torch
 from torch import nn
 
 from baselines.posefilm.model import PoseFiLM
-from baselines.posefilm.train import CHECKPOINT_FORMAT, load_checkpoint, model_from_checkpoint, save_checkpoint
+from baselines.posefilm.train import CHECKPOINT_FORMAT, load_checkpoint, model_from_checkpoint
+from baselines.training import save_checkpoint
 from core.errors import UserError
 
 FORMATS = ("torchscript", "onnx")

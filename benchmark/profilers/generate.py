@@ -21,6 +21,7 @@ import numpy as np
 
 from benchmark.profilers import BenchOptions
 from benchmark.records import environment
+from benchmark.report import markdown_table
 from core.shards import Shard
 from generators.executors import Executor
 from generators.ground_truth import MeshSDF
@@ -104,3 +105,22 @@ def run(options: BenchOptions, log=print) -> dict:
     log(f"full CMU protocol ({cmu['samples']:,} samples): {cmu['core_hours']:.1f} core-hours; "
         + ", ".join(f"{h:.2f} h on {n} cores" for n, h in cmu["hours_on"].items()))
     return {"bench": "generate", **result, "environment": environment()}
+
+
+def markdown(payload: dict) -> str:
+    """The executors side by side, the cost of the camera profiles and the projection of the
+    CMU protocol, as Markdown."""
+    lines = markdown_table(("executor", "samples", "wall s", "samples/s", "core s/sample", *(f"{k} ms" for k in STAGES)),
+                           [[r["executor"], str(r["samples"]), f"{r['wall_s']:.1f}", f"{r['samples_per_s']:.2f}",
+                             f"{r['core_s_per_sample']:.3f}", *(f"{r['stage_ms_per_sample'][k]:.1f}" for k in STAGES)]
+                            for r in payload["runs"]])
+    obs, cmu, gt = payload["observations"], payload["cmu_protocol"], payload["runs"][0]["gt_order"]
+    lines += ["", f"- Observation profiles {', '.join(obs['profiles'])}: {obs['samples_per_s']:.2f} samples/s against "
+              f"{obs['ideal_only_samples_per_s']:.2f} with `ideal` alone ({obs['rate_ratio']:.2f}x the rate; "
+              f"{obs['executor']}).",
+              f"- Ground truth of one sample ({gt['queries']} queries): {gt['given_order_ms']:.1f} ms in the given "
+              f"order, {gt['z_order_ms']:.1f} ms in Z order ({gt['speedup']:.2f}x, identical values).",
+              f"- The paper's CMU protocol ({cmu['samples']:,} samples): {cmu['core_hours']:.1f} core-hours; "
+              + ", ".join(f"{h:.2f} h on {n} cores" for n, h in sorted(cmu["hours_on"].items(), key=lambda kv: int(kv[0])))
+              + "."]
+    return "\n".join(lines)

@@ -1,0 +1,134 @@
+"""The docs: a README that starts where a newcomer starts, results only where records render
+them, and the README's plugin snippet evaluated as written."""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from leaderboard.bench_report import benchmarks_markdown
+
+ROOT = Path(__file__).resolve().parent.parent
+HAND_WRITTEN = [ROOT / "README.md"] + sorted((ROOT / "docs").glob("*.md"))
+
+# What a figure about a method's results looks like: an error in metres to 3+ decimals, a rate
+# with decimals, a speed-up, a time in milliseconds. The protocol's own constants (0.25 m,
+# 50 %, 2,048 points) do not match.
+RESULT_FIGURES = {
+    "a distance in metres to 3 or more decimals": re.compile(r"(?<![\w.])\d+\.\d{3,}\s?m\b"),
+    "a rate with decimals": re.compile(r"(?<![\w.])\d+\.\d+\s?%"),
+    "a speed-up": re.compile(r"(?<![\w.])\d+(?:\.\d+)?x(?!\w)"),
+    "a time in milliseconds": re.compile(r"(?<![\w.])\d+(?:\.\d+)?\s?ms\b"),
+}
+
+
+# Constants of the protocol that look like results: the 0.1 % violation rate calibration targets,
+# and the depth camera's specified systematic error of 0.1 % of the distance.
+PROTOCOL_CONSTANTS = {"0.1 %", "0.1%"}
+
+
+DECIMAL_CELL = re.compile(r"[-+]?\d+\.\d+(?:\s*[\[(].*)?")
+
+
+def result_figures(text: str) -> list[tuple[int, str, str]]:
+    """(line, kind, figure) of every figure in ``text`` that looks like a measured result, and
+    of every table row with two or more decimal cells (a table of figures, units in its header)."""
+    found = []
+    for n, line in enumerate(text.splitlines(), 1):
+        found += [(n, kind, m.group(0)) for kind, pattern in RESULT_FIGURES.items() for m in pattern.finditer(line)
+                  if m.group(0) not in PROTOCOL_CONSTANTS]
+        cells = [c.strip() for c in line.strip().strip("|").split("|")] if line.lstrip().startswith("|") else []
+        if sum(bool(DECIMAL_CELL.fullmatch(c)) for c in cells) >= 2:
+            found.append((n, "a table row of figures", line.strip()[:60]))
+    return found
+
+
+def test_the_scanner_finds_result_figures_and_passes_protocol_constants():
+    assert [f[2] for f in result_figures("MAE 0.0103 m, 2.8 % missed, 190x trimesh in 3.51 ms")] == \
+        ["0.0103 m", "2.8 %", "190x", "3.51 ms"]
+    assert [f[1] for f in result_figures("| `aabb` | global | 0.0000 | 0.00 [0.00, 0.01] | 0.2717 |")] == \
+        ["a table row of figures"]
+    assert result_figures("queries 50% near within 0.03 m, box + 0.5 m, 2,048 points, 8 x 8 cuts") == []
+    assert result_figures("| `tof-1` | one camera, 640 x 576, 0.5-3.86 m |") == []
+
+
+@pytest.mark.parametrize("doc", HAND_WRITTEN, ids=lambda p: p.name)
+def test_hand_written_docs_quote_no_result_figures(doc):
+    """Results are rendered from records (LEADERBOARD.md, docs/results/); prose does not copy them."""
+    found = result_figures(doc.read_text())
+    assert not found, f"{doc.name} quotes results by hand: " + "; ".join(f"line {n}: {fig} ({kind})"
+                                                                       for n, kind, fig in found[:10])
+
+
+def test_the_benchmark_page_is_rendered_from_the_committed_payloads():
+    assert (ROOT / "docs" / "results" / "benchmarks.md").read_text() == benchmarks_markdown(ROOT / "leaderboard" / "bench"), \
+        "docs/results/benchmarks.md is stale: run python cli.py bench report"
+
+
+def _records() -> list[dict]:
+    out = []
+    for path in (ROOT / "leaderboard" / "results").rglob("*.json"):
+        record = json.loads(path.read_text())
+        if record.get("kind") is None and record.get("status") == "ok":
+            out.append(record)
+    return out
+
+
+def test_every_leaderboard_row_comes_from_a_committed_record():
+    """Each accuracy row of LEADERBOARD.md (method, MAE, sign, missed contacts under its profile)
+    is a committed result record's figures, at the precision shown."""
+    by_key = {}
+    for r in _records():
+        o, s = r["metrics"]["overall"], r["metrics"]["safety"]
+        by_key.setdefault((r["dataset"].get("observation", "ideal"), r["method"]["name"]), set()).add(
+            (f"{o['mae']:.4f}", f"{100 * o['sign_accuracy']:.2f}", f"{100 * s['missed_contact_rate']:.2f}"))
+    rows, profile = 0, None
+    for line in (ROOT / "LEADERBOARD.md").read_text().splitlines():
+        heading = re.match(r"## .* observed by ([\w-]+): \w+ track", line)
+        if heading:
+            profile = heading.group(1)
+        elif line.startswith("## "):
+            profile = None
+        elif profile and line.startswith("| `"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            name, figures = cells[0].strip("`"), (cells[1], cells[6], cells[8])
+            assert figures in by_key.get((profile, name), set()), f"{name} under {profile}: {figures} is in no record"
+            rows += 1
+    assert rows >= 50
+
+
+def _plugin_example() -> str:
+    match = re.search(r"<!-- plugin-example[^>]*-->\n```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
+    assert match, "README.md lost its plugin example"
+    return match.group(1)
+
+
+def test_the_readme_plugin_runs_as_written(small_dataset, tmp_path):
+    (tmp_path / "my_sdf.py").write_text(_plugin_example())
+    out = tmp_path / "results"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT)])}
+    r = subprocess.run([sys.executable, str(ROOT / "cli.py"), "evaluate", "--method", "my_sdf:SphereCloud,capsules19",
+                        "--data", str(small_dataset), "--frames", "3", "--queries", "200", "--no-timing", "--quiet",
+                        "--out", str(out)], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    record = json.loads((out / "my_sdf_SphereCloud.json").read_text())
+    assert record["method"]["name"] == "my_sdf:SphereCloud" and record["method"]["track"] == "sensor"
+    assert 0 < record["metrics"]["overall"]["mae"] < 0.5
+    v = subprocess.run([sys.executable, str(ROOT / "cli.py"), "verify", str(out / "my_sdf_SphereCloud.json"),
+                        "--data", str(small_dataset)], env=env, capture_output=True, text=True, timeout=600)
+    assert v.returncode == 0, v.stderr
+
+
+def test_the_readme_starts_where_a_newcomer_starts():
+    text = (ROOT / "README.md").read_text()
+    assert len(text.splitlines()) <= 250
+    headings = re.findall(r"(?m)^## (.+)$", text)
+    assert headings[:3] == ["Two commands", "Add your method", "Python API"]
+    for link in re.findall(r"\]\(((?:docs/)?[\w./-]+\.md)", text):
+        assert (ROOT / link).exists(), f"README links to {link}, which does not exist"
