@@ -16,7 +16,7 @@ import io
 import json
 import math
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import torch
@@ -76,9 +76,41 @@ def config_from_dict(cls, d: dict, nested: dict, kind: str):
     if unknown:
         raise UserError(f"unknown {kind} config keys: {', '.join(sorted(unknown))}; known: {', '.join(sorted(known))}")
     try:
-        return cls(**{k: nested[k](**v) if k in nested else v for k, v in d.items()})
+        config = cls(**{k: nested[k](**v) if k in nested else v for k, v in d.items()})
     except (TypeError, ValueError) as exc:
         raise UserError(f"bad {kind} config: {exc}") from None
+    check_values(config, kind)
+    return config
+
+
+# Config numbers that must be above zero; every other number must be zero or more.
+POSITIVE = frozenset({"epochs", "batch_size", "queries", "lr", "val_every", "val_frames", "val_queries", "cache_shards",
+                      "patience", "grad_clip", "train_frames", "width", "film_layers", "aux_points", "sign_band",
+                      "sign_scale"})
+
+
+def check_values(config, kind: str, where: str = "") -> None:
+    """Every field of the config dataclass ``config`` (and of the dataclasses in it) of the type
+    its annotation says (``int``, ``float``, ``bool``, ``str``, or ``None`` where allowed), and
+    every number finite and at least zero (above zero for :data:`POSITIVE`); one
+    :class:`UserError` line naming the first that is not."""
+    for f in fields(config):
+        value, name, annotation = getattr(config, f.name), f"{where}{f.name}", str(f.type)
+        if is_dataclass(value):
+            check_values(value, kind, f"{name}.")
+            continue
+        base = annotation.replace("| None", "").strip()
+        if value is None and "None" in annotation or base not in ("int", "float", "bool", "str"):
+            continue
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = {"bool": isinstance(value, bool), "str": isinstance(value, str),
+              "int": number and isinstance(value, int), "float": number and math.isfinite(value)}[base]
+        if not ok:
+            raise UserError(f"bad {kind} config: {name} must be a{'n' if base == 'int' else ''} {base}"
+                            f"{' or null' if 'None' in annotation else ''}, got {value!r}")
+        if number and (value < 0 or (f.name in POSITIVE and value == 0)):
+            raise UserError(f"bad {kind} config: {name} must be {'above' if f.name in POSITIVE else 'at least'} 0, "
+                            f"got {value}")
 
 
 RESUME_FREE = ("max_minutes",)      # config keys a resumed run may change: the budget, not the training
@@ -127,13 +159,21 @@ class TrainingRun:
         if not self.last.exists():
             return
         ckpt = read_checkpoint(self.last, self.fmt, self.kind)
+        missing = [k for k in ("train_config", "dataset", "state_dict", "optimizer", "state") if k not in ckpt]
+        if missing or "content_hash" not in (ckpt.get("dataset") or {}):
+            raise UserError(f"{self.last} lacks {', '.join(missing) or 'its dataset hash'}: it is not a checkpoint to "
+                            "resume from (best.pt holds weights only); rerun without --resume into a new --out")
         if _resumable(ckpt["train_config"]) != _resumable(plain(self.config)):
             raise UserError(f"{self.last} was trained with another config; resume with the same --config")
         if ckpt["dataset"]["content_hash"] != self.dataset["content_hash"]:
             raise UserError(f"{self.last} was trained on another dataset (content hash "
                             f"{ckpt['dataset']['content_hash'][:12]}...)")
-        model.load_state_dict(ckpt["state_dict"])
-        optimiser.load_state_dict(ckpt["optimizer"])
+        try:
+            model.load_state_dict(ckpt["state_dict"])
+            optimiser.load_state_dict(ckpt["optimizer"])
+        except (RuntimeError, ValueError, KeyError) as exc:
+            raise UserError(f"{self.last} does not fit this run's model ({str(exc).splitlines()[0]}); "
+                            "rerun without --resume into a new --out") from None
         self.state = ckpt["state"]
         log(f"resuming {self.run} after epoch {self.state['epoch']}")
 

@@ -14,7 +14,7 @@ import numpy as np
 from baselines.registry import make_method
 from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
 from benchmark.evaluate import MethodFailure, predict
-from benchmark.records import environment, method_block, write_checked
+from benchmark.records import environment, method_block, read_predictions, write_checked
 from core.errors import UserError
 from core.files import file_sha256, write_npz
 from core.metrics import metric_differences
@@ -127,14 +127,20 @@ def verify_calibration(path: Path, record: dict, data_root: Path) -> list[str]:
         return problems + [f"predictions {npz.name} do not match the sha256 the record names"]
     if problems:
         return problems
-    with np.load(npz) as z:
-        stored = {k: z[k] for k in z.files}
+    stored, unreadable = read_predictions(npz, ("val_sample_ids", "test_sample_ids", "val_pred", "test_pred"))
+    if unreadable:
+        return [unreadable]
     p = record["protocol"]
     protocol = CalibrationProtocol(p["calibration_frames"], p["test_frames"], p["queries_per_frame"], p["seed"],
                                    tuple(p["alphas"]))
     val, test = load_splits(Path(data_root), ds["observation"], protocol, check=False)
     if list(stored["val_sample_ids"]) != val.sample_ids or list(stored["test_sample_ids"]) != test.sample_ids:
         return ["the frames in the predictions are not those the protocol selects from the dataset"]
+    for split, data in (("val", val), ("test", test)):
+        for key in (f"{split}_pred", f"{split}_spread"):
+            if key in stored and (stored[key].shape != data.sdf.shape or stored[key].dtype.kind != "f"):
+                return [f"the predictions' {key} has shape {stored[key].shape} ({stored[key].dtype}), "
+                        f"the protocol's queries {data.sdf.shape} (float)"]
     problems += metric_differences(results_of(val, test, stored, p), record["results"], "results")
     for data in (val, test):
         leak = training_overlap(record["method"].get("training_data"), data.identity)

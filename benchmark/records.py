@@ -7,6 +7,7 @@ import json
 import os
 import platform
 import subprocess
+import zipfile
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -119,3 +120,17 @@ def write_result(path: Path, record: dict, predictions: np.ndarray | None, data)
         record = {**record, "predictions": {"file": npz.name, "sha256": digest}}
     write_checked(path, record, "result")
     return record
+
+
+def read_predictions(npz: Path, keys: tuple[str, ...]) -> tuple[dict | None, str | None]:
+    """The arrays of a predictions file and ``None``, or ``None`` and what is wrong with it (not
+    an archive, an object array, which is never unpickled, or a missing array)."""
+    try:
+        with np.load(npz, allow_pickle=False) as z:
+            stored = {k: z[k] for k in z.files}
+    except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
+        return None, f"predictions {npz.name} are unreadable ({exc})"
+    missing = [k for k in keys if k not in stored]
+    if missing:
+        return None, f"predictions {npz.name} lack the arrays {', '.join(missing)}"
+    return stored, None

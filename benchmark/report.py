@@ -2,14 +2,35 @@
 
 from __future__ import annotations
 
+import re
+
 from benchmark.calibration import PRED_BANDS
 from core.intervals import separated
 
 
+def plain_text(text) -> str:
+    """``text`` safe on one Markdown line or in a table cell, whatever a record holds: runs of
+    white space (line breaks included) become one space, ``|`` is escaped, and ``&`` and ``<``
+    become entities, so no HTML tag or entity can start (``>`` alone opens nothing)."""
+    text = " ".join(str(text).split()).replace("&", "&amp;").replace("<", "&lt;")
+    return text.replace("|", "\\|")
+
+
+def code_span(text) -> str:
+    """``text`` as an inline code span on one line, whatever backticks it holds (the fence is one
+    longer than its longest run of them), ``|`` escaped for tables."""
+    text = " ".join(str(text).split()).replace("|", "\\|")
+    longest = max((len(run) for run in re.findall(r"`+", text)), default=0)
+    pad = " " if longest else ""
+    return f"{'`' * (longest + 1)}{pad}{text}{pad}{'`' * (longest + 1)}"
+
+
 def markdown_table(columns, rows, code_first: bool = False) -> list[str]:
-    """A markdown table's lines (the first cell of each row in backticks with ``code_first``)."""
+    """A markdown table's lines, every cell made safe (:func:`plain_text`; the first cell of each
+    row a :func:`code_span` with ``code_first``)."""
     return (["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
-            + ["| " + " | ".join(f"`{c}`" if code_first and i == 0 else c for i, c in enumerate(r)) + " |" for r in rows])
+            + ["| " + " | ".join(code_span(c) if code_first and i == 0 else plain_text(c) for i, c in enumerate(r))
+               + " |" for r in rows])
 
 
 def _f(value, fmt: str, scale: float = 1.0) -> str:

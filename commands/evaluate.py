@@ -57,8 +57,10 @@ def run(args) -> int:
         from baselines.registry import make_method
 
         make_method(names[0], params.get(names[0]), args.device)
-    if several and out.suffix == ".json":
+    if several and (out.suffix == ".json" or (out.exists() and not out.is_dir())):
         raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written)")
+    if not several and out.is_dir():
+        raise UserError(f"--out {out} is a directory: with one method --out is the record's file, e.g. {out}/NAME.json")
     sizes = parse_sizes(args.sizes)
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
                         budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes))

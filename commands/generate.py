@@ -60,8 +60,9 @@ def run(args) -> int:
 
     executor = Executor("dask" if args.scheduler else args.executor, args.workers, args.scheduler)
     frames = default_frames(args.dataset)
-    if args.frames_per_sequence or args.total_frames:
-        frames = {"frames_per_sequence": args.frames_per_sequence or d.frames_per_sequence, "total_frames": args.total_frames}
+    if args.frames_per_sequence is not None or args.total_frames is not None:
+        frames = {"frames_per_sequence": d.frames_per_sequence if args.frames_per_sequence is None
+                  else args.frames_per_sequence, "total_frames": args.total_frames}
     config = GenerateConfig(dataset=args.dataset, body=args.body, sequences=args.sequences, **frames,
                             queries=args.queries, seed=args.seed,
                             split_ratios=args.split_ratios or default_split(args.dataset), split_by=args.split_by,

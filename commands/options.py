@@ -45,10 +45,14 @@ def dataset_arg(args) -> Path:
 
 
 def parse_sizes(text: str) -> tuple[int, ...]:
+    """``--sizes 1000,20000``: query counts, each at least 1 (an empty list times nothing)."""
     try:
-        return tuple(int(s) for s in text.split(",") if s)
+        sizes = tuple(int(s) for s in text.split(",") if s)
     except ValueError:
-        raise UserError(f"--sizes {text!r}: expected query counts like 1000,20000") from None
+        sizes = (0,)
+    if sizes and min(sizes) < 1:
+        raise UserError(f"--sizes {text!r}: expected query counts of at least 1, like 1000,20000")
+    return sizes
 
 
 def write_json_out(out: str | None, payload: dict) -> None:

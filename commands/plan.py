@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from pathlib import Path
 
@@ -46,6 +47,8 @@ def run(args) -> int:
     from benchmark.planning.run import planning_table, run_planning, write_record
 
     names = method_names(args.method)
+    if not 0 < args.alpha < 1:
+        raise UserError(f"--alpha {args.alpha}: give a violation rate between 0 and 1, e.g. 0.01")
     if args.scenes < 1:
         raise UserError(f"--scenes {args.scenes}: give at least 1")
     margins = {}
@@ -62,7 +65,9 @@ def run(args) -> int:
         try:
             fixed = float(args.margin)
         except ValueError:
-            raise UserError(f"--margin {args.margin!r}: give metres (0.03) or 'calibrated'") from None
+            fixed = math.nan
+        if not (math.isfinite(fixed) and fixed >= 0):
+            raise UserError(f"--margin {args.margin!r}: give a margin of zero or more metres (0.03) or 'calibrated'")
     config = PlanningConfig(planner=args.planner, margin=fixed)
     drawn = {}
 

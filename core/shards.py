@@ -10,6 +10,7 @@ a file that is not a readable archive gives one line (:class:`core.errors.UserEr
 from __future__ import annotations
 
 import io
+import re
 import zipfile
 from pathlib import Path
 
@@ -27,8 +28,16 @@ def observed_key(key: str, observation: str) -> str:
     return key if observation == IDEAL else f"{observation}/{key}"
 
 
+SHARD_NAME = re.compile(r"(train|val|test)-\d{5,}")
+
+
 def shard_path(root: Path, name: str) -> Path:
-    """The file of shard ``name`` (``train-00000``) of the dataset at ``root``."""
+    """The file of shard ``name`` (``train-00000``) of the dataset at ``root``; any other name (a
+    manifest edited to point elsewhere, ``../../somewhere``) is refused, so a reader never leaves
+    the dataset's folder."""
+    if not isinstance(name, str) or not SHARD_NAME.fullmatch(name):
+        raise UserError(f"{root}: the manifest names a shard {name!r}, not one of shards/<split>-<NNNNN>.npz; "
+                        "the dataset was edited: run python cli.py validate")
     return Path(root) / "shards" / f"{name}.npz"
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from datetime import datetime, timedelta, timezone
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +13,7 @@ from core.files import file_sha256
 from core.shards import Shard
 from core.types import IDEAL
 from dataset.leakage import LeakageReport, leakage_report
+from generators.card import BODY_LICENCES, MOTION_LICENCES, shard_statistics
 from generators.identity import content_hash
 from generators.sensors.profiles import PROFILES
 from schemas import load_schema
@@ -76,7 +78,7 @@ def validate_dataset(root: Path) -> list[str]:
     for shard in rows["shard"]:
         per_shard[shard] = per_shard.get(shard, 0) + 1
     sizes = {"Q": card["config"]["queries"], "S": card["config"]["surface_points"], "V": int(faces.max()) + 1}
-    problems += _check_profiles(card)
+    problems += _check_profiles(card) + _check_card_statements(card)
     for rel in card["shards"]:
         if rel in hashes:
             name = Path(rel).stem
@@ -84,6 +86,30 @@ def validate_dataset(root: Path) -> list[str]:
                                      name.split("-")[0] != "train" or card["config"]["train_vertices"],
                                      {p: len(card["observations"].get(p, {}).get("cameras", []))
                                       for p in card["config"]["observations"] if p != IDEAL})
+    try:
+        stats = json.loads(json.dumps(shard_statistics(Shard(root / rel, Path(rel).stem) for rel in card["shards"])))
+    except UserError:
+        stats = None                         # a shard that cannot be read is a problem above
+    if stats is not None and stats != card["statistics"]:
+        problems.append("dataset.json: statistics differ from the shards' queries (the card was edited)")
+    return problems
+
+
+def _check_card_statements(card: dict) -> list[str]:
+    """What the card states beside its files: its licences are those this generator writes for
+    its body model and motion source, and it was created at a real time, not in the future."""
+    problems = []
+    body, source = card["body_model"], card["motion_source"]
+    if BODY_LICENCES.get(body["name"]) != body["licence"]:
+        problems.append(f"dataset.json: body_model.licence is not {body['name']}'s licence (the card was edited)")
+    if MOTION_LICENCES.get(card["name"]) != source["licence"]:
+        problems.append(f"dataset.json: motion_source.licence is not the licence of {card['name']} (the card was edited)")
+    try:
+        created = datetime.fromisoformat(card["created"])
+        if created.tzinfo is None or created > datetime.now(timezone.utc) + timedelta(minutes=5):
+            problems.append(f"dataset.json: created {card['created']!r} is not a past UTC time (the card was edited)")
+    except (TypeError, ValueError):
+        problems.append(f"dataset.json: created {card['created']!r} is not an ISO 8601 time (the card was edited)")
     return problems
 
 

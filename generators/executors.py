@@ -8,7 +8,11 @@ with ``retries``; a task on a worker that is killed is rescheduled by the schedu
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
+import signal
+import sys
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import dataclass
@@ -49,9 +53,24 @@ def run_tasks(executor: Executor, fn: Callable, tasks: dict[str, tuple], retries
         yield from _pool(executor.workers, fn, tasks)
 
 
+PR_SET_PDEATHSIG = 1      # linux/prctl.h
+
+
+def die_with_parent(parent: int) -> None:
+    """A local worker's start-up: on Linux, the kernel kills this worker when the process that
+    started it (``parent``) dies, by SIGTERM, SIGKILL or a crash, so no orphan goes on writing
+    shards into a run that is over. Elsewhere nothing is done."""
+    if not sys.platform.startswith("linux"):
+        return
+    ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if os.getppid() != parent:            # it died before the line above took effect
+        os._exit(1)
+
+
 def _pool(workers: int, fn: Callable, tasks: dict[str, tuple]) -> Iterator[tuple[str, object]]:
     ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=die_with_parent,
+                             initargs=(os.getpid(),)) as pool:
         pending = {pool.submit(fn, *args): name for name, args in tasks.items()}
         try:
             while pending:

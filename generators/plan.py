@@ -6,6 +6,7 @@ disk), so every shard can be built, rebuilt or resumed independently and identic
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 
@@ -13,6 +14,7 @@ import numpy as np
 
 from core.errors import UserError
 from core.seeds import rng_for
+from generators.bodies import BODY_MODELS
 from generators.bodies.base import BodyModel
 from generators.motion import MotionSequence, procedural_sequence
 from generators.motion.amass import SUBSETS as AMASS_DATASETS
@@ -91,6 +93,8 @@ class GenerateConfig:
             raise UserError(f"--split-by must be one of: {', '.join(SPLIT_UNITS)}; got {self.split_by!r}")
         if self.dataset not in DATASETS:
             raise UserError(f"unknown dataset {self.dataset!r}; choose one of: {', '.join(DATASETS)}")
+        if self.body not in BODY_MODELS:
+            raise UserError(f"unknown body model {self.body!r}; choose one of: {', '.join(BODY_MODELS)}")
         if self.dataset in MOCAP_DATASETS and not self.mocap_dir:
             raise UserError(f"--dataset {self.dataset} reads your motion-capture files: pass --mocap-dir DIR "
                             "(or set HSDF_MOCAP_DIR)")
@@ -110,7 +114,10 @@ class GenerateConfig:
                 raise UserError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
         if self.total_frames is not None and self.total_frames < 1:
             raise UserError(f"--total-frames must be at least 1, got {self.total_frames}")
-        if len(self.split_ratios) != 3 or min(self.split_ratios) < 0 or abs(sum(self.split_ratios) - 1) > 1e-9:
+        if self.seed < 0:
+            raise UserError(f"--seed must be a non-negative integer, got {self.seed}")
+        ratios = self.split_ratios
+        if len(ratios) != 3 or not all(math.isfinite(r) and r >= 0 for r in ratios) or abs(sum(ratios) - 1) > 1e-9:
             raise UserError(f"split ratios must be 3 non-negative numbers adding up to 1, got {self.split_ratios}")
 
     def to_dict(self) -> dict:

@@ -77,6 +77,11 @@ class Storage:
             return []
         return sorted(p.rstrip("/").rsplit("/", 1)[-1] for p in self.fs.ls(self._full(name), detail=False))
 
+    def remove(self, name: str) -> None:
+        """Delete file ``name`` if it is there."""
+        if self.exists(name):
+            self.fs.rm(self._full(name))
+
     def remove_temporaries(self, name: str = "") -> None:
         """Delete the temporary files an interrupted writer left in subfolder ``name``."""
         for file in self.names(name):

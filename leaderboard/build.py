@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -79,11 +80,14 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
             built.skipped.append((path, f"its dataset {d['name']} {d['version']} ({d['content_hash'][:12]}) was not "
                                         "given with --data"))
             continue
-        if kind == "calibration":
-            problems = verify_calibration(path, record, by_hash[d["content_hash"]])
-        else:
-            checked = verify_record(path, by_hash[d["content_hash"]])
-            record, problems = checked.record, checked.problems
+        try:
+            if kind == "calibration":
+                problems = verify_calibration(path, record, by_hash[d["content_hash"]])
+            else:
+                checked = verify_record(path, by_hash[d["content_hash"]])
+                record, problems = checked.record, checked.problems
+        except UserError as exc:                 # its dataset cannot be read as the record needs: this record alone
+            problems = [str(exc)]
         if problems:
             built.skipped.append((path, "; ".join(problems[:3])))
             continue
@@ -91,23 +95,33 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
         built.rendered.append(path)
     for p, why in built.skipped:
         log(f"skipped {p}: {why}")
-    staging = out.with_name(out.name + ".tmp")        # the page and its plots replace the old ones at once
-    shutil.rmtree(staging, ignore_errors=True)
-    staging.mkdir(parents=True)
     all_groups = groups(verified)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))   # ours alone: no user folder is touched
+    staging.chmod(0o755)
+    try:
+        text = _stage(all_groups, built.skipped, studies, by_hash, staging, log)
+        shutil.rmtree(out, ignore_errors=True)          # the page and its plots replace the old ones at once
+        staging.rename(out)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    built.page, built.markdown = out / "index.html", out / "LEADERBOARD.md"
+    if markdown_path:
+        built.markdown = Path(markdown_path)
+        atomic_write(built.markdown, text)
+    return built
+
+
+def _stage(all_groups: list, skipped: list, studies: dict, by_hash: dict[str, Path], staging: Path, log) -> bytes:
+    """Draw the plots and slices and write ``LEADERBOARD.md`` and ``index.html`` into ``staging``;
+    returns the Markdown."""
     plot_files = {g.slug: board_plots(g.records, g.slug, staging) for g in all_groups}
     for g in all_groups:
         dataset = dataset_of(g.records, by_hash)
         drawn = method_slices(g.records, dataset, staging / f"{g.slug}-slices.png", log) if dataset else None
         if drawn:
             plot_files[g.slug]["Each method's field: a frontal slice through one test body"] = drawn
-    text = markdown(all_groups, built.skipped, studies).encode()
+    text = markdown(all_groups, skipped, studies).encode()
     atomic_write(staging / "LEADERBOARD.md", text)
-    atomic_write(staging / "index.html", page(all_groups, plot_files, built.skipped, studies).encode())
-    shutil.rmtree(out, ignore_errors=True)
-    staging.rename(out)
-    built.page, built.markdown = out / "index.html", out / "LEADERBOARD.md"
-    if markdown_path:
-        built.markdown = Path(markdown_path)
-        atomic_write(built.markdown, text)
-    return built
+    atomic_write(staging / "index.html", page(all_groups, plot_files, skipped, studies).encode())
+    return text

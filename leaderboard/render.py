@@ -16,7 +16,8 @@ from pathlib import Path
 from benchmark.calibration import best_variant
 from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
 from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
-from benchmark.report import CALIBRATION_COLUMNS, calibration_rows, ci_text, markdown_table, ranking_marks
+from benchmark.report import (CALIBRATION_COLUMNS, calibration_rows, ci_text, code_span, markdown_table, plain_text,
+                              ranking_marks)
 from generators.sensors.profiles import PROFILES
 
 TRACKS = ("sensor", "oracle")
@@ -238,18 +239,19 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
             rs = [r for r in g.records if r["method"]["track"] == track]
             if not rs:
                 continue
-            lines += [f"## {g.dataset}: {track} track", "", f"Hardware: {g.hardware}", ""]
+            lines += [f"## {plain_text(g.dataset)}: {track} track", "", f"Hardware: {plain_text(g.hardware)}", ""]
             lines += markdown_table(COLUMNS[:-1], [row(r, mark, by_key.get(calibration_key(r)))[:-1]
                                                    for r, mark in zip(rs, ranking_marks(rs))], code_first=True)
             lines.append("")
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
-        lines += [f"## Robustness: {label}", "", ROBUSTNESS_NOTE, ""]
+        lines += [f"## Robustness: {plain_text(label)}", "", ROBUSTNESS_NOTE, ""]
         lines += markdown_table(("method", *profiles), rows, code_first=True)
         lines.append("")
     for section in sections(studies):
-        lines += [f"## {section.heading}", "", section.note, ""] + markdown_table(section.columns, section.rows) + [""]
+        lines += [f"## {plain_text(section.heading)}", "", plain_text(section.note), ""]
+        lines += markdown_table(section.columns, section.rows) + [""]
     if skipped:
-        lines += ["## Not rendered", ""] + [f"- `{p.name}`: {why}" for p, why in skipped] + [""]
+        lines += ["## Not rendered", ""] + [f"- {code_span(p.name)}: {plain_text(why)}" for p, why in skipped] + [""]
     return "\n".join(lines)
 
 

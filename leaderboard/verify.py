@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmark.records import read_predictions
 from benchmark.timing import MIN_RUNS
 from core.errors import UserError
 from core.files import file_sha256
@@ -76,8 +77,9 @@ def verify_record(path: Path, data_root: Path) -> Checked:
         problems.append(f"predictions {npz.name} do not match the sha256 the record names")
     if problems:
         return Checked(path, record, problems)
-    with np.load(npz) as z:
-        stored = {k: z[k] for k in z.files}
+    stored, unreadable = read_predictions(npz, ("sample_ids", "query_points", "sdf", "pred", "stratum"))
+    if unreadable:
+        return Checked(path, record, [unreadable])
     data = load_eval_set(Path(data_root), split=ds["split"], frames=ds["frames"], queries=ds["queries_per_frame"],
                          seed=record["protocol"]["seed"], check=False, observation=ds.get("observation", "ideal"))
     if list(stored["sample_ids"]) != data.sample_ids:
@@ -86,6 +88,9 @@ def verify_record(path: Path, data_root: Path) -> Checked:
         problems.append("the query points in the predictions are not those the protocol selects")
     elif not (np.array_equal(stored["sdf"], data.sdf) and np.array_equal(stored["stratum"], data.stratum)):
         problems.append("the ground truth in the predictions is not the dataset's")
+    elif stored["pred"].shape != data.sdf.shape or stored["pred"].dtype.kind != "f":
+        problems.append(f"the predictions have shape {stored['pred'].shape} ({stored['pred'].dtype}), "
+                        f"the protocol's queries {data.sdf.shape} (float)")
     else:
         problems += metric_differences(evaluate_predictions(stored["pred"], data.sdf, data.stratum, data.groups(),
                                                       record["protocol"]["seed"]), record["metrics"])

@@ -4,6 +4,7 @@ as numpy, a method's view of a sample, a PyTorch Dataset; and the README's examp
 from __future__ import annotations
 
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -99,3 +100,27 @@ def test_the_readme_python_example_runs_as_written(small_dataset, tmp_path):
     assert 0 < mae < 200
     losses = [float(x) for x in re.findall(r"epoch \d: L1 ([\d.]+) m", r.stdout)]
     assert len(losses) == 3 and all(np.isfinite(losses))
+
+
+def test_a_manifest_that_points_outside_the_dataset_is_refused(small_dataset, tmp_path):
+    """A reader opens only ``shards/<split>-<NNNNN>.npz`` of its own folder: a manifest edited to
+    name ``../../somewhere`` gives one line, and nothing outside is read."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    copy = tmp_path / "ds"
+    shutil.copytree(small_dataset, copy)
+    table = pq.read_table(copy / "manifest.parquet")
+    shards = table.column("shard").to_pylist()
+    outside = tmp_path / "outside.npz"
+    shutil.copy(copy / "shards" / f"{shards[0]}.npz", outside)
+    shards[0] = "../../outside"
+    pq.write_table(table.set_column(table.schema.get_field_index("shard"), "shard", pa.array(shards)),
+                   copy / "manifest.parquet")
+    first = table.column("sample_id")[0].as_py()
+    with pytest.raises(UserError, match="names a shard '../../outside'"):
+        open_dataset(copy, validate=False).sample(first)
+    r = subprocess.run([sys.executable, str(ROOT / "cli.py"), "show", "--data", str(copy), "--sample", first,
+                        "--out", str(tmp_path / "x.png")], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 2 and "names a shard" in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "x.png").exists()

@@ -71,38 +71,6 @@ def test_the_benchmark_page_is_rendered_from_the_committed_payloads():
         "docs/results/benchmarks.md is stale: run python cli.py bench report"
 
 
-def _records() -> list[dict]:
-    out = []
-    for path in (ROOT / "leaderboard" / "results").rglob("*.json"):
-        record = json.loads(path.read_text())
-        if record.get("kind") is None and record.get("status") == "ok":
-            out.append(record)
-    return out
-
-
-def test_every_leaderboard_row_comes_from_a_committed_record():
-    """Each accuracy row of LEADERBOARD.md (method, MAE, sign, missed contacts under its profile)
-    is a committed result record's figures, at the precision shown."""
-    by_key = {}
-    for r in _records():
-        o, s = r["metrics"]["overall"], r["metrics"]["safety"]
-        by_key.setdefault((r["dataset"].get("observation", "ideal"), r["method"]["name"]), set()).add(
-            (f"{o['mae']:.4f}", f"{100 * o['sign_accuracy']:.2f}", f"{100 * s['missed_contact_rate']:.2f}"))
-    rows, profile = 0, None
-    for line in (ROOT / "LEADERBOARD.md").read_text().splitlines():
-        heading = re.match(r"## .* observed by ([\w-]+): \w+ track", line)
-        if heading:
-            profile = heading.group(1)
-        elif line.startswith("## "):
-            profile = None
-        elif profile and line.startswith("| `"):
-            cells = [c.strip() for c in line.strip("|").split("|")]
-            name, figures = cells[0].strip("`"), (cells[1], cells[6], cells[8])
-            assert figures in by_key.get((profile, name), set()), f"{name} under {profile}: {figures} is in no record"
-            rows += 1
-    assert rows >= 50
-
-
 def _plugin_example() -> str:
     match = re.search(r"<!-- plugin-example[^>]*-->\n```python\n(.*?)```", (ROOT / "README.md").read_text(), re.S)
     assert match, "README.md lost its plugin example"

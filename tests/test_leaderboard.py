@@ -6,6 +6,7 @@ import json
 import re
 import shutil
 import subprocess
+from pathlib import Path
 
 import pytest
 
@@ -14,6 +15,7 @@ from benchmark.records import write_result
 from dataset.frames import load_eval_set
 
 METHODS = ["aabb", "capsules19", "nearest-point", "trimesh-gt"]
+ROOT = Path(__file__).resolve().parent.parent
 
 
 @pytest.fixture(scope="module")
@@ -182,3 +184,107 @@ def test_the_readme_example_method_registers_and_runs(small_dataset, tmp_path, m
     assert result.ok and result.record["method"]["track"] == "sensor"
     assert result.record["metrics"]["overall"]["mae"] < 0.1
     sys.modules.pop("my_sdf", None)
+
+
+def test_rendering_touches_no_folder_it_did_not_make(tmp_path):
+    """``--out X`` stages in a folder of its own: a user's ``X.tmp`` is left as it was."""
+    from leaderboard.build import build_leaderboard
+
+    results = tmp_path / "results"
+    results.mkdir()
+    shutil.copy(ROOT / "leaderboard" / "results" / "planning" / "irb120-seed0.json", results)
+    mine = tmp_path / "site.tmp"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("my notes")
+    built = build_leaderboard(results, [], tmp_path / "site")
+    assert built.rendered and (tmp_path / "site" / "index.html").exists()
+    assert (mine / "notes.txt").read_text() == "my notes"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["results", "site", "site.tmp"]     # no staging left behind
+
+
+def test_the_markdown_holds_whatever_a_record_names(results):
+    """A method name, parameter or CPU string with a backtick, ``|``, a line break or HTML stays
+    inside its cell: the table keeps its columns and no heading or tag is injected."""
+    from leaderboard.render import groups, markdown
+
+    record = json.loads((results / "aabb.json").read_text())
+    record["method"]["name"] = "evil|`name`\n## injected"
+    record["environment"]["cpu"] = "<img src=x onerror=alert(1)>\n| fake | row |"
+    text = markdown(groups([record]), [], {})
+    assert "<img" not in text and "\n## injected" not in text and "\n| fake" not in text
+    table = [line for line in text.splitlines() if line.startswith("|")]
+    widths = {len(re.split(r"(?<!\\)\|", line)) for line in table}
+    assert len(table) == 3 and len(widths) == 1, table
+
+
+def test_leaderboard_md_is_what_the_renderer_makes_of_the_committed_records():
+    """Every figure in LEADERBOARD.md comes from a committed record: rendering the records again
+    gives the file byte for byte (they verified when it was rendered; their predictions are not
+    committed, so this renders without verifying)."""
+    from leaderboard.build import record_files
+    from leaderboard.render import groups, markdown
+    from leaderboard.verify import read_record
+
+    accuracy, studies = [], {"planning": [], "gradients": [], "calibration": []}
+    for path in record_files(ROOT / "leaderboard" / "results"):
+        record, problems = read_record(path)
+        assert not problems, (path, problems)
+        (studies[record["kind"]] if record.get("kind") else accuracy).append(record)
+    assert markdown(groups(accuracy), [], studies) == (ROOT / "LEADERBOARD.md").read_text()
+
+
+@pytest.mark.parametrize("damage", ["object array", "missing array", "wrong shape", "not an archive"])
+def test_a_broken_predictions_file_is_a_problem_not_a_crash(results, small_dataset, tmp_path, damage):
+    """A predictions file with an object array (never unpickled), a missing array, predictions of
+    the wrong shape or no archive at all fails verification with a reason (its sha256 updated to
+    match), and the leaderboard renders the other records."""
+    import numpy as np
+
+    from core.files import file_sha256
+    from leaderboard.build import build_leaderboard
+    from leaderboard.verify import verify_record
+
+    res = _copy(results, tmp_path)
+    npz = res / "aabb.npz"
+    with np.load(npz) as z:
+        arrays = {k: z[k] for k in z.files}
+    if damage == "object array":
+        arrays["pred"] = np.array([{"sdf": 0.0}] * 3, dtype=object)
+        np.savez(npz, **arrays, allow_pickle=True)
+    elif damage == "missing array":
+        del arrays["pred"]
+        np.savez(npz, **arrays)
+    elif damage == "wrong shape":
+        arrays["pred"] = arrays["pred"][:, :10]
+        np.savez(npz, **arrays)
+    else:
+        npz.write_bytes(b"not a zip file")
+    record = json.loads((res / "aabb.json").read_text())
+    record["predictions"]["sha256"] = file_sha256(npz)
+    (res / "aabb.json").write_text(json.dumps(record))
+    checked = verify_record(res / "aabb.json", small_dataset)
+    assert not checked.ok and any(word in " ".join(checked.problems) for word in ("unreadable", "lack", "shape"))
+    built = build_leaderboard(res, [small_dataset], tmp_path / "site")
+    assert [p.name for p, _ in built.skipped] == ["aabb.json"] and len(built.rendered) == len(METHODS) - 1
+
+
+def test_a_truncated_shard_is_one_line_for_verify_and_show(results, small_dataset, tmp_path):
+    """``verify`` and ``show`` read shards without validating the dataset first: a truncated
+    shard is one line and exit 2 there, and one skipped record on the leaderboard."""
+    import sys
+
+    from leaderboard.build import build_leaderboard
+
+    data = tmp_path / "ds"
+    shutil.copytree(small_dataset, data)
+    for shard in (data / "shards").glob("test-*.npz"):
+        shard.write_bytes(shard.read_bytes()[: shard.stat().st_size // 2])
+    res = _copy(results, tmp_path)
+    cli = [sys.executable, str(ROOT / "cli.py")]
+    for args in (["verify", str(res / "aabb.json"), "--data", str(data)],
+                 ["show", "--data", str(data), "--out", str(tmp_path / "x.png")]):
+        r = subprocess.run(cli + args, capture_output=True, text=True, timeout=600)
+        assert r.returncode == 2 and "unreadable" in r.stderr and "Traceback" not in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    built = build_leaderboard(res, [data], tmp_path / "site")
+    assert len(built.skipped) == len(METHODS) and all("unreadable" in why for _, why in built.skipped)

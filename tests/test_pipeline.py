@@ -103,6 +103,22 @@ def _copy(src: Path, dst: Path) -> Path:
     return dst
 
 
+def test_rerun_rebuilds_the_missing_and_damaged_shards_of_a_finished_dataset(small_dataset, small_config, tmp_path):
+    """A finished dataset whose shard was deleted, and another byte-flipped, is not "nothing left
+    to build": the rerun rebuilds those two, to the same bytes, and leaves the others alone."""
+    root = _copy(small_dataset, tmp_path / "synthetic" / protocol_version("synthetic"))
+    names = sorted((root / "shards").glob("*.npz"))
+    names[0].unlink()
+    flipped = bytearray(names[1].read_bytes())
+    flipped[len(flipped) // 2] ^= 0xFF
+    names[1].write_bytes(bytes(flipped))
+    kept = {p.name: p.stat().st_mtime_ns for p in names[2:]}
+    report = generate(small_config, tmp_path, workers=1, progress=False)
+    assert report.built_shards == 2
+    assert _card(root)["content_hash"] == _card(small_dataset)["content_hash"] and validate_dataset(root) == []
+    assert all((root / "shards" / n).stat().st_mtime_ns == t for n, t in kept.items())
+
+
 def test_validate_catches_a_corrupted_shard(small_dataset, tmp_path):
     ds = _copy(small_dataset, tmp_path / "ds")
     shard = ds / "shards" / "val-00000.npz"
@@ -168,6 +184,24 @@ def test_an_edited_card_config_fails_validation(small_dataset, tmp_path):
     assert validate_dataset(ds) == ["content_hash does not match the card's files and config (the card was edited)"]
 
 
+@pytest.mark.parametrize("edit, message", [
+    (lambda c: c["body_model"].update(licence="CC0, do what you like"), "body_model.licence"),
+    (lambda c: c["motion_source"].update(licence="public domain"), "motion_source.licence"),
+    (lambda c: c["statistics"].update(fraction_within_1cm=0.5), "statistics differ"),
+    (lambda c: c.update(created="2099-01-01T00:00:00+00:00"), "not a past UTC time"),
+    (lambda c: c.update(created="last Tuesday"), "not an ISO 8601 time"),
+])
+def test_edits_to_the_cards_own_statements_fail_validation(small_dataset, tmp_path, edit, message):
+    """Licences, statistics and the creation time are not in the content hash: validate checks
+    them against what the generator writes and the shards hold."""
+    copy = _copy(small_dataset, tmp_path / "ds")
+    card = _card(copy)
+    edit(card)
+    write_json(copy / "dataset.json", card)
+    problems = validate_dataset(copy)
+    assert len(problems) == 1 and message in problems[0], problems
+
+
 def test_splits_are_by_subject_and_subjects_perform_several_motions(small_dataset):
     from dataset.validate import dataset_leakage
 
@@ -212,6 +246,13 @@ def test_other_config_in_the_same_directory_is_refused(small_dataset, small_conf
     (["generate", "--frobnicate"], "unrecognized arguments"),
     (["show", "/nonexistent/dir", "--out", "x.png"], "not a dataset directory"),
     (["bench", "nope"], "unknown benchmark"),
+    (["generate", "--split-ratios", "nan/0.5/0.5"], "split ratios must be 3 non-negative numbers"),
+    (["generate", "--frames-per-sequence", "0"], "--frames-per-sequence must be at least 1"),
+    (["generate", "--seed", "-1"], "--seed must be a non-negative integer"),
+    (["evaluate", "--method", "aabb", "--data", "/nonexistent", "--sizes", "-5", "--out", "r.json"], "--sizes"),
+    (["evaluate", "--method", "aabb", "--data", "/nonexistent", "--sizes", "0", "--out", "r.json"], "--sizes"),
+    (["plan", "--method", "aabb", "--margin", "-5", "--out", "p.json"], "--margin '-5'"),
+    (["plan", "--method", "aabb", "--margin", "nan", "--out", "p.json"], "--margin 'nan'"),
 ])
 def test_cli_user_errors_exit_2_in_one_line(args, message, tmp_path):
     if args[0] == "generate":
@@ -221,6 +262,21 @@ def test_cli_user_errors_exit_2_in_one_line(args, message, tmp_path):
     assert message in r.stderr
     assert "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+    if args[0] == "generate":
+        assert list(tmp_path.iterdir()) == []          # refused before anything is written: no lock, no folder
+
+
+def test_cli_refuses_an_output_that_cannot_hold_the_results_before_any_work(tmp_path):
+    existing = tmp_path / "a-file"
+    existing.write_text("mine")
+    for args, message in ((["generate", "--out", str(existing)], "give --out a folder you can write to"),
+                          (["evaluate", "--method", "aabb,capsules19", "--data", "/nonexistent", "--out", str(existing)],
+                           "with several methods --out is a directory"),
+                          (["evaluate", "--method", "aabb", "--data", "/nonexistent", "--out", str(tmp_path)],
+                           "is a directory")):
+        r = _cli(*args)
+        assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert existing.read_text() == "mine"
 
 
 def test_cli_refuses_another_config_without_traceback(small_dataset):
@@ -240,3 +296,46 @@ def test_show_writes_a_picture(small_dataset, tmp_path):
     assert ((image[..., 2] > 0.6) & (image[..., 0] < 0.4)).sum() > 100
     r = _cli("show", str(small_dataset), "--sample", "nope", "--out", str(tmp_path / "t.png"))
     assert r.returncode == 2 and "no sample" in r.stderr
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            out.append(int(stat.parent.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie waiting to be reaped does not)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers follow their parent through prctl, on Linux")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_workers_stop_when_the_parent_is_killed(tmp_path, sig):
+    """SIGTERM or SIGKILL to generate's parent ends its workers too: no shard is written after."""
+    proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), "generate", "--out", str(tmp_path), "--workers", "2",
+                             *CLI_SMALL], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    shards = tmp_path / "synthetic" / protocol_version("synthetic") / "shards"
+    deadline = time.time() + 300
+    while time.time() < deadline and not list(shards.glob("*.npz")):
+        time.sleep(0.05)
+    workers = _children(proc.pid)
+    assert workers, "the run has no worker processes"
+    proc.send_signal(sig)
+    proc.wait()
+    deadline = time.time() + 20
+    while time.time() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.1)
+    assert not any(_alive(w) for w in workers), "a worker outlived its parent"
+    written = sorted(p.name for p in shards.glob("*.npz"))
+    time.sleep(2)
+    assert sorted(p.name for p in shards.glob("*.npz")) == written

@@ -1,6 +1,8 @@
 """PoseFiLM: shapes and parameter count, FiLM modulation, a training step, resume, checkpoints."""
 
 import json
+import re
+import shutil
 
 import numpy as np
 import pytest
@@ -69,6 +71,31 @@ def _tiny(**kw):
     from baselines.posefilm.train import TrainConfig
 
     return TrainConfig.from_dict({**TINY, **kw})
+
+
+@pytest.mark.parametrize("edit, message", [
+    ({"epochs": "ten"}, "epochs must be an int"),
+    ({"epochs": 2.5}, "epochs must be an int"),
+    ({"lr": float("nan")}, "lr must be a float"),
+    ({"batch_size": 0}, "batch_size must be above 0"),
+    ({"weight_decay": -1e-5}, "weight_decay must be at least 0"),
+    ({"amp": "yes"}, "amp must be a bool"),
+    ({"max_minutes": "soon"}, "max_minutes must be a float or null"),
+    ({"model": {"width": 0}}, "model.width must be above 0"),
+    ({"loss": {"sign_band": float("inf")}}, "loss.sign_band must be a float"),
+])
+def test_bad_config_values_are_one_line(edit, message):
+    with pytest.raises(UserError, match=re.escape(message)):
+        _tiny(**edit)
+
+
+def test_resuming_from_a_weights_only_checkpoint_is_one_line(small_dataset, tmp_path):
+    from baselines.posefilm.train import train
+
+    train(small_dataset, tmp_path / "run", _tiny(epochs=1), progress=False)
+    shutil.copy(tmp_path / "run" / "best.pt", tmp_path / "run" / "last.pt")
+    with pytest.raises(UserError, match="lacks optimizer, state: it is not a checkpoint to resume from"):
+        train(small_dataset, tmp_path / "run", _tiny(epochs=2), resume=True, progress=False)
 
 
 def test_one_training_step_lowers_the_loss(small_dataset):
