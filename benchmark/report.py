@@ -33,6 +33,12 @@ def markdown_table(columns, rows, code_first: bool = False) -> list[str]:
                + " |" for r in rows])
 
 
+def stages_markdown(stages: list[dict]) -> list[str]:
+    """The lines of a profiler's stage table (``benchmark.timing.StageRow`` as dicts) in Markdown."""
+    return markdown_table(("stage", "per", "median ms", "p90 ms"),
+                          [[r["stage"], r["per"], f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}"] for r in stages])
+
+
 def _f(value, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 

@@ -49,8 +49,8 @@ def parse_sizes(text: str) -> tuple[int, ...]:
     try:
         sizes = tuple(int(s) for s in text.split(",") if s)
     except ValueError:
-        sizes = (0,)
-    if sizes and min(sizes) < 1:
+        sizes = None
+    if sizes is None or any(n < 1 for n in sizes):
         raise UserError(f"--sizes {text!r}: expected query counts of at least 1, like 1000,20000")
     return sizes
 

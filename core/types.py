@@ -117,5 +117,5 @@ def read_only(array: np.ndarray | None) -> np.ndarray | None:
 
 def cameras_at(poses: np.ndarray, models) -> tuple[Camera, ...]:
     """The cameras of one frame: ``poses (C, 4, 4)`` world-from-camera (any float dtype; kept
-    as float64) paired in order with their ``models`` (:class:`CameraModel`). None for none."""
-    return tuple(Camera(np.asarray(pose, np.float64), model) for pose, model in zip(poses, models))
+    as read-only float64 copies) paired in order with their ``models`` (:class:`CameraModel`)."""
+    return tuple(Camera(read_only(np.array(pose, np.float64)), model) for pose, model in zip(poses, models))

@@ -112,9 +112,8 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
         raise UserError(f"--frames must be at least 1, got {frames}")
     check_observation(root, card, observation)
     m = read_manifest(root, ["sample_id", "split", "shard", "row", "sequence_id", "subject"])
+    check_split(root, m["split"], split)
     in_split = [i for i, s in enumerate(m["split"]) if s == split]
-    if not in_split:
-        check_split(root, m["split"], split)
     chosen = sorted(rng_for(seed, "eval-frames", split).permutation(in_split)[:frames].tolist())
 
     faces = np.load(root / "faces.npy")
@@ -145,8 +144,7 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
     arrays = {k: read_only(np.stack(v)) for k, v in parts.items() if v and (k != "vertices" or has_mesh)}
     confidence = arrays.get("keypoint_confidence", read_only(np.ones(arrays["keypoints"].shape[:2], np.float32)))
     models = camera_models(card, observation) if "camera_poses" in arrays else []
-    cameras = tuple(tuple(Camera(read_only(c.pose), c.model) for c in cameras_at(arrays["camera_poses"][f], models))
-                    if models else () for f in range(len(order)))
+    cameras = tuple(cameras_at(arrays["camera_poses"][f], models) if models else () for f in range(len(order)))
     return EvalSet(
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
                  "split": split, "observation": observation},

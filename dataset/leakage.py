@@ -8,12 +8,8 @@ which a subject crosses splits, and report the overlap of a sequence-split one.
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from dataclasses import asdict, dataclass
-from pathlib import Path
-
-import pyarrow.parquet as pq
 
 
 @dataclass(frozen=True)
@@ -92,13 +88,6 @@ def source_family(card: dict) -> str:
     return {"cmu-mocap": "cmu", "hdm05-mocap": "hdm05"}.get(name, name)
 
 
-def split_identity(root, split: str) -> dict:
-    """:func:`identity_of` the split ``split`` of the dataset at ``root`` (reads its card and manifest)."""
-    card = json.loads((Path(root) / "dataset.json").read_text())
-    rows = pq.read_table(Path(root) / "manifest.parquet", columns=["split", "sequence_id", "subject"]).to_pydict()
-    return identity_of(card, rows, split)
-
-
 def identity_of(card: dict, rows: dict, split: str) -> dict:
     """What a split is made of, as a training record or a leakage check needs it: the dataset's
     name, version and content hash, the split and what it keeps whole, and the sorted keys
@@ -114,7 +103,7 @@ def identity_of(card: dict, rows: dict, split: str) -> dict:
 
 def training_overlap(training: dict | None, evaluated: dict) -> str | None:
     """Why a method trained on ``training`` may not be scored on the ``evaluated`` split (both
-    as :func:`split_identity` gives them), or None when it may.
+    as :func:`dataset.reader.split_identity` gives them), or None when it may.
 
     A shared sequence always forbids it. A shared subject forbids it too, except under the
     paper's sequence split: a model trained on the train split of the very dataset it is

@@ -38,6 +38,7 @@ from core.errors import UserError
 from core.seeds import rng_for
 from core.shards import OBSERVED, Shard, observed_key, shard_path
 from core.types import IDEAL, INPUTS, CameraModel, Mesh, Observation, cameras_at
+from dataset.leakage import identity_of
 from dataset.validate import validate_dataset
 
 TRUTH = ("query_points", "sdf", "query_stratum", "surface_normals", "vertices")
@@ -77,6 +78,11 @@ def read_card(root: Path) -> dict:
 def read_manifest(root: Path, columns: list[str]) -> dict[str, list]:
     """Columns of ``manifest.parquet``, one list each, in stored (sample) order."""
     return pq.read_table(Path(root) / "manifest.parquet", columns=columns).to_pydict()
+
+
+def split_identity(root: Path, split: str) -> dict:
+    """:func:`dataset.leakage.identity_of` the split ``split`` of the dataset at ``root``."""
+    return identity_of(read_card(root), read_manifest(root, ["split", "sequence_id", "subject"]), split)
 
 
 def observations_of(card: dict) -> tuple[str, ...]:

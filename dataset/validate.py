@@ -10,10 +10,10 @@ import numpy as np
 
 from core.errors import UserError
 from core.files import file_sha256
-from core.shards import Shard
+from core.shards import SHARD_NAME, Shard
 from core.types import IDEAL
 from dataset.leakage import LeakageReport, leakage_report
-from generators.card import BODY_LICENCES, MOTION_LICENCES, shard_statistics
+from generators.card import BODY_LICENCES, MOTION_LICENCES, QUERY_ARRAYS, query_counts, shard_statistics
 from generators.identity import content_hash
 from generators.sensors.profiles import PROFILES
 from schemas import load_schema
@@ -54,6 +54,9 @@ def validate_dataset(root: Path) -> list[str]:
     hashes = {}
     for rel, expected in card["shards"].items():
         path = root / rel
+        if rel != f"shards/{path.stem}.npz" or not SHARD_NAME.fullmatch(path.stem):
+            problems.append(f"{rel}: not a shard of this dataset (shards/<split>-<NNNNN>.npz)")
+            continue
         if not path.exists():
             problems.append(f"{rel}: missing")
             continue
@@ -79,18 +82,23 @@ def validate_dataset(root: Path) -> list[str]:
         per_shard[shard] = per_shard.get(shard, 0) + 1
     sizes = {"Q": card["config"]["queries"], "S": card["config"]["surface_points"], "V": int(faces.max()) + 1}
     problems += _check_profiles(card) + _check_card_statements(card)
-    for rel in card["shards"]:
-        if rel in hashes:
-            name = Path(rel).stem
-            problems += _check_shard(root / rel, name, per_shard.get(name, 0), sizes,
-                                     name.split("-")[0] != "train" or card["config"]["train_vertices"],
-                                     {p: len(card["observations"].get(p, {}).get("cameras", []))
-                                      for p in card["config"]["observations"] if p != IDEAL})
-    try:
-        stats = json.loads(json.dumps(shard_statistics(Shard(root / rel, Path(rel).stem) for rel in card["shards"])))
-    except UserError:
-        stats = None                         # a shard that cannot be read is a problem above
-    if stats is not None and stats != card["statistics"]:
+    cameras = {p: len(card["observations"].get(p, {}).get("cameras", [])) for p in card["config"]["observations"]
+               if p != IDEAL}
+    counts = []                               # each sound shard's query counts, read in the same pass
+    for rel in hashes:
+        name = Path(rel).stem
+        try:
+            arrays = Shard(root / rel, name).arrays()
+        except UserError as exc:
+            problems.append(str(exc))
+            continue
+        found = _check_shard(arrays, name, per_shard.get(name, 0), sizes,
+                             name.split("-")[0] != "train" or card["config"]["train_vertices"], cameras)
+        problems += found
+        if not found:
+            counts.append(query_counts(*(arrays[k] for k in QUERY_ARRAYS)))
+    if len(counts) == len(card["shards"]) and \
+            json.loads(json.dumps(shard_statistics(counts))) != card["statistics"]:
         problems.append("dataset.json: statistics differ from the shards' queries (the card was edited)")
     return problems
 
@@ -168,15 +176,11 @@ def _check_manifest(manifest, card: dict) -> list[str]:
     return problems
 
 
-def _check_shard(path: Path, name: str, rows: int, sizes: dict, needs_vertices: bool,
+def _check_shard(arrays: dict[str, np.ndarray], name: str, rows: int, sizes: dict, needs_vertices: bool,
                  cameras: dict[str, int]) -> list[str]:
-    """Problems of one shard: every array of the schema (and of each camera profile, with
-    ``cameras[profile]`` cameras) present with its dtype, shape and values."""
+    """Problems of one shard's ``arrays``: every array of the schema (and of each camera
+    profile, with ``cameras[profile]`` cameras) present with its dtype, shape and values."""
     schema = load_schema("shard")
-    try:
-        arrays = Shard(path, name).arrays()
-    except UserError as exc:
-        return [str(exc)]
     problems = []
     sizes = {**sizes, "n": rows}
     wanted = dict(schema["arrays"])

@@ -24,7 +24,7 @@ from core.files import json_bytes, npy_bytes, npz_bytes, parquet_bytes
 from core.shards import Shard
 from generators import GENERATOR_VERSION, protocol_version
 from generators.bodies import load_body_model
-from generators.card import MOTION_LICENCES, shard_statistics
+from generators.card import MOTION_LICENCES, QUERY_ARRAYS, query_counts, shard_statistics
 from generators.executors import Executor, run_tasks
 from generators.ground_truth import check_closed, check_outward
 from generators.identity import content_hash
@@ -147,7 +147,8 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
         shard_hashes = {f"shards/{n}.npz": root.sha256(f"shards/{n}.npz") for n in plan.shards}
         params = _pose_parameters(plan)
         root.write_bytes("manifest.parquet", parquet_bytes(_manifest(plan, params)))
-        stats = shard_statistics(Shard(root.read_bytes(f"shards/{n}.npz"), n) for n in plan.shards)
+        stats = shard_statistics(query_counts(*Shard(root.read_bytes(f"shards/{n}.npz"), n).arrays(QUERY_ARRAYS).values())
+                                 for n in plan.shards)
         card = _card(config, body, plan, shard_hashes, stats, root)
         root.write_bytes("dataset.json", json_bytes(card))
     except OSError as exc:

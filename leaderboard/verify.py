@@ -24,6 +24,7 @@ from core.files import file_sha256
 from core.metrics import RELATIVE_TOLERANCE, evaluate_predictions, metric_differences
 from dataset.frames import load_eval_set
 from dataset.leakage import training_overlap
+from dataset.reader import read_card
 from schemas import schema_errors
 
 SCHEMA_OF_KIND = {"planning": "planning_result", "calibration": "calibration_result", "gradients": "gradient_result"}
@@ -62,10 +63,9 @@ def verify_record(path: Path, data_root: Path) -> Checked:
         return Checked(path, record, problems)
     if record["status"] != "ok":
         return Checked(path, record, [f"the method failed ({record['error']}); nothing to verify"])
-    card = json.loads((Path(data_root) / "dataset.json").read_text()) if (Path(data_root) / "dataset.json").exists() \
-        else None
-    if card is None:
+    if not (Path(data_root) / "dataset.json").exists():
         raise UserError(f"--data {data_root} is not a dataset directory (no dataset.json)")
+    card = read_card(data_root)
     ds = record["dataset"]
     for key in ("name", "version", "content_hash"):
         if ds[key] != card[key]:

@@ -218,7 +218,7 @@ def test_the_budget_never_cuts_the_reference_below_three_runs(eval_set):
 def test_a_method_trained_on_the_test_split_is_refused(small_dataset, eval_set, plugin):
     import humansdf_test_plugin as mod
 
-    from dataset.leakage import split_identity
+    from dataset.reader import split_identity
 
     mod.TrainedOnTest.identity = split_identity(small_dataset, "test")
     with pytest.raises(UserError, match="may not be scored on this split: it was trained on 3 of the 3 sequences"):

@@ -94,7 +94,7 @@ def test_verify_checks_intervals_timing_and_speedups(results, small_dataset, tmp
 
 
 def test_verify_fails_a_record_trained_on_the_test_split(results, small_dataset, tmp_path):
-    from dataset.leakage import split_identity
+    from dataset.reader import split_identity
     from leaderboard.verify import verify_record
 
     def trained_on(split):
@@ -263,7 +263,9 @@ def test_a_broken_predictions_file_is_a_problem_not_a_crash(results, small_datas
     record["predictions"]["sha256"] = file_sha256(npz)
     (res / "aabb.json").write_text(json.dumps(record))
     checked = verify_record(res / "aabb.json", small_dataset)
-    assert not checked.ok and any(word in " ".join(checked.problems) for word in ("unreadable", "lack", "shape"))
+    expected = {"object array": "unreadable", "missing array": "lack the arrays pred", "wrong shape": "have shape",
+                "not an archive": "unreadable"}[damage]
+    assert not checked.ok and any(expected in p for p in checked.problems), checked.problems
     built = build_leaderboard(res, [small_dataset], tmp_path / "site")
     assert [p.name for p, _ in built.skipped] == ["aabb.json"] and len(built.rendered) == len(METHODS) - 1
 

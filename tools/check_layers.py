@@ -69,14 +69,16 @@ def project_files(root: Path) -> list[Path]:
 
 
 def _targets(node: ast.AST, importer: str, is_package: bool) -> list[str]:
+    """The dotted names an import statement may mean (a module, or a name inside one)."""
     if isinstance(node, ast.Import):
         return [a.name for a in node.names]
-    base = importer if is_package else importer.rpartition(".")[0]
-    for _ in range(max(0, node.level - 1)):
-        base = base.rpartition(".")[0]
-    prefix = (base + "." if node.level and base else "") + (node.module or "")
-    prefix = prefix if node.level or node.module else base
-    return [f"{prefix}.{a.name}" if prefix else a.name for a in node.names] + [prefix]
+    parts = importer.split(".") if is_package else importer.split(".")[:-1]
+    if node.level:                                   # from . import x, from ..a import b
+        parts = parts[:len(parts) - (node.level - 1)] + ([node.module] if node.module else [])
+    else:
+        parts = [node.module]
+    prefix = ".".join(parts)
+    return [prefix] + [f"{prefix}.{a.name}" for a in node.names]
 
 
 def imports_of(root: Path, path: Path, known: set[str]) -> list[Import]:
@@ -140,7 +142,6 @@ def circles(edges: set[tuple[str, str]]) -> list[list[str]]:
             if len(group) > 1:
                 groups.append(sorted(group))
 
-    sys.setrecursionlimit(10000)
     for v in sorted(graph):
         if v not in index:
             connect(v)

@@ -68,7 +68,7 @@ class PoseFiLMMethod(SDFMethod):
         return self._parameters
 
     def training_data(self) -> dict:
-        """The checkpoint's training split (:func:`dataset.leakage.split_identity`) and the
+        """The checkpoint's training split (:func:`dataset.reader.split_identity`) and the
         observation profile it trained on."""
         return self._training_data
 

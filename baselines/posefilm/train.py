@@ -30,7 +30,7 @@ from core.errors import UserError
 from core.metrics import accuracy
 from core.seeds import rng_for
 from dataset.frames import load_eval_set
-from dataset.leakage import split_identity
+from dataset.reader import split_identity
 
 CHECKPOINT_FORMAT = "humansdf-posefilm/1"
 LOG_COLUMNS = ("epoch", "step", "lr", "loss", "sdf", "sign", "chamfer", "latent", "val_loss", "val_mae",

@@ -23,7 +23,7 @@ from baselines.training import TrainingRun, config_from_dict, read_checkpoint
 from core.metrics import accuracy, safety
 from core.seeds import rng_for
 from dataset.frames import load_eval_set
-from dataset.leakage import split_identity
+from dataset.reader import read_manifest, split_identity
 
 CHECKPOINT_FORMAT = "humansdf-skelshell/1"
 INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
@@ -91,9 +91,7 @@ def feature_table(data, k: int) -> FeatureTable:
 
 def split_size(root: Path, split: str) -> int:
     """How many samples the split ``split`` of the dataset at ``root`` holds."""
-    import pyarrow.parquet as pq
-
-    return pq.read_table(Path(root) / "manifest.parquet", columns=["split"]).column("split").to_pylist().count(split)
+    return read_manifest(root, ["split"])["split"].count(split)
 
 
 def learning_rate(step: int, total: int, config: SkelShellConfig) -> float:

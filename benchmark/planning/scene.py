@@ -179,11 +179,14 @@ class DatasetPeople:
 
     def person(self, rng: np.random.Generator, placement: Placement) -> PersonTrack:
         sequence = list(self.sequences)[int(rng.integers(len(self.sequences)))]
-        arrays = {"vertices": [], "keypoints": [], "surface_points": []}
-        for _, shard, row in self.sequences[sequence]:
-            stored = Shard(shard_path(self.root, shard))
+        arrays: dict[str, list] = {"vertices": [], "keypoints": [], "surface_points": []}
+        shards: dict[str, Shard] = {}                    # a sequence's frames share their shards: read each once
+        for _, name, row in self.sequences[sequence]:
+            if name not in shards:
+                shards[name] = Shard(shard_path(self.root, name))
+            stored = shards[name]
             if "vertices" not in stored:
-                raise UserError(f"{shard} stores no meshes, which scoring needs; take people from val or test")
+                raise UserError(f"{name} stores no meshes, which scoring needs; take people from val or test")
             for key, rows in stored.arrays(arrays).items():
                 arrays[key].append(rows[row])
         return placement.track(sequence, *(np.stack(arrays[k]) for k in arrays), self.faces)

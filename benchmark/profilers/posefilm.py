@@ -17,7 +17,7 @@ from baselines.posefilm.method import SHIPPED, PoseFiLMMethod
 from baselines.posefilm.model import centre_on_pelvis
 from benchmark.profilers import BenchOptions
 from benchmark.records import environment
-from benchmark.report import markdown_table
+from benchmark.report import markdown_table, stages_markdown
 from benchmark.timing import StageRow, clock_for, measure, stage_timer
 from core.errors import UserError
 from dataset.frames import EvalSet, load_eval_set
@@ -129,9 +129,7 @@ def run(options: BenchOptions, log=print) -> dict:
 def markdown(payload: dict) -> str:
     """The payload's stage table and its inference paths side by side, as Markdown."""
     sizes = list(payload["paths"][0]["query_ms"])
-    lines = markdown_table(("stage", "per", "median ms", "p90 ms"),
-                           [[r["stage"], r["per"], f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}"] for r in payload["stages"]])
-    lines += ["", "Inference paths (x: eager fp32's prepare + query time over the path's; deviation from eager fp32 on "
+    lines = stages_markdown(payload["stages"]) + ["", "Inference paths (x: eager fp32's prepare + query time over the path's; deviation from eager fp32 on "
               "the frame's queries):", ""]
     lines += markdown_table(("path", "prepare ms", *(f"query ms {n}" for n in sizes), *(f"x eager {n}" for n in sizes),
                              "max / mean deviation (mm)", "first call s"),

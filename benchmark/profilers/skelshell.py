@@ -17,7 +17,7 @@ from baselines.skelshell.features import KDTree, capsule_distances, capsule_fit,
 from baselines.skelshell.method import SkelShell
 from benchmark.profilers import BenchOptions
 from benchmark.records import environment
-from benchmark.report import markdown_table
+from benchmark.report import stages_markdown
 from benchmark.timing import StageRow, clock_for, stage_timer
 from core.errors import UserError
 from dataset.frames import EvalSet, load_eval_set
@@ -67,6 +67,4 @@ def run(options: BenchOptions, log=print) -> dict:
 
 def markdown(payload: dict) -> str:
     """The payload's stage table, as Markdown (for ``docs/results/``)."""
-    lines = markdown_table(("stage", "per", "median ms", "p90 ms"),
-                           [[r["stage"], r["per"], f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}"] for r in payload["stages"]])
-    return "\n".join(lines)
+    return "\n".join(stages_markdown(payload["stages"]))
