@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from core.errors import UserError
-from core.files import atomic_write, write_json
+from core.files import atomic_write, file_sha256, write_json
 
 
 def save_checkpoint(path: Path, obj: dict) -> None:
@@ -207,7 +207,10 @@ class TrainingRun:
         return max_minutes is not None and self.state["seconds"] > 60 * max_minutes
 
     def finish(self, record: dict) -> dict:
-        """Write the training record ``training.json``; returns it."""
+        """Write the training record ``training.json``, bound to the checkpoint it describes by
+        that file's sha256 (``checkpoint_sha256``, of ``best.pt``); returns it."""
+        best = self.run / "best.pt"
+        record = {**record, "checkpoint": best.name, "checkpoint_sha256": file_sha256(best) if best.exists() else None}
         write_json(self.run / "training.json", record)
         return record
 

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines.registry import make_method
 from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
-from benchmark.evaluate import MethodFailure, predict
+from benchmark.evaluate import predict, trust_of
+from benchmark.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
 from benchmark.records import environment, method_block, read_predictions, write_checked
 from core.errors import UserError
 from core.files import file_sha256, write_npz
@@ -63,26 +63,34 @@ def results_of(val: EvalSet, test: EvalSet, predictions: dict[str, np.ndarray], 
 
 
 def run_calibration(name: str, val: EvalSet, test: EvalSet, protocol: CalibrationProtocol,
-                    params: dict[str, str] | None = None, progress: bool = False) -> tuple[dict, dict[str, np.ndarray]]:
-    """Calibrate method ``name`` on ``val``, check it on ``test``: ``(record, predictions)``."""
-    method = make_method(name, params)
-    for data in (val, test):
-        leak = training_overlap(method.training_data(), data.identity)
-        if leak:
-            raise UserError(f"{name} may not be calibrated on this split: {leak}")
-    predictions = {}
+                    params: dict[str, str] | None = None, progress: bool = False,
+                    isolation: Isolation | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+    """Calibrate method ``name`` on ``val``, check it on ``test``: ``(record, predictions)``.
+    The method runs where ``isolation`` says (default: its own sandboxed process where
+    bubblewrap works), and its leakage check reads the training record bound to its checkpoint."""
+    method = open_method(name, params, "cpu", isolation or Isolation(default_isolation()))
     try:
+        trust = trust_of(method)
+        for data in (val, test):
+            leak = trust.leak(data.identity)
+            if leak:
+                raise UserError(f"{name} may not be calibrated on this split: {leak}")
+        predictions = {}
         for split, data in (("val", val), ("test", test)):
             pred, spread = predict(method, data, progress, uncertainty=True)
             predictions[f"{split}_pred"] = pred
             if spread is not None:
                 predictions[f"{split}_spread"] = spread
+        block = {**method_block(method), "training_data": trust.trained_on}
     except MethodFailure as exc:
         raise UserError(f"{name}: {exc}") from None
+    finally:
+        close_method(method)
     record = {
         "record_version": RECORD_VERSION,
         "kind": "calibration",
-        "method": method_block(method),
+        "isolation": trust.isolation,
+        "method": block,
         "dataset": {k: test.dataset[k] for k in ("name", "version", "content_hash", "observation")},
         "protocol": protocol.to_dict(),
         "uncertainty": "val_spread" in predictions,

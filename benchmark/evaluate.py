@@ -1,9 +1,14 @@
 """The evaluation runner: every method on the same frames and queries, accuracy then timing.
 
-The harness owns the ground truth and the clock: a method gets only the inputs it declares
-(:meth:`dataset.frames.EvalSet.observation`), and its output is checked for shape and
-finiteness before any metric is taken. A method that raises or returns bad output is marked
-failed, with the frame; the run goes on with the other methods.
+The harness owns the ground truth and the clock: each method runs where
+:class:`benchmark.runner.Isolation` says (by default a sandboxed process of its own), gets only
+the inputs it declares (:meth:`dataset.frames.EvalSet.observation`), and its output is checked
+for shape and finiteness before any metric is taken. Calls are timed from the harness's side of
+the channel, and an empty method's round trip through the same channel is measured in the same
+run (``timing.channel``). A method that raises, returns bad output or does not answer in time is
+marked failed, with the frame; the run goes on with the other methods. A record carries its
+isolation and its provenance (:mod:`benchmark.provenance`): the training data a leakage check
+reads is the training record bound to the checkpoint the method loaded.
 """
 
 from __future__ import annotations
@@ -14,9 +19,11 @@ from typing import Callable
 import numpy as np
 
 from baselines.base import SDFMethod
-from baselines.registry import make_method
+from benchmark.provenance import provenance_block
 from benchmark.records import method_block, new_record
-from benchmark.timing import MIN_RUNS, Measurement, clock_for
+from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, default_isolation, open_method
+from benchmark.timing import MIN_RUNS, Measurement, PerfCounterClock, clock_for
+from core.types import Observation
 from core.errors import UserError
 from core.metrics import evaluate_predictions
 from dataset.frames import EvalSet
@@ -39,6 +46,7 @@ class EvalConfig:
     runs: int = 100
     budget_s: float | None = 10.0
     timing: bool = True
+    isolation: Isolation = field(default_factory=lambda: Isolation(default_isolation()))
 
     def __post_init__(self) -> None:
         if self.runs < MIN_RUNS:
@@ -58,14 +66,23 @@ class MethodResult:
     name: str
     record: dict
     predictions: np.ndarray | None = field(default=None, repr=False)
+    probe: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def ok(self) -> bool:
         return self.record["status"] == "ok"
 
 
-class MethodFailure(Exception):
-    """A method raised or returned unusable output; the message says on which frame."""
+@dataclass(frozen=True)
+class Probe:
+    """Points off the protocol's queries that every method is also asked, on one frame: the
+    leaderboard's slice picture, drawn from these stored answers rather than by running code.
+    ``observation(inputs)`` gives the frame as a method declaring ``inputs`` sees it; ``points
+    (M, 3)`` float32, metres; ``info`` goes into the record's ``slice``."""
+
+    observation: Callable[[frozenset], Observation]
+    points: np.ndarray
+    info: dict
 
 
 def checked(output, count: int) -> np.ndarray:
@@ -129,7 +146,7 @@ def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
     that memoises gains nothing; each figure gets its warm-up, then at least
     :data:`benchmark.timing.MIN_RUNS` timed calls (:class:`Measurement`).
     """
-    clock = clock_for(method.device)
+    clock = PerfCounterClock() if isinstance(method, WorkerMethod) else clock_for(method.device)
     figures = {"prepare": Measurement(config.warmup, config.runs, config.budget_s),
                **{str(n): Measurement(config.warmup, config.runs, config.budget_s) for n in config.sizes}}
     call = 0
@@ -151,36 +168,112 @@ def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
             figures[str(n)].add(kind, ms, sid)
         call += 1
     return {"clock": clock.name, "device": method.device, "frames": len(set(data.sample_ids[:call])),
+            "basis": "harness round trip" if isinstance(method, WorkerMethod) else "in-process call",
             "prepare": figures["prepare"].stats().to_dict(),
             "query": {str(n): figures[str(n)].stats().to_dict() for n in config.sizes}}
 
 
+def channel_floor(data: EvalSet, config: EvalConfig) -> dict | None:
+    """The timing of an empty method (:class:`benchmark.worker.Empty`, the sensor-track inputs)
+    through this run's channel and protocol: the floor under every isolated figure (``None``
+    in-process, where there is no channel)."""
+    if config.isolation.mode == "none":
+        return None
+    with WorkerMethod(None, None, "cpu", config.isolation) as empty:
+        timing = time_method(empty, data, config)
+    return {"prepare": timing["prepare"], "query": timing["query"]}
+
+
+def _probe(method: SDFMethod, probe: Probe) -> np.ndarray:
+    state = call_method("prepare", "slice", lambda: method.prepare(probe.observation(method.inputs)))
+    return call_method("query", "slice", lambda: checked(method.query(state, probe.points), len(probe.points)))
+
+
+NOT_ISOLATED = {"mode": "none", "tool": None, "network": True, "hidden": [], "call_timeout_s": None}
+
+
+@dataclass(frozen=True)
+class Trust:
+    """Where a method ran and what it rests on: the record's ``isolation`` and ``provenance``
+    blocks (``None`` in-process), and the training data the leakage check reads (the training
+    record bound to its checkpoint; without one, what the method says)."""
+
+    isolation: dict
+    provenance: dict | None
+    trained_on: dict | None
+    claimed: dict | None
+
+    def leak(self, identity: dict) -> str | None:
+        """What is wrong with scoring the method on a split of ``identity`` (``None``: nothing)."""
+        bound = (self.provenance or {}).get("training_record")
+        leak = training_overlap(self.trained_on, identity) if bound else None
+        if leak:
+            return f"its checkpoint's training record ({bound['path']}): {leak}"
+        return training_overlap(self.claimed, identity)
+
+
+def trust_of(method: SDFMethod) -> Trust:
+    """The :class:`Trust` of a built method (a :class:`WorkerMethod`'s files hashed now)."""
+    claimed = method.training_data()
+    if not isinstance(method, WorkerMethod):
+        return Trust(NOT_ISOLATED, None, claimed, claimed)
+    provenance = provenance_block(method.opened, method.source, method.parameter_count() is not None, claimed)
+    bound = provenance["training_record"]
+    trained_on = bound.pop("dataset") if bound else claimed
+    return Trust(method.isolation.describe(), provenance, trained_on, claimed)
+
+
+def _training(method: SDFMethod, record: dict, data: EvalSet) -> str | None:
+    """Fill in the record's isolation, provenance, log and training data; what is wrong with
+    the training data against this split."""
+    trust = trust_of(method)
+    record["isolation"], record["method"]["training_data"] = trust.isolation, trust.trained_on
+    if trust.provenance is not None:
+        record["provenance"], record["log"] = trust.provenance, method.log_path.name
+    return trust.leak(data.identity)
+
+
 def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[str, str] | None = None,
-                    strict: bool = True, progress: bool = False) -> MethodResult:
-    """Build, run and measure one method. With ``strict``, a method that cannot be built (unknown
-    name, bad parameter) is a :class:`UserError`; otherwise it is a failed record too."""
+                    strict: bool = True, progress: bool = False, floor: dict | None = None,
+                    probe: Probe | None = None) -> MethodResult:
+    """Build, run and measure one method where ``config.isolation`` says. With ``strict``, a
+    method that cannot be built (unknown name, bad parameter) is a :class:`UserError`; otherwise
+    it is a failed record too. ``floor`` (:func:`channel_floor`) goes into the timing; the
+    method's answers on ``probe`` are kept beside its predictions."""
     record = new_record(name, data, config.protocol())
     try:
-        method = make_method(name, params, config.device)
+        method = open_method(name, params, config.device, config.isolation)
     except UserError as exc:
         if strict:
             raise
         return MethodResult(name, {**record, "status": "failed", "error": str(exc)})
-    record["method"] = method_block(method)
-    leak = training_overlap(method.training_data(), data.identity)
-    if leak:
-        message = f"{name} may not be scored on this split: {leak}"
-        if strict:
-            raise UserError(message)
-        return MethodResult(name, {**record, "status": "failed", "error": message})
-    try:
-        predictions = predict(method, data, progress)
-        record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed)
-        if config.timing:
-            record["timing"] = time_method(method, data, config)
-    except (MethodFailure, UserError) as exc:
+    except MethodFailure as exc:
         return MethodResult(name, {**record, "status": "failed", "error": f"{name}: {exc}"})
-    return MethodResult(name, {**record, "status": "ok"}, predictions)
+    try:
+        record["method"] = method_block(method)
+        leak = _training(method, record, data)
+        if leak:
+            message = f"{name} may not be scored on this split: {leak}"
+            if strict:
+                raise UserError(message)
+            return MethodResult(name, {**record, "status": "failed", "error": message})
+        try:
+            predictions = predict(method, data, progress)
+            record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed)
+            answers = _probe(method, probe) if probe is not None else None
+            if config.timing:
+                record["timing"] = time_method(method, data, config)
+                if floor is not None:
+                    record["timing"]["channel"] = floor
+        except (MethodFailure, UserError) as exc:
+            return MethodResult(name, {**record, "status": "failed", "error": f"{name}: {exc}"})
+        if probe is not None:
+            record["slice"] = probe.info
+        if isinstance(method, WorkerMethod):       # files opened while it ran count too
+            _training(method, record, data)
+        return MethodResult(name, {**record, "status": "ok"}, predictions, answers)
+    finally:
+        close_method(method)
 
 
 def speedup_block(timing: dict, reference: dict) -> dict:
@@ -191,6 +284,7 @@ def speedup_block(timing: dict, reference: dict) -> dict:
     ref_total = {n: reference["prepare"]["median_ms"] + reference["query"][n]["median_ms"] for n in sizes}
     return {
         "reference": REFERENCE,
+        "basis": timing.get("basis", "in-process call"),
         "query": {n: reference["query"][n]["median_ms"] / timing["query"][n]["median_ms"] for n in sizes},
         "prepare_plus_query": {n: ref_total[n] / (timing["prepare"]["median_ms"] + timing["query"][n]["median_ms"])
                                for n in sizes},
@@ -212,17 +306,23 @@ def add_speedups(results: list[MethodResult]) -> None:
 def evaluate_methods(names: list[str], data: EvalSet, config: EvalConfig,
                      params: dict[str, dict[str, str]] | None = None,
                      log: Callable[[str], None] | None = None,
-                     on_result: Callable[[MethodResult], None] = lambda _: None) -> list[MethodResult]:
+                     on_result: Callable[[MethodResult], None] = lambda _: None,
+                     probe: Probe | None = None) -> list[MethodResult]:
     """Every method of ``names`` on the same frames and queries, one after the other (each
     result is handed to ``on_result`` as soon as it is done); then the speed-ups. ``log``
-    gets progress lines (and turns on a progress bar)."""
+    gets progress lines (and turns on a progress bar). With timing and isolation, the
+    channel's floor is measured first (:func:`channel_floor`)."""
     results = []
+    floor = channel_floor(data, config) if config.timing else None
+    if log and floor:
+        log(f"channel floor ({config.isolation.mode}): prepare {floor['prepare']['median_ms']:.3f} ms, query "
+            + ", ".join(f"{n}: {t['median_ms']:.3f} ms" for n, t in floor["query"].items()) + " (medians)")
     for name in names:
         if log:
             log(f"{name}: {len(data.sample_ids)} frames x {data.sdf.shape[1]} queries"
                 + (f", then timing at {', '.join(map(str, config.sizes))} queries" if config.timing else ""))
         result = evaluate_method(name, data, config, (params or {}).get(name), strict=len(names) == 1,
-                                 progress=log is not None)
+                                 progress=log is not None, floor=floor, probe=probe)
         if log and not result.ok:
             log(f"{name}: FAILED: {result.record['error']}")
         on_result(result)

@@ -108,15 +108,18 @@ def write_checked(path: Path, record: dict, schema: str) -> None:
     write_json(Path(path), json.loads(json.dumps(record)))
 
 
-def write_result(path: Path, record: dict, predictions: np.ndarray | None, data) -> dict:
+def write_result(path: Path, record: dict, predictions: np.ndarray | None, data,
+                 slice_pred: np.ndarray | None = None) -> dict:
     """Write ``record`` to ``path`` (JSON) and, for a finished method, its predictions to
     ``path`` with suffix ``.npz`` (sample_ids, query_points, sdf (ground truth), pred,
-    stratum); the record names the npz and its sha256. Returns the record as written."""
+    stratum, and its answers on the leaderboard's slice, ``slice_pred``, where asked); the
+    record names the npz and its sha256. Returns the record as written."""
     path.parent.mkdir(parents=True, exist_ok=True)
     if predictions is not None:
         npz = path.with_suffix(".npz")
+        extra = {"slice_pred": slice_pred} if slice_pred is not None else {}
         digest = write_npz(npz, {"sample_ids": np.array(data.sample_ids), "query_points": data.query_points,
-                                 "sdf": data.sdf, "pred": predictions, "stratum": data.stratum})
+                                 "sdf": data.sdf, "pred": predictions, "stratum": data.stratum, **extra})
         record = {**record, "predictions": {"file": npz.name, "sha256": digest}}
     write_checked(path, record, "result")
     return record

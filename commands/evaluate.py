@@ -6,7 +6,8 @@ import sys
 from pathlib import Path
 
 from baselines.registry import BUILTIN
-from commands.options import frame_options, method_names, method_options, parse_params, parse_sizes
+from commands.options import (frame_options, isolation_from, isolation_options, method_names, method_options,
+                              parse_params, parse_sizes)
 from core.errors import UserError
 from generators.sensors.profiles import PROFILES
 
@@ -34,6 +35,13 @@ def add_arguments(parser) -> None:
                         help="seconds per measurement before runs are cut (default 10; 0 = no limit)")
     parser.add_argument("--no-timing", action="store_true", help="accuracy only")
     parser.add_argument("--out", required=True, help="RESULT.json for one method; a directory for several")
+    parser.add_argument("--fresh-seed", action="store_true",
+                        help="score on a test split generated now, from --data's config and a seed drawn now (new "
+                             "procedural subjects and motions; the records name the seed): the generalisation gap")
+    parser.add_argument("--fresh-sequences", type=int, default=8, help="sequences of the fresh draw (default 8)")
+    parser.add_argument("--fresh-dir", default="data/fresh",
+                        help="where the fresh draw's dataset is kept, as FRESH_DIR/seed-S/ (default data/fresh)")
+    isolation_options(parser)
     method_options(parser)
 
 
@@ -41,7 +49,10 @@ def run(args) -> int:
     from benchmark.evaluate import EvalConfig, evaluate_methods
     from benchmark.records import write_result
     from benchmark.report import accuracy_table, timing_table
+    from benchmark.runner import close_method, open_method
     from dataset.frames import load_eval_set
+    from dataset.reader import Dataset
+    from pictures.method_slices import slice_probe
 
     names = method_names(args.method)
     params = parse_params(args.param or [], names)
@@ -53,34 +64,48 @@ def run(args) -> int:
                             "use --device cpu")
     out = Path(args.out)
     several = len(names) > 1
-    if not several:  # one method: a bad name or parameter is the user's error, found before any data is read
-        from baselines.registry import make_method
-
-        make_method(names[0], params.get(names[0]), args.device)
     if several and (out.suffix == ".json" or (out.exists() and not out.is_dir())):
         raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written)")
     if not several and out.is_dir():
         raise UserError(f"--out {out} is a directory: with one method --out is the record's file, e.g. {out}/NAME.json")
     sizes = parse_sizes(args.sizes)
+    results_dir = out if several else out.parent
+    results_dir.mkdir(parents=True, exist_ok=True)
+    hidden = (Path(args.data).resolve().parent, results_dir.resolve())
+    if args.fresh_seed:
+        Path(args.fresh_dir).mkdir(parents=True, exist_ok=True)
+        hidden += (Path(args.fresh_dir).resolve(),)
+    isolation = isolation_from(args, hidden=hidden, log_dir=results_dir)
+    if not several:  # one method: a bad name or parameter is the user's error, found before any data is read
+        close_method(open_method(names[0], params.get(names[0]), args.device, isolation))
+    draw = None
+    if args.fresh_seed:
+        args.data, draw = _fresh_draw(args)
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
-                        budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes))
+                        budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes),
+                        isolation=isolation)
     data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
                          observation=args.observation)
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    probe = slice_probe(Dataset(Path(args.data)), args.observation)
 
     def path_of(name: str) -> Path:
         return out / f"{name.replace(':', '_').replace('/', '_')}.json" if several else out
 
     def save(result) -> None:  # as each method finishes, so an interrupted run keeps what is done
-        write_result(path_of(result.name), result.record, result.predictions, data)
+        if draw is not None:
+            result.record["draw"] = draw
+        write_result(path_of(result.name), result.record, result.predictions, data, result.probe)
 
-    results = evaluate_methods(names, data, config, params, log=log, on_result=save)
+    results = evaluate_methods(names, data, config, params, log=log, on_result=save, probe=probe)
     for r in results:
         if r.record["speedup"]:
             save(r)  # now with the speed-up over trimesh-gt measured in this run
         if log:
             log(f"wrote {path_of(r.name)}")
     records = [r.record for r in results]
+    if draw is not None:
+        print(f"fresh draw: seed {draw['seed']}, kept in {args.data} (verify its records with --data {args.data})")
     print(f"{data.dataset['name']} {data.dataset['version']} {data.dataset['split']}, observed by "
           f"{data.dataset['observation']}: {len(data.sample_ids)} frames x {data.sdf.shape[1]} queries, seed {args.seed}")
     print(accuracy_table(records))
@@ -88,3 +113,19 @@ def run(args) -> int:
         print()
         print(timing_table(records))
     return 0 if all(r.ok for r in results) else 1
+
+
+def _fresh_draw(args) -> tuple[str, dict]:
+    """Generate the fresh test split beside ``--data``; its folder and the records' ``draw``."""
+    from benchmark.fresh_draw import draw_block, fresh_config, fresh_seed
+    from dataset.reader import read_card
+    from generators.pipeline import generate
+
+    if args.split != "test":
+        raise UserError("--fresh-seed draws a test split; leave --split at test")
+    public = read_card(Path(args.data))
+    seed = fresh_seed(public["config"]["seed"])
+    config = fresh_config(public, seed, args.fresh_sequences)
+    print(f"fresh draw: generating {config.sequences} sequences from seed {seed}", file=sys.stderr)
+    report = generate(config, Path(args.fresh_dir) / f"seed-{seed}", workers=1, progress=not args.quiet)
+    return str(report.path), draw_block(seed, public)

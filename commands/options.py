@@ -9,7 +9,7 @@ import os
 import sys
 from pathlib import Path
 
-from baselines.registry import available, make_method
+from baselines.registry import BUILTIN, available, load_class
 from core.errors import UserError
 from core.files import write_json
 
@@ -86,12 +86,42 @@ def method_names(text: str) -> list[str]:
     names: list[str] = []
     for item in (n for n in text.split(",") if n):
         if item in ("all", "sensor"):
-            names += [n for n in available() if item == "all" or make_method(n).track == "sensor"]
+            names += [n for n in available() if item == "all" or _track(n) == "sensor"]
         else:
             names.append(item)
     if not names:
         raise UserError("--method is empty; give a name, a comma list, 'all' or 'sensor'")
     return list(dict.fromkeys(names))
+
+
+def _track(name: str) -> str:
+    """A method's track: a built-in's from its class, a plugin's asked of it in its own process
+    (plugin code is never imported into the harness)."""
+    if name in BUILTIN:
+        return "oracle" if "mesh" in load_class(BUILTIN[name]).inputs else "sensor"
+    from benchmark.runner import Isolation, WorkerMethod, default_isolation
+
+    with WorkerMethod(name, None, "cpu", Isolation(default_isolation())) as method:
+        return method.track
+
+
+def isolation_options(parser: argparse.ArgumentParser) -> None:
+    """``--isolation`` and ``--call-timeout``, as every command that runs methods for a record takes them."""
+    parser.add_argument("--isolation", choices=("sandbox", "process", "none"),
+                        help="where each method runs: sandbox (its own process under bubblewrap: no network, no "
+                             "dataset, results or home folder; the default where bubblewrap works), process (its own "
+                             "process; the default elsewhere), none (in this process, for debugging: the leaderboard "
+                             "refuses such records unless given --allow-unisolated)")
+    parser.add_argument("--call-timeout", type=float, default=120.0,
+                        help="seconds one call into a method may take before it is stopped and its record fails, "
+                             "naming the frame (default 120)")
+
+
+def isolation_from(args, hidden: tuple[Path, ...], log_dir: Path | None):
+    """The :class:`benchmark.runner.Isolation` of ``--isolation`` / ``--call-timeout``."""
+    from benchmark.runner import Isolation, default_isolation
+
+    return Isolation(args.isolation or default_isolation(), args.call_timeout, hidden, log_dir)
 
 
 def read_config(path: Path) -> dict:

@@ -8,6 +8,7 @@ it and the predictions saved beside its record.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -62,6 +63,16 @@ class EvalSet:
             mesh = Mesh(self.vertices[i], self.faces)
         return Observation.for_inputs(inputs, self.keypoints[i], self.surface_points[i], mesh,
                                       self.keypoint_confidence[i], self.cameras[i])
+
+    def subset(self, frames: list[int]) -> "EvalSet":
+        """The same eval set on ``frames`` (indices into it) only, in that order."""
+        pick = list(frames)
+        return dataclasses.replace(
+            self, sample_ids=[self.sample_ids[i] for i in pick], sequence_ids=[self.sequence_ids[i] for i in pick],
+            keypoints=self.keypoints[pick], keypoint_confidence=self.keypoint_confidence[pick],
+            surface_points=self.surface_points[pick], cameras=tuple(self.cameras[i] for i in pick),
+            vertices=None if self.vertices is None else self.vertices[pick], query_points=self.query_points[pick],
+            sdf=self.sdf[pick], stratum=self.stratum[pick])
 
     def groups(self) -> np.ndarray:
         """``(F, q)`` int64: the index of each query's sequence among the frames' distinct sequences."""

@@ -4,7 +4,9 @@ Layout (docs/ARCHITECTURE.md, a dataset on disk): ``OUT/<dataset>/<protocol vers
 (the config lock, written first), ``faces.npy``, ``shards/<split>-<NNNNN>.npz``,
 ``manifest.parquet`` and ``dataset.json`` (written last: its presence means complete).
 A shard is the unit of work: finished shards are kept across interruptions and skipped
-on rerun; the result is byte-identical whatever the worker count.
+on rerun, if this config's runs wrote them (their receipts, name and sha256, are in
+``progress.json``; any other shard file is built again); the result is byte-identical
+whatever the worker count.
 """
 
 from __future__ import annotations
@@ -80,11 +82,41 @@ def _progress(total: int, enabled: bool):
     return tqdm(total=total, unit="shard", desc="generate", disable=not enabled, file=sys.stderr)
 
 
-def _run_shards(plan: Plan, todo: list[str], root: Storage, executor: Executor, progress: bool) -> dict:
+PROGRESS = "progress.json"
+
+
+def _receipts(root: Storage, config: GenerateConfig) -> dict[str, str]:
+    """The shards this config's earlier runs wrote into ``root`` (name -> sha256), from
+    :data:`PROGRESS`; none if it is missing, unreadable or from another config."""
+    try:
+        held = json.loads(root.read_bytes(PROGRESS))
+    except (OSError, ValueError):
+        return {}
+    return held.get("shards", {}) if held.get("config") == config.to_dict() else {}
+
+
+def _trusted_shards(root: Storage, plan: Plan) -> set[str]:
+    """The plan's shards already in ``root`` that this config's runs wrote (a receipt whose
+    sha256 the file still has); any other shard file is removed, to be built again."""
+    receipts, trusted = _receipts(root, plan.config), set()
+    for file in root.names("shards"):
+        name = file.removesuffix(".npz")
+        if name in plan.shards and receipts.get(name) == root.sha256(f"shards/{file}"):
+            trusted.add(name)
+        else:
+            root.remove(f"shards/{file}")      # left by another config or run, or altered: not this dataset's
+    return trusted
+
+
+def _run_shards(plan: Plan, todo: list[str], root: Storage, executor: Executor, progress: bool,
+                receipts: dict[str, str]) -> dict:
+    """Build the ``todo`` shards; each finished one gets its receipt in :data:`PROGRESS`."""
     stages = {"body": 0.0, "sampling": 0.0, "ground_truth": 0.0, "sensors": 0.0, "writing": 0.0, "samples": 0}
     tasks = {n: (plan.config, n, plan.shards[n], root, f"shards/{n}.npz") for n in todo}
     with _progress(len(todo), progress) as bar:
-        for _, (_, times) in run_tasks(executor, _build_and_write, tasks):
+        for name, (_, times) in run_tasks(executor, _build_and_write, tasks):
+            receipts[name] = root.sha256(f"shards/{name}.npz")
+            root.write_bytes(PROGRESS, json_bytes({"config": plan.config.to_dict(), "shards": receipts}))
             for k in stages:
                 stages[k] += times[k]
             bar.update()
@@ -132,6 +164,8 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
             root.remove("dataset.json")                  # unfinished again until the damaged shards are rebuilt
             for file in damaged:
                 root.remove(file)
+            whole = {f.removeprefix("shards/").removesuffix(".npz"): d for f, d in card["shards"].items() if f not in damaged}
+            root.write_bytes(PROGRESS, json_bytes({"config": config.to_dict(), "shards": whole}))
         root.makedirs("shards")
         root.remove_temporaries()
         root.remove_temporaries("shards")
@@ -140,9 +174,10 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
         plan = make_plan(config, body)
         _check_first_mesh(plan, body)
         root.write_bytes("faces.npy", npy_bytes(body.faces.astype(np.int32)))
-        done = set(root.names("shards"))
-        todo = [n for n in plan.shards if f"{n}.npz" not in done]
-        stages = _run_shards(plan, todo, root, executor, progress)
+        done = _trusted_shards(root, plan)
+        todo = [n for n in plan.shards if n not in done]
+        receipts = {n: d for n, d in _receipts(root, config).items() if n in done}
+        stages = _run_shards(plan, todo, root, executor, progress, receipts)
         root.remove_temporaries("shards")             # left by a task whose worker died mid-write
         shard_hashes = {f"shards/{n}.npz": root.sha256(f"shards/{n}.npz") for n in plan.shards}
         params = _pose_parameters(plan)

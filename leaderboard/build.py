@@ -9,9 +9,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from benchmark.calibration_record import verify_calibration
+from benchmark.records import read_predictions
 from core.errors import UserError
 from core.files import atomic_write
 from leaderboard.render import groups, markdown, page
+from leaderboard.rerun import rerun_record
 from leaderboard.verify import read_record, verify_record
 from pictures.board import board_plots
 from pictures.method_slices import dataset_of, method_slices
@@ -56,15 +58,24 @@ def datasets_by_hash(data_dirs: list[Path]) -> dict[str, Path]:
     return found
 
 
+def isolation_of(record: dict) -> str:
+    """Where a record's method ran (records from before the isolated runner ran in-process: ``none``)."""
+    return (record.get("isolation") or {}).get("mode", "none")
+
+
 def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_path: Path | None = None,
-                      log=lambda _: None) -> Built:
+                      log=lambda _: None, allow_unisolated: bool = False, rerun: bool = False) -> Built:
     """Verify each record against its dataset (matched by content hash among ``data_dirs``),
-    write ``out/index.html`` with its plots and ``markdown_path`` (default ``out/LEADERBOARD.md``)."""
+    write ``out/index.html`` with its plots and ``markdown_path`` (default ``out/LEADERBOARD.md``).
+    A result record whose method ran in the harness's process (isolation ``none``) is skipped
+    unless ``allow_unisolated``; with ``rerun``, each result record's method is run again
+    (:func:`leaderboard.rerun.rerun_record`) and a record it does not reproduce is skipped."""
     out = Path(out)
     if out.exists() and any(not (p.is_file() and (p.suffix == ".png" or p.name in SITE_FILES)) for p in out.iterdir()):
         raise UserError(f"--out {out} holds files other than a rendered leaderboard; give an empty or new folder")
     by_hash = datasets_by_hash(data_dirs)
     built, verified, studies = Built(), [], {"planning": [], "gradients": [], "calibration": []}
+    slices: dict[int, object] = {}
     for path in record_files(results):
         record, problems = read_record(path)
         if problems:
@@ -76,6 +87,10 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
             built.rendered.append(path)
             continue
         d = record["dataset"]
+        if kind is None and isolation_of(record) == "none" and not allow_unisolated:
+            built.skipped.append((path, "its method ran in the harness's process (isolation none): evaluate it "
+                                        "again isolated, or render with --allow-unisolated"))
+            continue
         if d["content_hash"] not in by_hash:
             built.skipped.append((path, f"its dataset {d['name']} {d['version']} ({d['content_hash'][:12]}) was not "
                                         "given with --data"))
@@ -88,11 +103,18 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
                 record, problems = checked.record, checked.problems
         except UserError as exc:                 # its dataset cannot be read as the record needs: this record alone
             problems = [str(exc)]
+        if not problems and kind is None and rerun:
+            again = rerun_record(path, record, by_hash[d["content_hash"]])
+            problems, record = again.problems, {**record, "rerun": {"frames": again.frames, "speedup": again.speedup}}
         if problems:
             built.skipped.append((path, "; ".join(problems[:3])))
             continue
         (studies["calibration"] if kind == "calibration" else verified).append(record)
         built.rendered.append(path)
+        if kind is None and record.get("slice"):        # verified: its predictions file is the one it names
+            stored, _ = read_predictions(path.parent / record["predictions"]["file"], ("slice_pred",))
+            if stored is not None:
+                slices[id(record)] = stored["slice_pred"]
     for p, why in built.skipped:
         log(f"skipped {p}: {why}")
     all_groups = groups(verified)
@@ -100,7 +122,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))   # ours alone: no user folder is touched
     staging.chmod(0o755)
     try:
-        text = _stage(all_groups, built.skipped, studies, by_hash, staging, log)
+        text = _stage(all_groups, built.skipped, studies, by_hash, slices, staging, log)
         shutil.rmtree(out, ignore_errors=True)          # the page and its plots replace the old ones at once
         staging.rename(out)
     finally:
@@ -112,13 +134,15 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     return built
 
 
-def _stage(all_groups: list, skipped: list, studies: dict, by_hash: dict[str, Path], staging: Path, log) -> bytes:
-    """Draw the plots and slices and write ``LEADERBOARD.md`` and ``index.html`` into ``staging``;
-    returns the Markdown."""
+def _stage(all_groups: list, skipped: list, studies: dict, by_hash: dict[str, Path], slices: dict, staging: Path,
+           log) -> bytes:
+    """Draw the plots and the slices (from the answers stored with the records, ``slices``: no
+    method's code is run or imported) and write ``LEADERBOARD.md`` and ``index.html`` into
+    ``staging``; returns the Markdown."""
     plot_files = {g.slug: board_plots(g.records, g.slug, staging) for g in all_groups}
     for g in all_groups:
         dataset = dataset_of(g.records, by_hash)
-        drawn = method_slices(g.records, dataset, staging / f"{g.slug}-slices.png", log) if dataset else None
+        drawn = method_slices(g.records, slices, dataset, staging / f"{g.slug}-slices.png", log) if dataset else None
         if drawn:
             plot_files[g.slug]["Each method's field: a frontal slice through one test body"] = drawn
     text = markdown(all_groups, skipped, studies).encode()

@@ -23,7 +23,7 @@ from generators.sensors.profiles import PROFILES
 TRACKS = ("sensor", "oracle")
 COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign %", "sign % 95% CI",
            "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "margin @ 1% m", "clearance given up m",
-           "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "hardware")
+           "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
 CALIBRATION_ALPHA = 0.01
 
 
@@ -110,6 +110,56 @@ ROBUSTNESS_NOTE = ("Each cell: MAE m / sign accuracy % / missed contacts % of on
                    "they were trained on.")
 
 
+GENERALISATION_NOTE = ("The generalisation gap: each method's MAE m [95% CI] on the public test split, on a fresh "
+                       "draw (`evaluate --fresh-seed`: a test split generated at evaluation time from a seed that "
+                       "existed nowhere before, new procedural subjects and motions; the seed is in the record) and "
+                       "on recorded human motion (datasets built from the real CMU and HDM05 takes in "
+                       "`tests/data/mocap`), under the same observation profile, and the ratio of each to the public "
+                       "MAE. A recorded-motion dataset of one take has one sequence, so its interval is that "
+                       "take's alone.")
+PUBLIC_DATASET = "synthetic"
+
+
+def generalisation(records: list[dict]) -> list[tuple[str, tuple[str, ...], list[list[str]]]]:
+    """Per public procedural split and observation profile with a fresh draw or a recorded-motion
+    dataset beside it: ``(label, columns, rows)``, one row per method scored on the public split
+    and on at least one of the others (see :data:`GENERALISATION_NOTE`)."""
+    fresh = [r for r in records if (r.get("draw") or {}).get("kind") == "fresh"]
+    real = [r for r in records if r["dataset"]["name"] != PUBLIC_DATASET]
+    real_names = sorted({r["dataset"]["name"] for r in real})
+    out = []
+    public_keys = sorted({(split_label(r), observation_of(r), r["dataset"]["content_hash"]) for r in records
+                          if "draw" not in r and r["dataset"]["name"] == PUBLIC_DATASET})
+    for label, profile, content_hash in public_keys:
+        def first(rs: list[dict], name: str) -> dict | None:
+            return next((r for r in rs if r["method"]["name"] == name and observation_of(r) == profile), None)
+
+        public = [r for r in records if split_label(r) == label and observation_of(r) == profile and "draw" not in r]
+        beside = [r for r in fresh if r["draw"]["public"]["content_hash"] == content_hash]
+        rows = []
+        for r in sorted(public, key=lambda r: r["metrics"]["overall"]["mae"]):
+            others = [first(beside, r["method"]["name"])] + [first([x for x in real if x["dataset"]["name"] == n],
+                                                                    r["method"]["name"]) for n in real_names]
+            if not any(others):
+                continue
+            base = r["metrics"]["overall"]["mae"]
+            cells = [_mae_cell(x) for x in [r, *others]]
+            ratios = [_num(None if x is None else x["metrics"]["overall"]["mae"] / base, ".2f") for x in others]
+            rows.append([r["method"]["name"], *cells, *ratios])
+        if rows:
+            columns = ("method", "public MAE m", "fresh draw MAE m", *(f"{n} MAE m" for n in real_names),
+                       "fresh / public", *(f"{n} / public" for n in real_names))
+            out.append((f"{label}, observed by {profile}", columns, rows))
+    return out
+
+
+def _mae_cell(record: dict | None) -> str:
+    if record is None:
+        return "-"
+    m = record["metrics"]["overall"]
+    return f"{_num(m['mae'], '.4f')} {ci_text(m, 'mae', '.4f')}"
+
+
 def _num(value, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 
@@ -144,7 +194,22 @@ def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[s
             _num(s["overestimate_p99"], ".4f"), _num(margin, ".4f"), _num(given_up, ".4f"),
             _num(q.get("1000", {}).get("median_ms"), ".2f"),
             _num(q.get("20000", {}).get("median_ms"), ".1f"), _num(t.get("prepare", {}).get("median_ms"), ".2f"),
-            _num(speed.get("1000"), ".0f"), hardware(record)]
+            _num(speed.get("1000"), ".0f"), checked(record), hardware(record)]
+
+
+def checked(record: dict) -> str:
+    """How far a row is to be trusted: where its method ran (``sandbox``, ``process``, or
+    ``none``: in the harness's process, as every record from before the isolated runner),
+    ``re-run`` when ``leaderboard --rerun`` reproduced it here, else ``self-reported``, and
+    ``training data undeclared`` for a learned method with no training record bound to its checkpoint."""
+    parts = [(record.get("isolation") or {}).get("mode", "none"), "re-run" if "rerun" in record else "self-reported"]
+    training = (record.get("provenance") or {}).get("training")
+    if training == "undeclared" or (training is None and record["method"].get("parameter_count") is not None
+                                    and not record["method"].get("training_data")):
+        parts.append("training data undeclared")
+    elif training == "self-reported":
+        parts.append("training data self-reported")
+    return ", ".join(parts)
 
 
 def _margin_args(p: dict, record: dict) -> str:
@@ -233,7 +298,11 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
              "`margin @ 1%` and `clearance given up`: the method's calibrated safety margin (the variant chosen on "
              "val; its mean over the test points) and the clearance it costs, from its calibration record. "
              "95% CI: bootstrap over the test sequences (1,000 replicates); `vs above` is `≈` where the MAE "
-             "interval overlaps that of the method ranked above, so the data do not resolve their order.", ""]
+             "interval overlaps that of the method ranked above, so the data do not resolve their order. "
+             "`checked`: where the method ran (`sandbox` or `process`: a process of its own, timed from the harness's "
+             "side of the channel; `none`: inside the harness, as every record from before the isolated runner) and "
+             "whether `leaderboard --rerun` reproduced the row on this machine (`re-run`) or not (`self-reported`).",
+             ""]
     for g in all_groups:
         for track in TRACKS:
             rs = [r for r in g.records if r["method"]["track"] == track]
@@ -246,6 +315,10 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
         lines += [f"## Robustness: {plain_text(label)}", "", ROBUSTNESS_NOTE, ""]
         lines += markdown_table(("method", *profiles), rows, code_first=True)
+        lines.append("")
+    for label, columns, rows in generalisation([r for g in all_groups for r in g.records]):
+        lines += [f"## Generalisation: {plain_text(label)}", "", GENERALISATION_NOTE, ""]
+        lines += markdown_table(columns, rows, code_first=True)
         lines.append("")
     for section in sections(studies):
         lines += [f"## {plain_text(section.heading)}", "", plain_text(section.note), ""]
@@ -300,6 +373,8 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
         parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
         parts.append(f"<h2>Robustness: {e(label)}</h2><p>{e(ROBUSTNESS_NOTE)}</p>" + _html_table(("method", *profiles), rows))
+    for label, columns, rows in generalisation([r for g in all_groups for r in g.records]):
+        parts.append(f"<h2>Generalisation: {e(label)}</h2><p>{e(GENERALISATION_NOTE)}</p>" + _html_table(columns, rows))
     for section in sections(studies):
         parts.append(f"<h2>{e(section.heading)}</h2><p>{e(section.note)}</p>" + _html_table(section.columns, section.rows))
     if skipped:

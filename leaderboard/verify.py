@@ -4,7 +4,8 @@ A record verifies when it passes the result schema, its predictions file is the 
 names (sha256), its dataset (name, version, content hash, split) is the dataset given, the
 frames and queries in the predictions are those the record's protocol selects from it, their
 ground truth is the dataset's, the metrics and their intervals recomputed from the
-predictions equal the record's, every timing figure is the median of the runs it lists (at
+predictions equal the record's, every data file its method loaded (checkpoints, configs) still
+has the sha256 the record names, every timing figure is the median of the runs it lists (at
 least 3 of them), its speed-ups are the ratios of its own timing to the reference's that it
 carries, and a learned method's training data shares no sequence or subject with the split.
 """
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmark.provenance import bound_dataset, changed_files
 from benchmark.records import read_predictions
 from benchmark.timing import MIN_RUNS
 from core.errors import UserError
@@ -97,6 +99,12 @@ def verify_record(path: Path, data_root: Path) -> Checked:
     leak = training_overlap(record["method"].get("training_data"), data.identity)
     if leak:
         problems.append(f"train-on-test: {leak}")
+    trained_on, unbound = bound_dataset(record.get("provenance"))
+    leak = training_overlap(trained_on, data.identity)
+    if leak:
+        problems.append(f"train-on-test (the training record bound to its checkpoint): {leak}")
+    problems += [unbound] if unbound else []
+    problems += changed_files(record.get("provenance"))
     problems += timing_problems(record)
     return Checked(path, record, problems)
 

@@ -1,23 +1,29 @@
 """The leaderboard's picture of each method's field: one frontal SDF slice through the pelvis of
-one test body, as the method predicts it from what its record's observation profile saw.
+one test body, as the method predicted it from what its record's observation profile saw.
 
-One panel per method of a board table (one observation profile), beside the ground truth;
-the true zero level set is dashed on every panel, and each title gives the mean error within 0.1 m of the body on that slice. Methods whose
-record scores the ground truth itself (MAE under :data:`SAME_AS_TRUTH`: the exact engines
-``exact-gt``, ``trimesh-gt``) are named on the ground-truth panel instead of drawn again.
+No method runs here: ``evaluate`` asks every method the slice's grid (:func:`slice_probe`) and
+stores the answers with its predictions (``slice_pred``, hashed with them); the leaderboard
+draws from those. One panel per method of a board table (one observation profile), beside the
+ground truth; the true zero level set is dashed on every panel, and each title gives the mean
+error within 0.1 m of the body on that slice. Methods whose record scores the ground truth
+itself (MAE under :data:`SAME_AS_TRUTH`: the exact engines ``exact-gt``, ``trimesh-gt``) are
+named on the ground-truth panel instead of drawn again.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
-from baselines.registry import make_method
-from core.errors import UserError
+import numpy as np
+
+from benchmark.evaluate import Probe
 from dataset.reader import Dataset
-from pictures.samples import default_samples, draw_slice, predicted, save_figure, truth_slices
+from pictures.samples import default_samples, draw_slice, save_figure, truth_slices
 
 SPACING = 0.005        # m: coarser than show's, as every method of the board draws one
 SAME_AS_TRUTH = 1e-4   # m: a record's MAE below this is the ground truth's field
+PLANE = "frontal"
 
 
 def records_to_draw(records: list[dict]) -> list[dict]:
@@ -28,34 +34,41 @@ def records_to_draw(records: list[dict]) -> list[dict]:
     return list(chosen.values())
 
 
-def _method_of(record: dict):
-    params = {k: str(v) for k, v in record["method"]["params"].items() if v is not None}
-    return make_method(record["method"]["name"], params)
+def slice_probe(dataset: Dataset, profile: str) -> Probe:
+    """The slice every method of an ``evaluate`` run is also asked: the frontal plane through the
+    first test body (:func:`pictures.samples.default_samples`), observed under ``profile``."""
+    sid = default_samples(dataset, 1)[0]
+    truth = truth_slices(dataset.sample(sid), dataset.faces, SPACING, planes=(PLANE,))[0]
+    observed = dataset.sample(sid, profile)
+    return Probe(observation=lambda inputs: dataset.observation(observed, inputs),
+                 points=truth.plane.points().astype(np.float32),
+                 info={"sample_id": sid, "plane": PLANE, "spacing": SPACING, "shape": list(truth.plane.shape)})
 
 
-def method_slices(records: list[dict], dataset: Dataset, out: Path, log=lambda _: None) -> str | None:
-    """Draw :func:`records_to_draw`'s methods on one test sample of ``dataset`` to ``out`` (PNG);
-    the file name, or ``None`` if no method could be drawn."""
+def method_slices(records: list[dict], answers: dict[int, np.ndarray], dataset: Dataset, out: Path,
+                  log=lambda _: None) -> str | None:
+    """Draw :func:`records_to_draw`'s methods from their stored slice answers (``answers[id(record)]``)
+    on the ground truth of ``dataset`` to ``out`` (PNG); the file name, or ``None`` if none could be drawn."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     sid = default_samples(dataset, 1)[0]
-    truth = truth_slices(dataset.sample(sid), dataset.faces, SPACING, planes=("frontal",))[0]
+    truth = truth_slices(dataset.sample(sid), dataset.faces, SPACING, planes=(PLANE,))[0]
     drawn = []
     to_draw = records_to_draw(records)
     exact = [r["method"]["name"] for r in to_draw if r["metrics"]["overall"]["mae"] < SAME_AS_TRUTH]
     for record in (r for r in to_draw if r["method"]["name"] not in exact):
-        profile = record["dataset"]["observation"]
-        try:
-            method = _method_of(record)
-            state = method.prepare(dataset.observation(dataset.sample(sid, profile), method.inputs))
-            field = predicted(truth, method, state)
-        except (UserError, ValueError, RuntimeError) as exc:
-            log(f"slice of {record['method']['name']} not drawn: {exc}")
+        info, stored = record.get("slice"), answers.get(id(record))
+        if stored is None or info is None:
+            log(f"slice of {record['method']['name']} not drawn: its record stores no slice answers")
             continue
-        drawn.append((record["method"]["name"], profile, field))
+        if info.get("sample_id") != sid or stored.size != truth.sdf.size or info.get("spacing") != SPACING:
+            log(f"slice of {record['method']['name']} not drawn: its stored slice is not this dataset's {sid}")
+            continue
+        field = dataclasses.replace(truth, prediction=stored.astype(np.float64).reshape(truth.plane.shape))
+        drawn.append((record["method"]["name"], record["dataset"]["observation"], field))
     if not drawn:
         return None
     cols = min(5, len(drawn) + 1)
@@ -76,4 +89,3 @@ def dataset_of(records: list[dict], by_hash: dict[str, Path]) -> Dataset | None:
     """The dataset the records were scored on, if it was given."""
     root = by_hash.get(records[0]["dataset"]["content_hash"]) if records else None
     return Dataset(root) if root is not None else None
-

@@ -1,6 +1,7 @@
 """The evaluation harness on a real small dataset: ground truth alignment, input hiding,
 plugins, failures, records and predictions, CLI errors."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -12,6 +13,7 @@ import pytest
 
 from benchmark.evaluate import EvalConfig, evaluate_methods
 from benchmark.records import validation_errors, write_result
+from benchmark.runner import Isolation
 from core.errors import UserError
 from core.metrics import evaluate_predictions
 from dataset.frames import load_eval_set
@@ -193,7 +195,7 @@ def test_timing_runs_on_other_frames_and_fresh_points(eval_set, plugin):
 
     mod.Recorder.prepared.clear()
     mod.Recorder.batches.clear()
-    config = EvalConfig(sizes=(300, 700), warmup=2, runs=5, budget_s=None)
+    config = EvalConfig(sizes=(300, 700), warmup=2, runs=5, budget_s=None, isolation=Isolation("none"))  # in-process: the test reads the plugin's memory
     record = evaluate_methods(["humansdf_test_plugin:Recorder"], eval_set, config)[0].record
     timed = mod.Recorder.batches[eval_set.sdf.shape[0]:]              # after the accuracy pass
     by_size = {n: [(s, b) for s, b in timed if len(b) == n] for n in (300, 700)}
@@ -215,19 +217,22 @@ def test_the_budget_never_cuts_the_reference_below_three_runs(eval_set):
     assert t["query"]["200"]["warmup"] == 1
 
 
-def test_a_method_trained_on_the_test_split_is_refused(small_dataset, eval_set, plugin):
+def test_a_method_that_says_it_trained_on_the_test_split_is_refused(small_dataset, eval_set, plugin):
+    """What a method declares of itself can only add a refusal (tests/test_isolation.py: the
+    training record bound to its checkpoint decides). In-process, as the test sets the claim."""
     import humansdf_test_plugin as mod
 
     from dataset.reader import split_identity
 
+    inside = dataclasses.replace(FAST, isolation=Isolation("none"))
     mod.TrainedOnTest.identity = split_identity(small_dataset, "test")
     with pytest.raises(UserError, match="may not be scored on this split: it was trained on 3 of the 3 sequences"):
-        evaluate_methods(["humansdf_test_plugin:TrainedOnTest"], eval_set, FAST)
-    mixed = evaluate_methods(["humansdf_test_plugin:TrainedOnTest", "aabb"], eval_set, FAST)
+        evaluate_methods(["humansdf_test_plugin:TrainedOnTest"], eval_set, inside)
+    mixed = evaluate_methods(["humansdf_test_plugin:TrainedOnTest", "aabb"], eval_set, inside)
     assert not mixed[0].ok and "may not be scored" in mixed[0].record["error"] and mixed[1].ok
     # Its own train split shares no subject with test: allowed.
     mod.TrainedOnTest.identity = split_identity(small_dataset, "train")
-    assert evaluate_methods(["humansdf_test_plugin:TrainedOnTest"], eval_set, FAST)[0].ok
+    assert evaluate_methods(["humansdf_test_plugin:TrainedOnTest"], eval_set, inside)[0].ok
 
 
 def test_bad_methods_fail_with_their_frame_and_the_run_goes_on(eval_set, plugin):

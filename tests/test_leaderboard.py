@@ -21,10 +21,14 @@ ROOT = Path(__file__).resolve().parent.parent
 @pytest.fixture(scope="module")
 def results(small_dataset, tmp_path_factory):
     """Real records of three baselines on the small dataset, as `evaluate` writes them."""
+    from dataset.reader import Dataset
+    from pictures.method_slices import slice_probe
+
     out = tmp_path_factory.mktemp("results")
     data = load_eval_set(small_dataset, frames=3, queries=200)
-    for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=1, runs=3)):
-        write_result(out / f"{r.name}.json", r.record, r.predictions, data)
+    probe = slice_probe(Dataset(small_dataset), "ideal")
+    for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=1, runs=3), probe=probe):
+        write_result(out / f"{r.name}.json", r.record, r.predictions, data, r.probe)
     return out
 
 

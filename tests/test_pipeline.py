@@ -76,13 +76,13 @@ def test_killed_run_resumes_to_the_same_hash(small_dataset, tmp_path):
     proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), *args], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     shards = tmp_path / "synthetic" / protocol_version("synthetic") / "shards"
+    root = tmp_path / "synthetic" / protocol_version("synthetic")
     deadline = time.time() + 300
-    while time.time() < deadline and len(list(shards.glob("*.npz"))) < 2:
+    while time.time() < deadline and len(_receipts(root)) < 2:
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    root = tmp_path / "synthetic" / protocol_version("synthetic")
-    finished = {p.name: p.stat().st_mtime_ns for p in shards.glob("*.npz")}
+    finished = {f"{n}.npz": (shards / f"{n}.npz").stat().st_mtime_ns for n in _receipts(root)}
     assert 2 <= len(finished) < len(_card(small_dataset)["shards"])
     assert not (root / "dataset.json").exists()
     # Only complete files are ever visible under a final name.
@@ -94,6 +94,31 @@ def test_killed_run_resumes_to_the_same_hash(small_dataset, tmp_path):
     assert "Warp" not in done.stdout + done.stderr and "Kernel cache" not in done.stderr   # quiet by default
     assert _card(root)["content_hash"] == _card(small_dataset)["content_hash"]
     assert all(shards.joinpath(n).stat().st_mtime_ns == t for n, t in finished.items())  # not redone
+
+
+def _receipts(root: Path) -> dict:
+    """The shards an unfinished run has vouched for (progress.json), none while it is being written."""
+    try:
+        return json.loads((root / "progress.json").read_text())["shards"]
+    except (OSError, ValueError, KeyError):
+        return {}
+
+
+def test_resume_rebuilds_a_shard_this_run_did_not_write(small_dataset, small_config, tmp_path):
+    """An unfinished dataset holding a shard that is not the one this config's run wrote (here
+    another split's shard copied over it) and a missing one: the rerun rebuilds both and gives
+    the honest dataset, where it used to keep the foreign shard and validate."""
+    root = _copy(small_dataset, tmp_path / "synthetic" / protocol_version("synthetic"))
+    card = _card(root)
+    (root / "dataset.json").unlink()                       # interrupted before the card
+    (root / "progress.json").write_text(json.dumps({"config": small_config.to_dict(), "shards": {
+        f.removeprefix("shards/").removesuffix(".npz"): d for f, d in card["shards"].items()}}))
+    names = sorted((root / "shards").glob("*.npz"))
+    names[0].unlink()
+    names[1].write_bytes(names[2].read_bytes())            # a foreign shard under this run's name
+    report = generate(small_config, tmp_path, workers=1, progress=False)
+    assert report.built_shards == 2
+    assert _card(root)["content_hash"] == card["content_hash"] and validate_dataset(root) == []
 
 
 def _copy(src: Path, dst: Path) -> Path:

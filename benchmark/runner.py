@@ -1,0 +1,267 @@
+"""Where a method runs: in a sandboxed process of its own, in a plain process of its own, or
+(for debugging) inside the harness.
+
+``sandbox`` (the default where bubblewrap works) starts the worker (:mod:`benchmark.worker`)
+under ``bwrap``: no network, its own PID, IPC and user namespaces, the whole file system
+read-only, and the dataset's folder, the results folder, the user's home and ``/tmp`` replaced
+by empty, writable tmpfs (the repository, the Python installation and the import path stay
+visible, read-only, so that the method's code and checkpoints load). ``process`` (where
+bubblewrap is missing) starts the same worker without the sandbox: the method still cannot
+reach the harness's memory or another method's inputs, but it could read files the user can.
+``none`` builds the method in the harness's process; its records say so and the leaderboard
+refuses them unless told ``--allow-unisolated``.
+
+The harness owns the clock: a :class:`WorkerMethod` call is timed from the harness's side of
+the pipe, and :func:`channel_floor` times an empty method through the same channel so that the
+record can give the floor beside the figures. Each call has a deadline
+(:attr:`Isolation.call_timeout_s`): a method that does not answer is stopped and the call fails
+with the frame named. The worker's stdout and stderr go to the method's log file.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from baselines.base import SDFMethod
+from baselines.registry import find_method, make_method
+from benchmark.channel import ChannelClosed, ChannelTimeout, encode_observation, receive, send
+from core.errors import UserError
+from core.types import Observation
+from generators.executors import die_with_parent
+
+ISOLATIONS = ("sandbox", "process", "none")
+REPO = Path(__file__).resolve().parent.parent
+CALL_TIMEOUT_S = 120.0
+BUILD_TIMEOUT_S = 600.0          # a build loads a checkpoint, and torch.compile compiles on the first calls
+_ENVIRONMENT = ("PATH", "LANG", "LC_ALL", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "CUDA_VISIBLE_DEVICES", "TZ")
+
+
+class MethodFailure(Exception):
+    """A method raised, returned unusable output, or did not answer in time; the message says on which frame."""
+
+
+@functools.lru_cache(maxsize=1)
+def sandbox_tool() -> str | None:
+    """``"bwrap X.Y.Z"`` when bubblewrap is installed and can make a sandbox here, else ``None``."""
+    bwrap = shutil.which("bwrap")
+    if bwrap is None:
+        return None
+    try:
+        subprocess.run([bwrap, "--ro-bind", "/", "/", "--unshare-all", "true"], check=True, capture_output=True, timeout=20)
+        version = subprocess.run([bwrap, "--version"], capture_output=True, text=True, timeout=20).stdout.split()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return " ".join(version[:2]) or "bubblewrap"
+
+
+def default_isolation() -> str:
+    """``sandbox`` where bubblewrap works, else ``process``."""
+    return "sandbox" if sandbox_tool() else "process"
+
+
+@dataclass(frozen=True)
+class Isolation:
+    """How methods are run: ``mode`` (one of :data:`ISOLATIONS`), the seconds one call may take
+    (``call_timeout_s``), the folders a sandbox hides besides home and ``/tmp`` (``hidden``:
+    the dataset's and the results' folders) and where each method's log goes (``log_dir``;
+    ``None``: a temporary folder)."""
+
+    mode: str = "process"
+    call_timeout_s: float = CALL_TIMEOUT_S
+    hidden: tuple[Path, ...] = ()
+    log_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.mode not in ISOLATIONS:
+            raise UserError(f"--isolation {self.mode}: choose one of {', '.join(ISOLATIONS)}")
+        if not (self.call_timeout_s > 0):
+            raise UserError(f"--call-timeout must be a positive number of seconds, got {self.call_timeout_s}")
+        if self.mode == "sandbox" and sandbox_tool() is None:
+            raise UserError("--isolation sandbox needs bubblewrap (Debian: apt-get install bubblewrap) able to make "
+                            "user namespaces here; use --isolation process")
+
+    def describe(self) -> dict:
+        """The record's ``isolation`` block."""
+        sandboxed = self.mode == "sandbox"
+        return {"mode": self.mode, "tool": sandbox_tool() if sandboxed else None, "network": not sandboxed,
+                "hidden": ["dataset", "results", "home", "tmp"] if sandboxed else [],
+                "call_timeout_s": self.call_timeout_s}
+
+
+def _visible(path: Path, hidden: list[Path]) -> bool:
+    return not any(path == h or h in path.parents for h in hidden)
+
+
+def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = ()) -> list[str]:
+    """The ``bwrap`` prefix: read-only root, no network, home, ``/tmp`` and ``hidden`` replaced by
+    empty tmpfs; the repository, the Python installation, the import path and the folders of
+    ``files`` (those the method's parameters name, a checkpoint for one) bound back read-only."""
+    home = Path(os.path.expanduser("~")).resolve()
+    needed = [REPO, Path(sys.prefix), Path(sys.base_prefix), Path(sys.executable).resolve().parent,
+              *(Path(p) for p in sys.path if p and Path(p).is_dir()), *(Path(f).resolve().parent for f in files)]
+    needed = sorted({p.resolve() for p in needed})
+    hide = sorted({Path(h).resolve() for h in hidden if Path(h).exists()})
+    for h in hide:
+        if any(h == n or h in n.parents for n in (REPO, Path(sys.prefix).resolve())):
+            raise UserError(f"{h} holds the code the methods run; keep datasets and results outside "
+                            f"{h} so that the sandbox can hide them")
+    command = ["bwrap", "--die-with-parent", "--unshare-all", "--new-session", "--ro-bind", "/", "/",
+               "--dev-bind", "/dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp"]
+    if home.is_dir() and home != Path("/"):
+        command += ["--tmpfs", str(home)]
+    for p in needed:                         # bound back where home or /tmp covered them
+        if _visible(p, hide) and (p == home or home in p.parents or Path("/tmp") in p.parents):
+            command += ["--ro-bind", str(p), str(p)]
+    for h in hide:
+        command += ["--tmpfs", str(h)]
+    return command + ["--chdir", str(REPO)]
+
+
+class WorkerMethod(SDFMethod):
+    """A method built and run in a worker process (:mod:`benchmark.worker`): the harness's
+    stand-in for it, with the same interface. ``opened`` lists the files the worker reported
+    opening (:mod:`benchmark.provenance` hashes them)."""
+
+    inputs = frozenset()
+
+    def __init__(self, name: str | None, params: dict[str, str] | None, device: str, isolation: Isolation) -> None:
+        super().__init__(device)
+        self.isolation = isolation
+        self.opened: list[str] = []
+        self._stopped: str | None = None
+        self._param_values = [str(v) for v in (params or {}).values()]
+        log_dir = Path(isolation.log_dir) if isolation.log_dir else Path(tempfile.mkdtemp(prefix="humansdf-logs-"))
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self.log_path = log_dir / f"{(name or 'channel-floor').replace(':', '_').replace('/', '_')}.log"
+        self._start()
+        reply = self._call({"op": "build", "name": name, "params": params or {}, "device": device}, {},
+                           BUILD_TIMEOUT_S, "building it")[0]
+        block = reply["method"]
+        self.name, self.version, self._params = block["name"], block["version"], block["params"]
+        self.inputs, self.device, self.source = frozenset(block["inputs"]), block["device"], block["source"]
+        self._parameter_count, self._training_data = block["parameter_count"], block["training_data"]
+
+    def _start(self) -> None:
+        worker_reads, harness_writes = os.pipe()
+        harness_reads, worker_writes = os.pipe()
+        env = {k: os.environ[k] for k in _ENVIRONMENT if k in os.environ}
+        env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        env["HOME"] = os.path.expanduser("~")
+        command = [sys.executable, "-m", "benchmark.worker", str(worker_reads), str(worker_writes)]
+        if self.isolation.mode == "sandbox":
+            named = tuple(Path(v) for v in self._param_values if Path(v).is_file())
+            command = sandbox_command(self.isolation.hidden, named) + command
+        with open(self.log_path, "ab") as log:
+            self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env,
+                                             cwd=REPO, pass_fds=(worker_reads, worker_writes), start_new_session=True,
+                                             preexec_fn=lambda parent=os.getpid(): die_with_parent(parent))
+        os.close(worker_reads)
+        os.close(worker_writes)
+        self._out, self._in = harness_writes, harness_reads
+        os.set_blocking(self._out, False)
+
+    def _call(self, header: dict, arrays: dict, timeout_s: float, what: str) -> tuple[dict, dict]:
+        if self._stopped:
+            raise MethodFailure(self._stopped)
+        deadline = time.monotonic() + timeout_s
+        try:
+            send(self._out, header, arrays, deadline)
+            reply, out = receive(self._in, deadline)
+        except ChannelTimeout:
+            self.close()
+            limit = "--call-timeout" if timeout_s == self.isolation.call_timeout_s else "the build limit"
+            self._stopped = f"{what} did not return within {timeout_s:g} s ({limit}); the method's process was stopped"
+            raise MethodFailure(self._stopped) from None
+        except ChannelClosed as exc:
+            self.close()
+            self._stopped = f"the method's process ended during {what} ({exc}; its log: {self.log_path})"
+            raise MethodFailure(self._stopped) from None
+        self.opened += [p for p in reply.get("opened", []) if isinstance(p, str)]
+        if not reply.get("ok"):
+            if reply.get("user_error") and header["op"] == "build":
+                self.close()
+                raise UserError(str(reply.get("error")))
+            raise MethodFailure(str(reply.get("error")))
+        return reply, out
+
+    def close(self) -> None:
+        """Stop the worker (asked first, then killed with its process group)."""
+        process = getattr(self, "_process", None)
+        if process is None or process.poll() is not None:
+            return
+        try:
+            send(self._out, {"op": "close"}, None, time.monotonic() + 1.0)
+            process.wait(timeout=2.0)
+        except (ChannelClosed, ChannelTimeout, subprocess.TimeoutExpired):
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+        finally:
+            for fd in (self._out, self._in):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+
+    def __enter__(self) -> "WorkerMethod":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def get_params(self) -> dict:
+        return dict(self._params)
+
+    def parameter_count(self) -> int | None:
+        return self._parameter_count
+
+    def training_data(self) -> dict | None:
+        """What the method says it was trained on (the harness decides from the training
+        record bound to the checkpoint it loaded, :mod:`benchmark.provenance`)."""
+        return self._training_data
+
+    def prepare(self, obs: Observation):
+        header, arrays = encode_observation(obs)
+        self._call({"op": "prepare", **header}, arrays, self.isolation.call_timeout_s, "prepare")
+        return None
+
+    def _points_call(self, op: str, points: np.ndarray, what: str) -> dict:
+        return self._call({"op": op}, {"points": np.asarray(points, np.float32)}, self.isolation.call_timeout_s, what)[1]
+
+    def query(self, state, points: np.ndarray) -> np.ndarray:
+        return self._points_call("query", points, "query")["values"]
+
+    def query_with_uncertainty(self, state, points: np.ndarray):
+        out = self._points_call("query_uncertainty", points, "query")
+        return out["values"], out.get("spread")
+
+    def uncertainty(self, state, points: np.ndarray):
+        return self.query_with_uncertainty(state, points)[1]
+
+    def gradient(self, state, points: np.ndarray) -> np.ndarray:
+        return self._points_call("gradient", points, "gradient")["values"]
+
+
+def open_method(name: str, params: dict[str, str] | None, device: str, isolation: Isolation) -> SDFMethod:
+    """Method ``name`` built as ``isolation`` says: a :class:`WorkerMethod` (close it when done),
+    or with ``none`` the method itself. A bad name or parameter is a :class:`UserError` either way."""
+    if isolation.mode == "none":
+        return make_method(name, params, device)
+    find_method(name)                      # an unknown name is found here, no code imported
+    return WorkerMethod(name, params, device, isolation)
+
+
+def close_method(method: SDFMethod) -> None:
+    """Stop a method's worker (nothing for one built in-process)."""
+    if isinstance(method, WorkerMethod):
+        method.close()

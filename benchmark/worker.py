@@ -1,0 +1,177 @@
+"""A method's own process: ``python -m benchmark.worker IN_FD OUT_FD``, started by
+:class:`benchmark.runner.WorkerMethod`, never by hand.
+
+It builds one method (the first message names it and its parameters), then answers the
+harness's calls (``prepare``, ``query``, ``query_uncertainty``, ``gradient``) over the pipe
+(:mod:`benchmark.channel`) until ``close`` or the pipe ends. It has no path to the dataset: the
+frames arrive as messages, and only the inputs the method declared are in them. Its stdout and
+stderr are the method's log file. A Python audit hook notes every file opened from the build
+on (outside the Python installation), which each answer reports so that the harness can hash
+them (:mod:`benchmark.provenance`).
+
+A build message without a method name builds :class:`Empty`, whose answers cost nothing: the
+harness times it for the channel's own round trip.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import inspect
+import json
+import os
+import sys
+import traceback
+
+import numpy as np
+
+from baselines.base import SDFMethod
+from baselines.registry import make_method
+from benchmark.channel import ChannelClosed, decode_observation, receive, send
+from core.errors import UserError
+
+SENSOR_INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
+_SKIPPED_ROOTS = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix, sys.exec_prefix}) + (
+    "/proc/", "/dev/", "/sys/", "/etc/", "/usr/share/")
+
+
+class Empty(SDFMethod):
+    """Zeros for every point after receiving the whole sensor-track observation: the channel's floor."""
+
+    name = "channel-floor"
+    inputs = SENSOR_INPUTS
+
+    def prepare(self, obs):
+        return None
+
+    def query(self, state, points):
+        return np.zeros(len(points), np.float32)
+
+
+class OpenedFiles:
+    """The files opened in this process since :meth:`start` (absolute, outside the Python
+    installation); :meth:`take` hands over those not yet reported."""
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()
+        self.new: list[str] = []
+        self.on = False
+
+    def start(self) -> None:
+        self.on = True
+        sys.addaudithook(self._hook)
+
+    def _hook(self, event: str, args: tuple) -> None:
+        if not self.on or event != "open" or not args or not isinstance(args[0], (str, bytes, os.PathLike)):
+            return
+        path = os.path.realpath(os.fsdecode(args[0]))
+        if path.endswith(".pyc") and f"{os.sep}__pycache__{os.sep}" in path:
+            path = importlib.util.source_from_cache(path)      # the code, not its compiled cache
+        if path not in self.seen and not path.startswith(_SKIPPED_ROOTS) and os.path.isfile(path):
+            self.seen.add(path)
+            self.new.append(path)
+
+    def take(self) -> list[str]:
+        out, self.new = self.new, []
+        return out
+
+
+class BadOutput(Exception):
+    """A call returned something that is not an array of floats."""
+
+
+def _floats(value, what: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=np.float32)
+    except (TypeError, ValueError) as exc:
+        raise BadOutput(f"{what} returned {type(value).__name__}, not an array of floats ({exc})") from None
+
+
+def _synchronise(method: SDFMethod) -> None:
+    if method.device == "cuda":
+        import torch
+
+        torch.cuda.synchronize()
+
+
+def _build(header: dict, opened: OpenedFiles) -> SDFMethod:
+    opened.start()
+    if not header.get("name"):
+        return Empty()
+    return make_method(header["name"], header.get("params") or {}, header.get("device", "cpu"))
+
+
+def _describe(method: SDFMethod) -> dict:
+    try:
+        source = inspect.getsourcefile(type(method))
+    except TypeError:
+        source = None
+    block = {"name": method.name, "version": str(method.version), "params": method.get_params(),
+             "track": method.track, "inputs": sorted(method.inputs), "parameter_count": method.parameter_count(),
+             "device": method.device, "training_data": method.training_data(),
+             "source": os.path.realpath(source) if source else None}
+    return json.loads(json.dumps(block, default=str))
+
+
+def _answer(method: SDFMethod, op: str, header: dict, arrays: dict, state):
+    """``(reply header, reply arrays, new state)`` for one call."""
+    if op == "prepare":
+        state = method.prepare(decode_observation(header, arrays))
+        _synchronise(method)
+        return {}, {}, state
+    points = arrays["points"]
+    points.setflags(write=False)
+    if op == "query":
+        values = _floats(method.query(state, points), "query")
+        _synchronise(method)
+        return {}, {"values": values}, state
+    if op == "query_uncertainty":
+        pred, spread = method.query_with_uncertainty(state, points)
+        _synchronise(method)
+        out = {"values": _floats(pred, "query")}
+        if spread is not None:
+            out["spread"] = _floats(spread, "uncertainty")
+        return {}, out, state
+    if op == "gradient":
+        values = _floats(method.gradient(state, points), "gradient")
+        _synchronise(method)
+        return {}, {"values": values}, state
+    raise ValueError(f"unknown call {op!r}")
+
+
+def serve(fd_in: int, fd_out: int) -> None:
+    """Build the method the first message names, then answer calls until ``close``."""
+    opened = OpenedFiles()
+    header, _ = receive(fd_in)
+    try:
+        method = _build(header, opened)
+    except UserError as exc:   # a bad name or parameter: the user's error, as in-process
+        send(fd_out, {"ok": False, "user_error": True, "error": str(exc), "opened": opened.take()})
+        return
+    except Exception as exc:  # the method's constructor failed: a failed record
+        traceback.print_exc()
+        send(fd_out, {"ok": False, "error": f"building it raised {type(exc).__name__}: {exc}", "opened": opened.take()})
+        return
+    send(fd_out, {"ok": True, "method": _describe(method), "opened": opened.take()})
+    state = None
+    while True:
+        try:
+            header, arrays = receive(fd_in)
+        except ChannelClosed:
+            return
+        op = header.get("op")
+        if op == "close":
+            return
+        try:
+            reply, out, state = _answer(method, op, header, arrays, state)
+        except BadOutput as exc:
+            send(fd_out, {"ok": False, "error": str(exc), "opened": opened.take()})
+            continue
+        except Exception as exc:  # a method's own bug: the harness names the frame
+            traceback.print_exc()
+            send(fd_out, {"ok": False, "error": f"{op} raised {type(exc).__name__}: {exc}", "opened": opened.take()})
+            continue
+        send(fd_out, {"ok": True, **reply, "opened": opened.take()}, out)
+
+
+if __name__ == "__main__":
+    serve(int(sys.argv[1]), int(sys.argv[2]))
