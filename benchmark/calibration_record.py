@@ -13,8 +13,8 @@ import numpy as np
 
 from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
 from benchmark.evaluate import predict, trust_of
-from benchmark.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
 from benchmark.records import environment, method_block, read_predictions, write_checked
+from benchmark.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
 from core.errors import UserError
 from core.files import file_sha256, write_npz
 from core.metrics import metric_differences

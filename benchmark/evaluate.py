@@ -23,9 +23,9 @@ from benchmark.provenance import provenance_block
 from benchmark.records import method_block, new_record
 from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, default_isolation, open_method
 from benchmark.timing import MIN_RUNS, Measurement, PerfCounterClock, clock_for
-from core.types import Observation
 from core.errors import UserError
 from core.metrics import evaluate_predictions
+from core.types import Observation
 from dataset.frames import EvalSet
 from dataset.leakage import training_overlap
 

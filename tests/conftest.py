@@ -6,7 +6,6 @@ from pathlib import Path
 
 import pytest
 
-
 from generators.plan import GenerateConfig
 
 # 9 procedural clips by 3 subjects: split by subject, one subject (3 sequences) in each split.

@@ -6,8 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from dataset.reader import read_card, split_identity
 from dataset.leakage import training_overlap
+from dataset.reader import read_card, split_identity
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -47,9 +47,9 @@ def test_a_fresh_draw_is_a_new_test_split_named_by_its_record_and_shown_beside_t
 
 
 def test_a_fresh_draw_of_recorded_motion_is_refused(tmp_path):
-    from benchmark.fresh_draw import fresh_config
     import pytest
 
+    from benchmark.fresh_draw import fresh_config
     from core.errors import UserError
 
     with pytest.raises(UserError, match="recorded motion"):

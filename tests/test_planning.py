@@ -10,13 +10,13 @@ import numpy as np
 import pytest
 
 from baselines.base import SDFMethod
-from generators import protocol_version
 from baselines.mesh_gt import ExactGT
 from benchmark.planning.clearance import FieldClearance
 from benchmark.planning.execute import run_scene
 from benchmark.planning.planner import interpolate, plan
 from benchmark.planning.robot import LINK_CAPSULES, SphereModel, flange_positions, forward_kinematics
 from benchmark.planning.scene import make_scene
+from generators import protocol_version
 
 pytest.importorskip("ompl", reason="planning needs the robot extra (pip install '.[robot]')")
 

@@ -9,7 +9,6 @@ import torch
 import torch.nn.functional as F
 from scipy.spatial import cKDTree
 
-
 SDF_REDUCTIONS = ("sample_sum", "mean")
 
 

@@ -30,7 +30,8 @@ import torch
 from generators.backends import init_warp
 from generators.bodies.base import BodyBatch, BodyModel
 from generators.bodies.mesh_closing import ClosedMesh, close_pockets
-from generators.motion.skeleton import JOINT_INDEX, KEYPOINT_JOINTS, NUM_JOINTS, SMPLH_JOINTS, align_directions, global_rotations
+from generators.motion.skeleton import (JOINT_INDEX, KEYPOINT_JOINTS, NUM_JOINTS, SMPLH_JOINTS, align_directions,
+                                        global_rotations)
 
 TOPOLOGY = "anny-noeyes-notongue"
 DEFAULT_CACHE = Path(__file__).resolve().parents[2] / ".cache" / "anny"
