@@ -114,8 +114,8 @@ def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = ()) -> l
     hide = sorted({Path(h).resolve() for h in hidden if Path(h).exists()})
     for h in hide:
         if any(h == n or h in n.parents for n in (REPO, Path(sys.prefix).resolve())):
-            raise UserError(f"{h} holds the code the methods run; keep datasets and results outside "
-                            f"{h} so that the sandbox can hide them")
+            raise UserError(f"{h} holds the code the methods run, so the sandbox cannot hide it: give the dataset "
+                            "and the results folders of their own (e.g. --out results/NAME.json)")
     command = ["bwrap", "--die-with-parent", "--unshare-all", "--new-session", "--ro-bind", "/", "/",
                "--dev-bind", "/dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp"]
     if home.is_dir() and home != Path("/"):

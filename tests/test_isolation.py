@@ -347,3 +347,14 @@ def test_every_registered_method_runs_on_one_frame_through_the_isolated_runner(e
     assert all(r.record["isolation"]["mode"] in ("sandbox", "process") for r in results)
     learned = [r for r in results if r.record["method"]["parameter_count"] is not None]
     assert len(learned) == 10 and all(r.record["provenance"]["training"] == "bound" for r in learned)
+
+
+def test_the_sandbox_refuses_to_hide_the_code_it_runs(tmp_path):
+    """Results written next to the code (``--out NAME.json`` in the repository) cannot be hidden
+    without hiding the code: one line that says what to do, not a sandbox that sees the results."""
+    from benchmark.runner import sandbox_command
+
+    with pytest.raises(UserError, match="give the dataset and the results folders of their own"):
+        sandbox_command((REPO,))
+    command = sandbox_command((tmp_path,))
+    assert command[command.index(str(tmp_path.resolve())) - 1] == "--tmpfs" and "--unshare-all" in command
