@@ -21,11 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import GRADIENT_STEP_M, SDFMethod
-from baselines.registry import make_method
-from benchmark.evaluate import MethodFailure, call_method, checked
+from benchmark.evaluate import call_method, checked
+from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, default_isolation, open_method
 from benchmark.records import environment, method_block, write_checked
 from benchmark.report import markdown_table
-from benchmark.timing import Measurement, clock_for
+from benchmark.timing import Measurement, PerfCounterClock, clock_for
 from core.errors import UserError
 from core.metrics import BANDS
 from dataset.frames import EvalSet
@@ -111,7 +111,7 @@ def predict_gradients(method: SDFMethod, data: EvalSet) -> np.ndarray:
 def time_gradient(method: SDFMethod, data: EvalSet, config: GradientConfig) -> dict:
     """Median ``query`` and ``gradient`` times at ``config.size`` points, on the same frames and
     points, one call of each in turn (:class:`benchmark.timing.Measurement`)."""
-    clock = clock_for(method.device)
+    clock = PerfCounterClock() if isinstance(method, WorkerMethod) else clock_for(method.device)
     figures = {k: Measurement(config.warmup, config.runs, config.budget_s) for k in ("query", "gradient")}
     call = 0
     while any(m.next_call() for m in figures.values()):
@@ -133,26 +133,33 @@ def time_gradient(method: SDFMethod, data: EvalSet, config: GradientConfig) -> d
 
 def gradient_how(method: SDFMethod) -> str:
     """``"central differences"`` where the method keeps the default gradient, else ``"own"``
-    (analytic or autograd)."""
+    (analytic or autograd); a worker's method, as its class has it."""
+    if isinstance(method, WorkerMethod):
+        return method.gradient_kind
     return "central differences" if type(method).gradient is SDFMethod.gradient else "own"
 
 
 def run_gradients(names: list[str], data: EvalSet, config: GradientConfig = GradientConfig(),
-                  params: dict | None = None, log=None) -> dict:
-    """Every method of ``names`` scored and timed on ``data``: the record
-    (``schemas/gradient_result.schema.json``)."""
+                  params: dict | None = None, log=None, isolation: Isolation | None = None) -> dict:
+    """Every method of ``names`` scored and timed on ``data``, each where ``isolation`` says
+    (default: its own sandboxed process where bubblewrap works; gradient and query times are
+    then both round trips): the record (``schemas/gradient_result.schema.json``)."""
     t0 = time.perf_counter()
     truth = exact_gradients(data)
+    isolation = isolation or Isolation(default_isolation())
     methods = {}
     for name in names:
-        method = make_method(name, (params or {}).get(name))
-        entry = {"method": method_block(method), "gradient": gradient_how(method), "status": "ok", "error": None,
-                 "metrics": None, "timing": None}
+        method = open_method(name, (params or {}).get(name), "cpu", isolation)
         try:
-            entry["metrics"] = gradient_metrics(predict_gradients(method, data), truth, data.sdf)
-            entry["timing"] = time_gradient(method, data, config)
-        except MethodFailure as exc:
-            entry["status"], entry["error"] = "failed", f"{name}: {exc}"
+            entry = {"method": method_block(method), "gradient": gradient_how(method), "status": "ok", "error": None,
+                     "metrics": None, "timing": None, "isolation": isolation.mode}
+            try:
+                entry["metrics"] = gradient_metrics(predict_gradients(method, data), truth, data.sdf)
+                entry["timing"] = time_gradient(method, data, config)
+            except MethodFailure as exc:
+                entry["status"], entry["error"] = "failed", f"{name}: {exc}"
+        finally:
+            close_method(method)
         methods[name] = entry
         if log:
             log(f"{name}: {entry['status']}")

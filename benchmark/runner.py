@@ -131,7 +131,8 @@ def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = ()) -> l
 class WorkerMethod(SDFMethod):
     """A method built and run in a worker process (:mod:`benchmark.worker`): the harness's
     stand-in for it, with the same interface. ``opened`` lists the files the worker reported
-    opening (:mod:`benchmark.provenance` hashes them)."""
+    opening (:mod:`benchmark.provenance` hashes them); ``gradient_kind`` says whether the
+    method's class has a gradient of its own."""
 
     inputs = frozenset()
 
@@ -151,6 +152,7 @@ class WorkerMethod(SDFMethod):
         self.name, self.version, self._params = block["name"], block["version"], block["params"]
         self.inputs, self.device, self.source = frozenset(block["inputs"]), block["device"], block["source"]
         self._parameter_count, self._training_data = block["parameter_count"], block["training_data"]
+        self.gradient_kind = block["gradient"]       # "own" or "central differences", as the class has it
 
     def _start(self) -> None:
         worker_reads, harness_writes = os.pipe()

@@ -108,7 +108,8 @@ def _describe(method: SDFMethod) -> dict:
     block = {"name": method.name, "version": str(method.version), "params": method.get_params(),
              "track": method.track, "inputs": sorted(method.inputs), "parameter_count": method.parameter_count(),
              "device": method.device, "training_data": method.training_data(),
-             "source": os.path.realpath(source) if source else None}
+             "source": os.path.realpath(source) if source else None,
+             "gradient": "central differences" if type(method).gradient is SDFMethod.gradient else "own"}
     return json.loads(json.dumps(block, default=str))
 
 
