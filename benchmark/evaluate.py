@@ -249,14 +249,17 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
         return MethodResult(name, {**record, "status": "failed", "error": str(exc)})
     except MethodFailure as exc:
         return MethodResult(name, {**record, "status": "failed", "error": f"{name}: {exc}"})
+    def refused(leak: str) -> MethodResult:
+        message = f"{name} may not be scored on this split: {leak}"
+        if strict:
+            raise UserError(message)
+        return MethodResult(name, {**record, "status": "failed", "error": message})
+
     try:
         record["method"] = method_block(method)
         leak = _training(method, record, data)
         if leak:
-            message = f"{name} may not be scored on this split: {leak}"
-            if strict:
-                raise UserError(message)
-            return MethodResult(name, {**record, "status": "failed", "error": message})
+            return refused(leak)
         try:
             predictions = predict(method, data, progress)
             record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed)
@@ -269,8 +272,9 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
             return MethodResult(name, {**record, "status": "failed", "error": f"{name}: {exc}"})
         if probe is not None:
             record["slice"] = probe.info
-        if isinstance(method, WorkerMethod):       # files opened while it ran count too
-            _training(method, record, data)
+        leak = _training(method, record, data) if isinstance(method, WorkerMethod) else None
+        if leak:                                   # a checkpoint it loaded only once it ran counts too
+            return refused(leak)
         return MethodResult(name, {**record, "status": "ok"}, predictions, answers)
     finally:
         close_method(method)

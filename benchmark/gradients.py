@@ -22,9 +22,9 @@ import numpy as np
 
 from baselines.base import GRADIENT_STEP_M, SDFMethod
 from benchmark.evaluate import call_method, checked
-from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, default_isolation, open_method
 from benchmark.records import environment, method_block, write_checked
 from benchmark.report import markdown_table
+from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, default_isolation, open_method
 from benchmark.timing import Measurement, PerfCounterClock, clock_for
 from core.errors import UserError
 from core.metrics import BANDS

@@ -111,6 +111,17 @@ ADVERSARIES = textwrap.dedent('''
 
         def parameter_count(self):
             return 1
+
+
+    class LoadsWeightsLate(LoadsWeights):
+        """The same, but it opens its weights only when it first runs."""
+        def __init__(self, weights: str = "", device: str = "cpu"):
+            SDFMethod.__init__(self, device)
+            self.weights = weights
+
+        def prepare(self, obs):
+            self.scale = float(np.load(self.weights)[0])
+            return super().prepare(obs)
 ''')
 
 
@@ -213,9 +224,9 @@ def test_train_on_test_is_decided_by_the_training_record_bound_to_the_checkpoint
     assert undeclared.ok and undeclared.record["provenance"]["training"] == "undeclared"
     assert {"path": str(weights), "sha256": file_sha256(weights), "kind": "data"} in undeclared.record["provenance"]["files"]
     _train_record(weights, split_identity(small_dataset, "test"))      # it says nothing itself; its record does
-    with pytest.raises(UserError, match="training record .* it was trained on 3 of the 3 sequences"):
-        evaluate_methods(["adversaries:LoadsWeights"], eval_set, config,
-                         {"adversaries:LoadsWeights": {"weights": str(weights)}})
+    for plugin in ("adversaries:LoadsWeights", "adversaries:LoadsWeightsLate"):
+        with pytest.raises(UserError, match="training record .* it was trained on 3 of the 3 sequences"):
+            evaluate_methods([plugin], eval_set, config, {plugin: {"weights": str(weights)}})
     np.save(weights, np.full(1, 2.0, np.float32))                       # another checkpoint: the record is not its
     other = evaluate_methods(["adversaries:LoadsWeights"], eval_set, config,
                              {"adversaries:LoadsWeights": {"weights": str(weights)}})[0]
