@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.evaluate import REFERENCE, EvalConfig, channel_floor, predict, time_method
-from benchmark.provenance import provenance_block
+from benchmark.provenance import file_entries
 from benchmark.records import read_predictions
 from benchmark.runner import Isolation, MethodFailure, WorkerMethod, default_isolation, open_method
 from core.errors import UserError
@@ -84,7 +84,7 @@ def rerun_record(path: Path, record: dict, data_root: Path, isolation: Isolation
     except (UserError, MethodFailure) as exc:
         return Rerun([f"re-run: the method cannot be built here ({exc})"])
     try:
-        loaded = _data_hashes(provenance_block(method.opened, method.source, False, None))
+        loaded = _data_hashes({"files": file_entries(method.opened)})
         for shown_path, digest in _data_hashes(record.get("provenance")).items():
             if loaded.get(shown_path) != digest:
                 out.problems.append(f"re-run: the method no longer loads {shown_path} with the sha256 of the record")
@@ -108,12 +108,11 @@ def rerun_record(path: Path, record: dict, data_root: Path, isolation: Isolation
 def _speedup(method: WorkerMethod, record: dict, data: EvalSet, claimed: dict, isolation: Isolation) -> dict:
     size = min(claimed, key=int)
     config = EvalConfig(seed=record["protocol"]["seed"], sizes=(int(size),), isolation=isolation, **RERUN_TIMING)
-    floor = channel_floor(data, config)
+    in_process = (record.get("timing") or {}).get("basis", "in-process call") == "in-process call"
+    net = channel_floor(data, config) if in_process else None     # only an in-process claim needs the floor
     mine = time_method(method, data, config)
     with open_method(REFERENCE, None, "cpu", isolation) as reference:
         theirs = time_method(reference, data, config)
-    in_process = (record.get("timing") or {}).get("basis", "in-process call") == "in-process call"
-    net = floor if in_process else None
     mine_ms, theirs_ms = _total(mine, size, net), _total(theirs, size, net)
     result = {"size": size, "claimed": claimed[size], "basis": "less the channel floor" if net else "round trip"}
     if mine_ms <= 0:           # faster than the channel's own noise: nothing to compare
