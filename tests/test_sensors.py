@@ -1,5 +1,6 @@
-"""The sensor model itself: depth noise on a plane, what one camera sees of a body, the
-keypoint estimators' error, and the observation arrays a dataset stores."""
+"""The sensor model on a body: what one camera sees of it, the rig, the keypoint estimators'
+error, and the observation arrays a dataset stores (the physics against the published figures:
+``test_sensor_physics.py``)."""
 
 from __future__ import annotations
 
@@ -11,32 +12,12 @@ import pytest
 
 from baselines.geometry import fill_missing_keypoints
 from core.seeds import rng_for
-from generators.sensors.checks import expected_mpjpe, keypoint_mpjpe, plane, plane_axial_std, seen_fraction
+from generators.sensors.checks import expected_mpjpe, keypoint_mpjpe, plane, seen_fraction
 from generators.sensors.depth import RayCaster, depth_view
-from generators.sensors.keypoints import ar1_state, estimate_keypoints
+from generators.sensors.keypoints import estimate_keypoints
 from generators.sensors.observe import SampleKey, observe
-from generators.sensors.profiles import AZURE_NFOV, MONO, PROFILES, REALSENSE_D435, RGBD, stereo_sigma_z, tof_sigma_z
+from generators.sensors.profiles import AZURE_NFOV, MONO, PROFILES, RGBD
 from generators.sensors.rig import camera_poses, rig_draw
-
-
-def _axial_std(camera, distance: float) -> float:
-    std, pixels = plane_axial_std(camera, distance)
-    assert pixels > 50_000
-    return std
-
-
-@pytest.mark.parametrize("distance", [1.0, 2.0, 3.0])
-def test_tof_axial_noise_on_a_plane_matches_the_formula(distance):
-    expected = float(tof_sigma_z(np.array(distance), np.array(0.0)))   # 1.9 / 6.1 / 14 mm
-    measured = _axial_std(AZURE_NFOV, distance)
-    assert abs(measured - expected) / expected < 0.10, (measured, expected)
-
-
-@pytest.mark.parametrize("distance", [1.0, 2.0])
-def test_stereo_noise_on_a_plane_matches_the_formula(distance):
-    expected = float(stereo_sigma_z(np.array(distance), REALSENSE_D435))   # 3.6 / 14 mm
-    measured = _axial_std(REALSENSE_D435, distance)
-    assert abs(measured - expected) / expected < 0.10, (measured, expected)
 
 
 def test_depth_is_rounded_to_millimetres_and_range_limited():
@@ -93,13 +74,6 @@ def test_keypoint_error_matches_its_model_and_lands_where_the_spec_puts_it():
     assert 0.030 < rgbd < 0.050, rgbd               # RGB-D body tracking: ~35-40 mm
     assert 0.050 < keypoint_mpjpe(MONO, root_relative=True) < 0.100    # MeTRAbs on 3DPW: 61.9 mm root-relative
     assert mono > 1.5 * rgbd
-
-
-def test_keypoint_errors_are_correlated_in_time():
-    rng_a, rng_b = rng_for(0, "ar"), rng_for(0, "ar")
-    x, y = ar1_state(rng_a, 300, 30.0, 0.9, (2000,)), ar1_state(rng_b, 301, 30.0, 0.9, (2000,))
-    assert np.corrcoef(x, y)[0, 1] == pytest.approx(0.9, abs=0.04)       # consecutive frames at 30 Hz
-    assert np.std(x) == pytest.approx(1.0, abs=0.05)
 
 
 def test_occluded_joints_get_low_confidence_and_missing_ones_are_nan():

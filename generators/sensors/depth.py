@@ -57,10 +57,12 @@ class RayCaster:
 @dataclass(frozen=True)
 class DepthView:
     """What one camera measured: ``points (M, 3)`` world metres (valid pixels, flying points
-    included), ``surface (H, 3)`` the true surface points of every pixel whose ray hit the body
-    (before any loss: what the camera has in view), and the pixel counts."""
+    included), ``pixels (M, 2)`` int the (row, column) of the pixel each point was measured in,
+    ``surface (H, 3)`` the true surface points of every pixel whose ray hit the body (before any
+    loss: what the camera has in view), and the pixel counts."""
 
     points: np.ndarray
+    pixels: np.ndarray
     surface: np.ndarray
     hit_pixels: int
     valid_pixels: int
@@ -131,7 +133,7 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     in_front = (z[caster.faces] > 1e-3).all(axis=1)
     cells = candidate_cells(np.stack([u, v], axis=1)[caster.faces][in_front], camera)
     if not cells.any():
-        return DepthView(np.empty((0, 3)), np.empty((0, 3)), 0, 0)
+        return DepthView(np.empty((0, 3)), np.empty((0, 2), np.int64), np.empty((0, 3)), 0, 0)
     rows, cols = np.nonzero(cells)
     r0, r1 = max(rows.min() * CELL_PX - 1, 0), min((rows.max() + 1) * CELL_PX + 1, camera.height)
     c0, c1 = max(cols.min() * CELL_PX - 1, 0), min((cols.max() + 1) * CELL_PX + 1, camera.width)
@@ -177,7 +179,8 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
         valid &= _seen_from_second_origin(caster, camera, pose, surface, valid)
     local = np.stack([(mu - camera.cx) / camera.fx * z, (mv - camera.cy) / camera.fy * z, z], axis=1)[valid]
     points = local @ pose[:3, :3].T + pose[:3, 3]
-    return DepthView(points=points, surface=surface, hit_pixels=n, valid_pixels=int(valid.sum()))
+    pixels = np.stack([r0 + idx // (c1 - c0), c0 + idx % (c1 - c0)], axis=1)[valid]
+    return DepthView(points=points, pixels=pixels, surface=surface, hit_pixels=n, valid_pixels=int(valid.sum()))
 
 
 def _seen_from_second_origin(caster: RayCaster, camera: CameraModel, pose: np.ndarray, surface: np.ndarray,

@@ -16,7 +16,7 @@ from core.seeds import rng_for
 from core.types import IDEAL
 from generators.sensors.depth import DepthView, RayCaster, depth_view
 from generators.sensors.keypoints import ar1_state, estimate_keypoints, occluded_joints
-from generators.sensors.profiles import POINTS_PER_OBSERVATION, PROFILES
+from generators.sensors.profiles import POINTS_PER_OBSERVATION, PROFILES, KeypointModel
 from generators.sensors.rig import RigDraw, camera_poses, rig_draw
 from schemas import load_schema
 
@@ -40,6 +40,20 @@ class SampleKey:
     frame_index: int
     fps: float
     sample_id: str
+
+
+def tof_offset_draw(seed: int, role: str, camera: str, sequence_id: str) -> float:
+    """The draw in [-1, 1] that scales a ToF camera's systematic offset (11 mm + 0.1 % of z):
+    one per camera and sequence, the same for every frame and shape variant of the sequence."""
+    return float(rng_for(seed, "depth-offset", role, camera, sequence_id).uniform(-1.0, 1.0))
+
+
+def keypoint_error_state(key: SampleKey, estimator: KeypointModel) -> np.ndarray:
+    """``(33, 3)`` unit-variance AR(1) state of ``estimator``'s error at ``key``'s frame (32
+    joints, then the skeleton offset): one path per sequence and shape variant, so consecutive
+    frames of a sequence are estimated with correlated errors."""
+    return ar1_state(rng_for(key.seed, "keypoint-error", estimator.name, key.sequence_id, key.variant),
+                     key.frame_index, key.fps, estimator.rho, (33, 3))
 
 
 def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, keypoints: np.ndarray,
@@ -68,7 +82,7 @@ def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, 
         for role, model in profile.cameras:
             if (role, model.name) not in views:
                 caster = caster or RayCaster(vertices, faces)
-                offset = rng_for(key.seed, "depth-offset", role, model.name, key.sequence_id).uniform(-1.0, 1.0)
+                offset = tof_offset_draw(key.seed, role, model.name, key.sequence_id)
                 views[role, model.name] = depth_view(caster, model, poses[role],
                                                      rng_for(key.seed, "depth", role, model.name, key.sample_id), offset)
         seen = [views[role, model.name] for role, model in profile.cameras]
@@ -79,8 +93,7 @@ def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, 
             len(cloud), points, replace=len(cloud) < points)
         est = profile.keypoints
         if est.name not in temporal:
-            temporal[est.name] = ar1_state(rng_for(key.seed, "keypoint-error", est.name, key.sequence_id, key.variant),
-                                           key.frame_index, key.fps, est.rho, (33, 3))
+            temporal[est.name] = keypoint_error_state(key, est)
         rig = tuple(profile.cameras) + (est.occluded_radius,)
         if rig not in occlusion:
             occlusion[rig] = occluded_joints(depth_under_skin, keypoints, np.concatenate([v.surface for v in seen]),

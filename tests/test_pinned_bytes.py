@@ -1,0 +1,69 @@
+"""The bytes of the protocol, pinned: the small shared dataset of ``conftest.SMALL`` hashes to
+the values below, array by array. A faster engine, sampler or sensor model must leave every
+stored array as it is; when a change is meant to alter them, it bumps the protocol version
+(``generators.PROTOCOL_HISTORY``) and sets the new digests here, in the same commit.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+
+PROTOCOL_CONTENT_HASH = "afb13d99389062ad049ec32c43e81b40598878b65f5f8cd837fe5ee26d319c0e"
+# sha256 (first 16 hex digits) of each array over the shards in name order (name, dtype, shape, bytes).
+ARRAY_DIGESTS = {
+    "keypoints": "156265ccd5490d00",
+    "query_points": "c824bed66f793e52",
+    "query_stratum": "acfec3af99eadf11",
+    "sdf": "409d5b5c772e678e",
+    "stereo-1/camera_poses": "655073b2fc0980c0",
+    "stereo-1/keypoint_confidence": "fe32720682ca704d",
+    "stereo-1/keypoints": "1ffd5251510c2fe5",
+    "stereo-1/surface_points": "a08d8c7fb98571ce",
+    "stereo-1/valid_pixels": "a0af6eb844f6078b",
+    "surface_normals": "d20f440edaee7aae",
+    "surface_points": "c5951209df3f698e",
+    "tof-1-mono/camera_poses": "655073b2fc0980c0",
+    "tof-1-mono/keypoint_confidence": "c2d97099b1e506a2",
+    "tof-1-mono/keypoints": "6c6f88cdfc46830f",
+    "tof-1-mono/surface_points": "8ba176c9e2cc276c",
+    "tof-1-mono/valid_pixels": "2bcd844607143e2b",
+    "tof-1/camera_poses": "655073b2fc0980c0",
+    "tof-1/keypoint_confidence": "dc598f0047d5cfb5",
+    "tof-1/keypoints": "d0f48ebcb61d48f4",
+    "tof-1/surface_points": "47d482912e8fd02b",
+    "tof-1/valid_pixels": "2bcd844607143e2b",
+    "tof-2/camera_poses": "638a6faa44be1389",
+    "tof-2/keypoint_confidence": "2197747931cc37de",
+    "tof-2/keypoints": "acc4dbd124e6394f",
+    "tof-2/surface_points": "9a545cbe85f51b13",
+    "tof-2/valid_pixels": "e155229456dbc6e1",
+    "vertices": "135ae4aa91142ab0",
+}
+
+
+def array_digests(dataset) -> dict[str, str]:
+    card = json.loads((dataset / "dataset.json").read_text())
+    digests: dict[str, hashlib._Hash] = {}
+    for shard in sorted(card["shards"]):
+        with np.load(dataset / shard) as z:
+            for name in sorted(z.files):
+                a = np.ascontiguousarray(z[name])
+                h = digests.setdefault(name, hashlib.sha256())
+                h.update(f"{shard} {a.dtype} {a.shape}".encode())
+                h.update(a.tobytes())
+    return {name: h.hexdigest()[:16] for name, h in digests.items()}
+
+
+def test_every_stored_array_keeps_its_bytes(small_dataset):
+    changed = {name: digest for name, digest in array_digests(small_dataset).items()
+               if ARRAY_DIGESTS.get(name) != digest}
+    assert not changed, f"stored arrays changed: {sorted(changed)} (bump the protocol if this is meant)"
+    assert set(array_digests(small_dataset)) == set(ARRAY_DIGESTS)
+
+
+def test_the_content_hash_is_pinned(small_dataset):
+    card = json.loads((small_dataset / "dataset.json").read_text())
+    assert card["content_hash"] == PROTOCOL_CONTENT_HASH
