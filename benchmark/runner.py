@@ -38,6 +38,7 @@ from baselines.registry import find_method, make_method
 from benchmark.channel import ChannelClosed, ChannelTimeout, encode_observation, receive, send
 from core.errors import UserError
 from core.types import Observation
+from generators import mesh_bvh
 from generators.executors import die_with_parent
 
 ISOLATIONS = ("sandbox", "process", "none")
@@ -103,10 +104,11 @@ def _visible(path: Path, hidden: list[Path]) -> bool:
     return not any(path == h or h in path.parents for h in hidden)
 
 
-def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = ()) -> list[str]:
+def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writable: tuple[Path, ...] = ()) -> list[str]:
     """The ``bwrap`` prefix: read-only root, no network, home, ``/tmp`` and ``hidden`` replaced by
     empty tmpfs; the repository, the Python installation, the import path and the folders of
-    ``files`` (those the method's parameters name, a checkpoint for one) bound back read-only."""
+    ``files`` (those the method's parameters name, a checkpoint for one) bound back read-only,
+    and the ``writable`` folders (the worker's own, made for it) bound read-write."""
     home = Path(os.path.expanduser("~")).resolve()
     needed = [REPO, Path(sys.prefix), Path(sys.base_prefix), Path(sys.executable).resolve().parent,
               *(Path(p) for p in sys.path if p and Path(p).is_dir()), *(Path(f).resolve().parent for f in files)]
@@ -125,7 +127,24 @@ def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = ()) -> l
             command += ["--ro-bind", str(p), str(p)]
     for h in hide:
         command += ["--tmpfs", str(h)]
+    for w in writable:
+        command += ["--bind", str(w), str(w)]
     return command + ["--chdir", str(REPO)]
+
+
+def private_kernel_cache() -> Path:
+    """A new folder holding a copy of the compiled ground-truth kernels (numba's cache, laid out
+    as ``NUMBA_CACHE_DIR`` expects), for one sandboxed worker: its read-only view of the
+    repository would make numba compile them again (tens of seconds) at every start. The copy
+    is the worker's alone, so nothing it writes there reaches the harness or another method."""
+    from numba.core.caching import UserProvidedCacheLocator
+
+    folder = Path(tempfile.mkdtemp(prefix="humansdf-kernels-"))
+    target = folder / UserProvidedCacheLocator.get_suitable_cache_subpath(mesh_bvh.__file__)
+    target.mkdir(parents=True)
+    for f in mesh_bvh.compiled_cache_files():
+        shutil.copy2(f, target / f.name)
+    return folder
 
 
 class WorkerMethod(SDFMethod):
@@ -163,7 +182,9 @@ class WorkerMethod(SDFMethod):
         command = [sys.executable, "-m", "benchmark.worker", str(worker_reads), str(worker_writes)]
         if self.isolation.mode == "sandbox":
             named = tuple(Path(v) for v in self._param_values if Path(v).is_file())
-            command = sandbox_command(self.isolation.hidden, named) + command
+            self._kernels = private_kernel_cache()
+            env["NUMBA_CACHE_DIR"] = str(self._kernels)
+            command = sandbox_command(self.isolation.hidden, named, (self._kernels,)) + command
         with open(self.log_path, "ab") as log:
             self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env,
                                              cwd=REPO, pass_fds=(worker_reads, worker_writes), start_new_session=True,
@@ -214,6 +235,8 @@ class WorkerMethod(SDFMethod):
                     os.close(fd)
                 except OSError:
                     pass
+            if getattr(self, "_kernels", None):
+                shutil.rmtree(self._kernels, ignore_errors=True)
 
     def __enter__(self) -> "WorkerMethod":
         return self

@@ -30,8 +30,12 @@ from benchmark.channel import ChannelClosed, decode_observation, receive, send
 from core.errors import UserError
 
 SENSOR_INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
+# Not the method's files: the Python installation, the system, and the private copy of the
+# compiled kernels the harness gives a sandboxed worker (``NUMBA_CACHE_DIR``, benchmark.runner).
 _SKIPPED_ROOTS = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix, sys.exec_prefix}) + (
-    "/proc/", "/dev/", "/sys/", "/etc/", "/usr/share/")
+    "/proc/", "/dev/", "/sys/", "/etc/", "/usr/share/") + tuple(
+    os.path.realpath(os.environ[k]) + os.sep for k in ("NUMBA_CACHE_DIR",) if os.environ.get(k))
+NUMBA_CACHE_SUFFIXES = (".nbi", ".nbc")
 
 
 class Empty(SDFMethod):
@@ -64,8 +68,11 @@ class OpenedFiles:
         if not self.on or event != "open" or not args or not isinstance(args[0], (str, bytes, os.PathLike)):
             return
         path = os.path.realpath(os.fsdecode(args[0]))
-        if path.endswith(".pyc") and f"{os.sep}__pycache__{os.sep}" in path:
-            path = importlib.util.source_from_cache(path)      # the code, not its compiled cache
+        if f"{os.sep}__pycache__{os.sep}" in path:              # the code, not its compiled cache
+            if path.endswith(".pyc"):
+                path = importlib.util.source_from_cache(path)
+            elif path.endswith(NUMBA_CACHE_SUFFIXES):              # numba: <module>.<function>-<line>.<python>.nbi
+                path = os.path.join(os.path.dirname(os.path.dirname(path)), os.path.basename(path).split(".")[0] + ".py")
         if path not in self.seen and not path.startswith(_SKIPPED_ROOTS) and os.path.isfile(path):
             self.seen.add(path)
             self.new.append(path)

@@ -29,6 +29,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--frames-per-sequence", type=int, default=2, help="generate: frames per sequence")
     parser.add_argument("--workers", type=int, default=2, help="generate: workers of the parallel runs")
     parser.add_argument("--no-dask", action="store_true", help="generate: leave out the Dask LocalCluster run")
+    parser.add_argument("--peers", action="store_true", help="gt: every peer engine (FCPW, Open3D, Warp, libigl, "
+                                                             "trimesh) on ordinary and self-overlapping frames, at "
+                                                             "1,000 and 20,000 points unless --sizes says otherwise")
     parser.add_argument("--out", help="write the rows as JSON here (report: the Markdown page, default "
                                       "docs/results/benchmarks.md)")
     parser.add_argument("--bench-dir", default="leaderboard/bench", help="report: the folder of committed payloads")
@@ -52,6 +55,6 @@ def run(args) -> int:
     options = BenchOptions(sizes=parse_sizes(args.sizes), seed=args.seed, data=args.data, checkpoint=args.checkpoint,
                            observation=args.observation, precision=args.precision, device=args.device,
                            sequences=args.sequences, frames_per_sequence=args.frames_per_sequence,
-                           workers=args.workers, dask=not args.no_dask)
+                           workers=args.workers, dask=not args.no_dask, peers=args.peers)
     write_json_out(args.out, profiler.run(options, log=print))
     return 0

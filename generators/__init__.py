@@ -20,8 +20,15 @@ PROTOCOL_HISTORY: tuple[tuple[str, frozenset[str] | None, str], ...] = (
     ("1.4.0", None,
      "the sensor track: every split's shards hold the observation profiles tof-1, tof-2, stereo-1 and tof-1-mono "
      "(depth cameras with occlusion and noise, estimated keypoints with confidence) beside ideal"),
+    ("1.5.0", None,
+     "ground truth and cameras on the suite's own compiled kernels (generators/mesh_bvh.py): exact integer winding "
+     "numbers counted along rays, nearest triangles and buried regions from its BVH (where two triangles are equally "
+     "near, or buried regions are found in another order, a depth inside overlapping parts can move: 2 values in "
+     "27,000 of the test fixture, by up to 0.65 mm), a pixel's first hit by rasterising the pixel centres in float64 "
+     "(pixels whose centre lies on a triangle's edge, which Embree's float32 test could miss: 4 of 45 tof-1 views of "
+     "the fixture gained or lost up to 44 of some 28,000 pixels); the definitions and the noise model are unchanged"),
 )
-GENERATOR_VERSION = "0.5.0"
+GENERATOR_VERSION = "0.6.0"
 
 
 def protocol_version(dataset: str) -> str:

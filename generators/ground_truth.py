@@ -5,18 +5,19 @@ The solid is what the surface encloses: the points whose generalised winding num
 then the *union* of its parts, and its SDF is the distance to the union's boundary:
 
 * Sign: inside where w > 0.5. This stays right where a posed body intersects itself, where ray
-  parity (w = 2 counts as outside) and pseudonormal signs fail. w comes from the fast winding
-  number (Barill et al. 2018); the few points whose w lies within ``EXACT_BAND`` of 0.5 are
-  recomputed with the exact winding number.
-* Magnitude outside: the exact distance to the nearest triangle (libigl AABB tree); the
-  nearest triangle of an outside point always lies on the union's boundary.
+  parity (w = 2 counts as outside) and pseudonormal signs fail. w is an exact integer off the
+  surface, counted along a ray (:meth:`generators.mesh_bvh.TriangleBVH.winding_number`).
+* Magnitude outside: the exact distance to the nearest triangle (the mesh's BVH,
+  :mod:`generators.mesh_bvh`); the nearest triangle of an outside point always lies on the
+  union's boundary.
 * Magnitude inside: the distance to the nearest *exposed* triangle. A triangle buried inside
   another part (w > 0.5 just off its outer side) is not on the union's boundary, and an inside
   point near it is deeper than the distance to it says. Where an inside point's nearest
   triangle is buried, it is measured again against the union's boundary only: the exposed
   triangles, and of the triangles around the curve where two parts meet (the buried ones and
   their neighbours), the exposed ones of their sub-triangles (cut 8 x 8), so the depth there
-  is exact to within about 1/8 of a triangle.
+  is exact to within about 1/8 of a triangle. Only the faces within reach of those points are
+  cut, so the pass costs in proportion to the points it concerns.
 
 See ``docs/ARCHITECTURE.md`` (ground truth) for why these rules and not trimesh's or libigl's.
 
@@ -30,8 +31,9 @@ import igl
 import numpy as np
 
 from core.errors import UserError
+from generators import mesh_bvh
+from generators.mesh_bvh import TriangleBVH, morton_order
 
-EXACT_BAND = 0.05
 BURIED_OFFSET_M = 1e-5   # how far off its outer side a triangle's centroid is tested for being buried
 CROSSING_SUBDIVISION = 8  # a triangle crossed by the curve where two parts meet is cut into 8^2 to find its exposed part
 
@@ -49,6 +51,7 @@ def _subtriangle_weights(n: int) -> np.ndarray:
 
 
 _SUBTRIANGLES = _subtriangle_weights(CROSSING_SUBDIVISION)
+_NOTHING = np.empty((0, 3, 3))
 
 
 class MeshNotClosedError(UserError):
@@ -78,48 +81,50 @@ class MeshInsideOutError(UserError):
 
 def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
     """The volume (m^3) a closed mesh encloses, negative when its faces are oriented inwards."""
-    v = np.asarray(vertices, dtype=np.float64)[np.asarray(faces, dtype=np.int64)]
-    return float(np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2])).sum() / 6.0)
+    return float(mesh_bvh.signed_volume(np.ascontiguousarray(np.asarray(vertices, np.float64)[np.asarray(faces, np.int64)])))
 
 
-def check_outward(vertices: np.ndarray, faces: np.ndarray) -> None:
+def check_outward(vertices: np.ndarray, faces: np.ndarray, volume: float | None = None) -> None:
     """Raise :class:`MeshInsideOutError` unless the closed mesh encloses a positive volume, i.e.
     its faces are counter-clockwise seen from outside (normals out). An inside-out mesh would
-    give a winding number of -1 inside, and so a positive SDF everywhere."""
-    volume = signed_volume(vertices, faces)
+    give a winding number of -1 inside, and so a positive SDF everywhere. ``volume``: the
+    mesh's :func:`signed_volume`, when the caller has it."""
+    volume = signed_volume(vertices, faces) if volume is None else volume
     if not volume > 0:
         raise MeshInsideOutError(f"mesh is inside out (signed volume {volume:.4g} m^3 <= 0): its normals point inwards; "
                                  "flip every face (faces[:, [0, 2, 1]]) and run again")
 
 
 class WindingNumber:
-    """Generalised winding number of one closed mesh (fast, exact within ``EXACT_BAND`` of 0.5).
+    """Generalised winding number of one closed mesh: 1 inside, 0 outside, 2 inside two
+    overlapping parts; an integer off the surface, counted along a ray
+    (:meth:`generators.mesh_bvh.TriangleBVH.winding_number`), and libigl's exact winding number
+    for a point on the surface.
 
     Args:
         vertices: ``(V, 3)`` metres.
         faces: ``(F, 3)`` vertex indices.
+        bvh: the mesh's tree, when the caller has built it already.
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, bvh: TriangleBVH | None = None) -> None:
         self.vertices = np.ascontiguousarray(vertices, dtype=np.float64)
         self.faces = np.ascontiguousarray(faces, dtype=np.int64)
         if not np.isfinite(self.vertices).all():
             raise ValueError("mesh vertices hold NaN or infinite values")
-        self._fwn = igl.FastWindingNumberBVH()
-        self._fwn.init(self.vertices, self.faces, 2)
+        self.bvh = bvh or TriangleBVH(self.vertices[self.faces])
+
+    def exact(self, points: np.ndarray) -> np.ndarray:
+        """``(N,)`` libigl's exact winding number (a sum of solid angles over every face)."""
+        return igl.winding_number(self.vertices, self.faces, np.ascontiguousarray(points, np.float64))
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
-        """``(N,)`` winding number of ``points`` (N, 3): 1 inside, 0 outside."""
-        p = np.ascontiguousarray(points, dtype=np.float64)
-        w = self._fwn.winding_number(p, 2.0)
-        unsure = np.abs(w - 0.5) < EXACT_BAND
-        if unsure.any():
-            w[unsure] = igl.winding_number(self.vertices, self.faces, np.ascontiguousarray(p[unsure]))
-        return w
+        """``(N,)`` winding number of ``points`` (N, 3)."""
+        return self.bvh.winding_number(points, self.exact)
 
 
 class MeshSDF:
-    """Signed distance of one posed mesh; trees are built once and reused across calls.
+    """Signed distance of one posed mesh; its tree is built once and reused across calls.
 
     Args:
         vertices: ``(V, 3)`` metres.
@@ -128,25 +133,26 @@ class MeshSDF:
             (:func:`check_outward`, a sum over the faces).
     """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray, check: bool = True, sort_queries: bool = True) -> None:
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, check: bool = True) -> None:
         if check:
             check_closed(faces)
-        self.sort_queries = sort_queries
-        self.winding_number = WindingNumber(vertices, faces)
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        if not np.isfinite(vertices).all():
+            raise ValueError("mesh vertices hold NaN or infinite values")
+        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        triangles = vertices[faces]
+        check_outward(vertices, faces, float(mesh_bvh.signed_volume(triangles)))
+        self.bvh = TriangleBVH(triangles)
+        self.winding_number = WindingNumber(vertices, faces, self.bvh)
         self.vertices, self.faces = self.winding_number.vertices, self.winding_number.faces
-        check_outward(self.vertices, self.faces)
-        self._tree = igl.AABB()
-        self._tree.init(self.vertices, self.faces)
         self._state = np.zeros(len(self.faces), dtype=np.uint8)   # per face: 0 unknown, 1 exposed, 2 buried
+        self._anchor_w = np.full(len(self.faces), np.nan)          # per face: w just off its centroid, once tested
+        self._exposed_parts: dict[int, np.ndarray] = {}            # face -> its exposed sub-triangles (k, 3, 3)
         self._vertex_faces = None                                  # (V, F) incidence, on first need
 
     def unsigned(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` float64 exact distance to the nearest triangle (buried ones included)."""
-        return np.sqrt(self._nearest(points)[0])
-
-    def _nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Squared distance, nearest face and nearest point ``(N, 3)`` on any triangle."""
-        return self._tree.squared_distance(self.vertices, self.faces, np.ascontiguousarray(points, dtype=np.float64))
+        return np.sqrt(self.bvh.nearest(points)[0])
 
     def _off_outer_side(self, tri: np.ndarray, points: np.ndarray) -> np.ndarray:
         """``points (..., 3)`` on triangles ``tri (..., 3, 3)`` moved ``BURIED_OFFSET_M`` along their normal."""
@@ -154,14 +160,20 @@ class MeshSDF:
         normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-30)
         return points + BURIED_OFFSET_M * normal
 
+    def _anchors(self, face_ids: np.ndarray) -> np.ndarray:
+        """``(n, 3)`` the centroids of ``face_ids`` moved ``BURIED_OFFSET_M`` off their outer side."""
+        tri = self.vertices[self.faces[face_ids]]
+        return self._off_outer_side(tri, tri.mean(axis=1))
+
     def buried(self, face_ids: np.ndarray) -> np.ndarray:
         """``(len(face_ids),)`` bool: the triangle's centroid lies inside another part of the solid
         (moved ``BURIED_OFFSET_M`` off its outer side, it has w > 0.5)."""
-        tri = self.vertices[self.faces[face_ids]]
-        return self.winding_number(self._off_outer_side(tri, tri.mean(axis=1))) > 0.5
+        w = self.winding_number(self._anchors(face_ids))
+        self._anchor_w[face_ids] = w
+        return w > 0.5
 
     def _neighbours(self, faces: np.ndarray) -> np.ndarray:
-        """The faces that share a vertex with any of ``faces``."""
+        """The faces that share a vertex with any of ``faces`` (``faces`` among them)."""
         if self._vertex_faces is None:
             import scipy.sparse as sp
 
@@ -181,43 +193,59 @@ class MeshSDF:
             ring = self._neighbours(grown) if len(grown) else np.empty(0, dtype=np.int64)
             frontier = ring[self._state[ring] == 0]
 
-    def _union_surface(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Vertices, faces and each face's parent (original face index) of the union's boundary
-        as far as it is classified: every face but the buried ones whole, and of the buried faces
-        and their neighbours (where the curve on which two parts meet runs), the exposed ones of
-        their ``CROSSING_SUBDIVISION``^2 sub-triangles."""
-        near_curve = np.zeros(len(self.faces), dtype=bool)
-        near_curve[self._neighbours(np.flatnonzero(self._state == 2))] = True
-        parents = np.flatnonzero(near_curve)
-        tri = self.vertices[self.faces[parents]]
-        sub = np.einsum("sck,fkd->fscd", _SUBTRIANGLES, tri).reshape(-1, 3, 3)
-        keep = ~(self.winding_number(self._off_outer_side(sub, sub.mean(axis=1))) > 0.5)
-        extra = sub[keep].reshape(-1, 3)
-        whole = np.flatnonzero(~near_curve)
-        vertices = np.concatenate([self.vertices, extra])
-        faces = np.concatenate([self.faces[whole], len(self.vertices) + np.arange(len(extra)).reshape(-1, 3)])
-        parent = np.concatenate([whole, np.repeat(parents, len(_SUBTRIANGLES))[keep]])
-        return np.ascontiguousarray(vertices), np.ascontiguousarray(faces, dtype=np.int64), parent
+    def _exposed(self, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The exposed part of ``faces`` as triangles ``(k, 3, 3)`` and the face each comes from
+        ``(k,)``: a face whose ``CROSSING_SUBDIVISION``^2 sub-triangles are all exposed is kept
+        whole, one that the curve crosses gives its exposed sub-triangles, a buried one nothing.
+        Each face is cut and tested once per mesh."""
+        fresh = np.array([int(f) for f in faces if int(f) not in self._exposed_parts], np.int64)
+        if len(fresh):
+            untested = fresh[np.isnan(self._anchor_w[fresh])]          # near the curve, not yet classified
+            if len(untested):
+                self._anchor_w[untested] = self.winding_number(self._anchors(untested))
+            tri = self.vertices[self.faces[fresh]]
+            keep = ~(self.bvh.subtriangle_winding(tri, self._anchor_w[fresh], _SUBTRIANGLES, BURIED_OFFSET_M,
+                                                  self.winding_number.exact) > 0.5)
+            whole, none = keep.all(axis=1), ~keep.any(axis=1)
+            for k, f in enumerate(fresh.tolist()):
+                if whole[k]:
+                    self._exposed_parts[f] = tri[k][None]
+                elif none[k]:
+                    self._exposed_parts[f] = _NOTHING
+                else:
+                    self._exposed_parts[f] = _SUBTRIANGLES[keep[k]] @ tri[k]
+        parts = [self._exposed_parts[int(f)] for f in faces]
+        parent = np.repeat(np.asarray(faces, np.int64), [len(p) for p in parts])
+        return (np.concatenate(parts) if parts else np.empty((0, 3, 3))), parent
 
     def _depth_to_union(self, points: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance from ``points`` (inside, nearest to the buried faces ``seeds``) to the union's
-        boundary, and the nearest point ``(N, 3)`` on it. Only the buried regions that matter are classified: those of the seeds, then
-        those of any unclassified face that a point finds nearest on the boundary built so far,
-        until every point's nearest face there is known to be exposed."""
+        boundary, and the nearest point ``(N, 3)`` on it. The boundary is every face but the buried
+        ones and their neighbours (where the curve on which two parts meet runs) whole, and of
+        those, the exposed sub-triangles. Only what the points can reach is built: the buried
+        regions of the seeds, then of any unclassified face found nearest, and the sub-triangles
+        of the faces near the curve that lie nearer to a point than its nearest whole face."""
         self._grow_buried(seeds)
         while True:
-            vertices, faces, parent = self._union_surface()
-            tree = igl.AABB()
-            tree.init(vertices, faces)
-            sq, face, closest = tree.squared_distance(vertices, faces, np.ascontiguousarray(points))
-            unknown = np.unique(parent[face][self._state[parent[face]] == 0])
+            near_curve = np.zeros(len(self.faces), dtype=bool)
+            near_curve[self._neighbours(np.flatnonzero(self._state == 2))] = True
+            sq, face, closest = self.bvh.nearest(points, mask=~near_curve)
+            curve = np.flatnonzero(near_curve)
+            reach = curve[np.unique(TriangleBVH(self.vertices[self.faces[curve]]).within(points, np.sqrt(sq))[:, 1])]
+            parts, parent = self._exposed(reach)
+            if len(parts):
+                sub_sq, sub_face, sub_closest = TriangleBVH(parts).nearest(points)
+                better = sub_sq < sq
+                sq, closest = np.where(better, sub_sq, sq), np.where(better[:, None], sub_closest, closest)
+                face = np.where(better, parent[sub_face], face)
+            unknown = np.unique(face[self._state[face] == 0])
             if not len(unknown):
                 return np.sqrt(sq), closest
             self._grow_buried(unknown)
 
     def _signed(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance ``(N,)`` and the nearest point ``(N, 3)`` of the solid's boundary."""
-        sq, face, closest = self._nearest(p)
+        sq, face, closest = self.bvh.nearest(p)
         d = np.sqrt(sq)
         inside = self.winding_number(p) > 0.5
         if inside.any():
@@ -232,12 +260,12 @@ class MeshSDF:
 
     def signed_with_closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(N,)`` float64 signed distance (negative inside) and ``(N, 3)`` the nearest point of
-        the solid's boundary. Points are queried in Z order (``sort_queries``): the same values,
-        from trees walked with fewer cache misses (15% less time for 8,192 queries on a body)."""
+        the solid's boundary. Points are queried in Morton order (near points one after the
+        other, so the tree is walked with fewer cache misses); each point's answer is its own."""
         p = np.ascontiguousarray(points, dtype=np.float64)
-        if not self.sort_queries or len(p) < 256:
+        if len(p) < 256:
             return self._signed(p)
-        order = z_order(p)
+        order = morton_order(p)
         d, closest = np.empty(len(p)), np.empty((len(p), 3))
         d[order], closest[order] = self._signed(np.ascontiguousarray(p[order]))
         return d, closest
@@ -256,18 +284,6 @@ class MeshSDF:
         with np.errstate(invalid="ignore", divide="ignore"):
             unit = np.where(norm > 0, offset / norm, 0.0)
         return np.where(d[:, None] < 0, -unit, unit)
-
-
-def z_order(points: np.ndarray, bits: int = 10) -> np.ndarray:
-    """The permutation that sorts ``points (N, 3)`` along the Morton (Z-order) curve of a
-    ``2^bits`` grid over their bounding box: near points end up near each other."""
-    lo, hi = points.min(axis=0), points.max(axis=0)
-    cell = ((points - lo) / np.maximum(hi - lo, 1e-12) * (2 ** bits - 1)).astype(np.uint64)
-    code = np.zeros(len(points), dtype=np.uint64)
-    for b in range(bits):
-        for axis in range(3):
-            code |= ((cell[:, axis] >> np.uint64(b)) & np.uint64(1)) << np.uint64(3 * b + axis)
-    return np.argsort(code, kind="stable")
 
 
 def signed_distance(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray, check: bool = True) -> np.ndarray:

@@ -80,10 +80,12 @@ def build_shard(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec]
         out["query_stratum"][i] = stratum
         tg = time.perf_counter()
         # Ground truth of the stored (float32) points on the stored (float32) mesh.
-        out["sdf"][i] = MeshSDF(vertices[i], faces, check=False)(out["query_points"][i])
+        truth = MeshSDF(vertices[i], faces, check=False)
+        out["sdf"][i] = truth(out["query_points"][i])
         te = time.perf_counter()
         key = SampleKey(config.seed, spec.sequence_id, spec.shape_variant, spec.frame_index, float(fps[i]), spec.sample_id)
-        for name, arrays in observe(tuple(cameras), vertices[i], faces, keypoints[i], key, config.surface_points).items():
+        for name, arrays in observe(tuple(cameras), vertices[i], faces, keypoints[i], key, config.surface_points,
+                                    bvh=truth.bvh).items():
             for array, value in arrays.items():
                 out[f"{name}/{array}"][i] = value
         sampling += tg - ts
@@ -96,8 +98,11 @@ def build_shard(body: BodyModel, config: GenerateConfig, specs: list[SampleSpec]
 
 @lru_cache(maxsize=2)
 def worker_body(name: str, smplh_dir: str | None = None) -> BodyModel:
-    """The body model of a worker process, loaded once per process."""
+    """The body model of a worker process, loaded once per process; the process's torch and
+    numba kernels run on one thread (the workers are the parallelism)."""
+    import numba
     import torch
 
     torch.set_num_threads(1)
+    numba.set_num_threads(1)
     return load_body_model(name, smplh_dir)

@@ -8,15 +8,17 @@ import json
 from pathlib import Path
 
 from benchmark.learning_curves import fits_markdown
-from benchmark.profilers import generate, posefilm, skelshell
+from benchmark.profilers import generate, gt, posefilm, skelshell
 from core.errors import UserError
 
 BENCH_DIR = Path("leaderboard/bench")
 RESULTS_MD = Path("docs/results/benchmarks.md")
-PROFILERS = {"generate": generate, "posefilm": posefilm, "skelshell": skelshell}
+PROFILERS = {"generate": generate, "gt-peers": gt, "posefilm": posefilm, "skelshell": skelshell}
 
 # What each committed payload is and the command that measured it (the payloads do not store their command line).
 SECTIONS = (
+    ("gt-peers-cpu.json", "Exact ground truth against the peer engines",
+     "python cli.py bench gt --peers --out leaderboard/bench/gt-peers-cpu.json"),
     ("generate-cpu.json", "Generation throughput per executor and stage",
      "python cli.py bench generate --out leaderboard/bench/generate-cpu.json"),
     ("posefilm-cpu.json", "PoseFiLM's inference stages on one frame (the paper's section IV-F)",

@@ -21,7 +21,7 @@ def test_generate_prints_no_backend_banner_unless_verbose(tmp_path):
     quiet = _cli(*args, "--out", str(tmp_path / "a"))
     assert quiet.returncode == 0, quiet.stderr
     assert "Warp" not in quiet.stdout + quiet.stderr and "CUDA" not in quiet.stdout + quiet.stderr
-    assert quiet.stdout.strip().splitlines()[-1].endswith("synthetic/1.4.0")       # the dataset path, last
+    assert quiet.stdout.strip().splitlines()[-1].endswith("synthetic/1.5.0")       # the dataset path, last
     loud = _cli(*args, "--out", str(tmp_path / "b"), "--verbose")
     assert loud.returncode == 0, loud.stderr
     assert "Warp" in loud.stderr and "Warp" not in loud.stdout                     # shown, and off stdout

@@ -179,13 +179,53 @@ def test_open_or_flipped_mesh_is_rejected():
     check_closed(box.faces)
 
 
-def test_z_order_queries_give_the_same_values(anny_body):
-    """Querying in Z order (faster tree walks) changes no value: the bytes of a dataset stay."""
+def _posed_overlapping(anny_body):
+    from generators.motion.procedural import make_sequence
+    from generators.shard_builder import place_on_floor
+
+    motion = make_sequence("squat", "gt-squat", "gt", np.random.default_rng([0, 7]))
+    frame = motion.num_frames // 2                        # the deepest squat: thighs pressed into calves
+    batch = anny_body.pose(motion.poses[frame:frame + 1], motion.trans[frame:frame + 1],
+                           np.full((1, len(anny_body.shape_labels)), 0.5))
+    return place_on_floor(batch.vertices, batch.keypoints)[0][0].astype(np.float64)
+
+
+def test_the_tree_finds_libigls_nearest_distance_and_exact_winding_number(anny_body):
+    """Our BVH against libigl's own: the nearest-triangle distance to float precision, and the
+    ray-counted winding number equal to the exact one (a sum of solid angles) everywhere."""
+    from generators.mesh_bvh import TriangleBVH
     from generators.sampling import SurfaceSampler, sample_queries
 
-    pose = np.zeros((1, 52, 3))
-    pose[0, 0, 0] = np.pi / 2
-    vertices = anny_body.pose(pose, np.zeros((1, 3)), np.full((1, len(anny_body.shape_labels)), 0.5)).vertices[0]
-    points, _ = sample_queries(SurfaceSampler(vertices, anny_body.faces), 4096, np.random.default_rng(0))
-    given = MeshSDF(vertices, anny_body.faces, sort_queries=False)(points)
-    assert np.array_equal(MeshSDF(vertices, anny_body.faces)(points), given)
+    vertices, faces = _posed_overlapping(anny_body), anny_body.faces
+    points, _ = sample_queries(SurfaceSampler(vertices, faces), 3000, np.random.default_rng(0))
+    bvh = TriangleBVH(vertices[faces])
+    sq, face, closest = bvh.nearest(points)
+    ref = igl.point_mesh_squared_distance(points, vertices, faces.astype(np.int64))[0]
+    np.testing.assert_allclose(np.sqrt(sq), np.sqrt(ref), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(((points - closest) ** 2).sum(axis=1), sq, rtol=1e-9, atol=1e-15)
+    exact = igl.winding_number(vertices, faces.astype(np.int64), points)
+    w = bvh.winding_number(points, lambda p: igl.winding_number(vertices, faces.astype(np.int64), p))
+    np.testing.assert_array_equal(w, np.round(exact))
+    assert (w == 2).any()                                 # the frame overlaps itself: some points are inside twice
+    mask = np.zeros(len(faces), bool)
+    mask[::2] = True
+    sq_even, face_even, _ = bvh.nearest(points, mask)
+    assert (face_even % 2 == 0).all() and (sq_even >= sq).all()
+
+
+def test_the_same_values_whatever_the_thread_count(anny_body):
+    import numba
+
+    from generators.sampling import SurfaceSampler, sample_queries
+
+    vertices, faces = _posed_overlapping(anny_body), anny_body.faces
+    points, _ = sample_queries(SurfaceSampler(vertices, faces), 4096, np.random.default_rng(1))
+    before = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        one = MeshSDF(vertices, faces)(points)
+        numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
+        many = MeshSDF(vertices, faces)(points)
+    finally:
+        numba.set_num_threads(before)
+    assert np.array_equal(one, many)

@@ -11,35 +11,35 @@ import json
 
 import numpy as np
 
-PROTOCOL_CONTENT_HASH = "afb13d99389062ad049ec32c43e81b40598878b65f5f8cd837fe5ee26d319c0e"
+PROTOCOL_CONTENT_HASH = "aef1df09b05c789e8d7555eeb2c83c34f970dd7801136da55143b52c91b37798"
 # sha256 (first 16 hex digits) of each array over the shards in name order (name, dtype, shape, bytes).
 ARRAY_DIGESTS = {
     "keypoints": "156265ccd5490d00",
     "query_points": "c824bed66f793e52",
     "query_stratum": "acfec3af99eadf11",
-    "sdf": "409d5b5c772e678e",
+    "sdf": "35c1643e120e3a6d",
     "stereo-1/camera_poses": "655073b2fc0980c0",
     "stereo-1/keypoint_confidence": "fe32720682ca704d",
     "stereo-1/keypoints": "1ffd5251510c2fe5",
-    "stereo-1/surface_points": "a08d8c7fb98571ce",
-    "stereo-1/valid_pixels": "a0af6eb844f6078b",
+    "stereo-1/surface_points": "45c6ff75b65e4ece",
+    "stereo-1/valid_pixels": "f4fb5bad8c90011f",
     "surface_normals": "d20f440edaee7aae",
     "surface_points": "c5951209df3f698e",
     "tof-1-mono/camera_poses": "655073b2fc0980c0",
     "tof-1-mono/keypoint_confidence": "c2d97099b1e506a2",
     "tof-1-mono/keypoints": "6c6f88cdfc46830f",
-    "tof-1-mono/surface_points": "8ba176c9e2cc276c",
-    "tof-1-mono/valid_pixels": "2bcd844607143e2b",
+    "tof-1-mono/surface_points": "c5245fb92ef8e2f4",
+    "tof-1-mono/valid_pixels": "06da0b270b44b5ce",
     "tof-1/camera_poses": "655073b2fc0980c0",
     "tof-1/keypoint_confidence": "dc598f0047d5cfb5",
     "tof-1/keypoints": "d0f48ebcb61d48f4",
-    "tof-1/surface_points": "47d482912e8fd02b",
-    "tof-1/valid_pixels": "2bcd844607143e2b",
+    "tof-1/surface_points": "1b9f4c6f7de90548",
+    "tof-1/valid_pixels": "06da0b270b44b5ce",
     "tof-2/camera_poses": "638a6faa44be1389",
     "tof-2/keypoint_confidence": "2197747931cc37de",
     "tof-2/keypoints": "acc4dbd124e6394f",
-    "tof-2/surface_points": "9a545cbe85f51b13",
-    "tof-2/valid_pixels": "e155229456dbc6e1",
+    "tof-2/surface_points": "2b3f1b49f1c091a4",
+    "tof-2/valid_pixels": "fa47ae308e57f035",
     "vertices": "135ae4aa91142ab0",
 }
 

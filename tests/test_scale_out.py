@@ -129,6 +129,7 @@ def test_generate_bench_runs_the_executors_side_by_side():
     runs = result["runs"]
     assert [r["executor"] for r in runs] == ["local, 1 process", "local, 2 processes", "dask, LocalCluster of 2 workers"]
     assert all(r["samples"] == 15 and r["content_hash"] == runs[0]["content_hash"] for r in runs)
-    assert abs(sum(runs[0]["stage_fraction"].values()) - 1) < 1e-9 and runs[0]["gt_order"]["samples"] > 0
+    assert abs(sum(runs[0]["stage_fraction"].values()) - 1) < 1e-9
     core = runs[0]["core_s_per_sample"]
+    assert runs[0]["samples_per_core_s"] == pytest.approx(1.0 / core)
     assert result["cmu_protocol"]["core_hours"] == pytest.approx(CMU_PROTOCOL_SAMPLES * core / 3600)

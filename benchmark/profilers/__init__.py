@@ -18,7 +18,7 @@ class BenchOptions:
     dataset ``data`` (its test frame 0 is timed), ``checkpoint`` (a path or a shipped name;
     ``None``: the shipped default), ``observation``, ``precision`` and ``device``; for
     ``generate`` the ``sequences`` x ``frames_per_sequence`` dataset, ``workers`` and whether to
-    include the Dask run."""
+    include the Dask run; ``peers``: ``gt`` against every peer engine."""
 
     sizes: tuple[int, ...] = (1000, 5000, 20000, 50000)
     seed: int = 0
@@ -31,3 +31,4 @@ class BenchOptions:
     frames_per_sequence: int = 2
     workers: int = 2
     dask: bool = True
+    peers: bool = False

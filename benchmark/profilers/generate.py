@@ -1,6 +1,6 @@
 """``bench generate``: generation throughput with 1 and 2 local workers and a Dask LocalCluster,
-side by side in one run, the time per sample in each stage, the ground-truth speed-up of
-querying in Z order, and the projected time of the paper's full CMU protocol. The same
+side by side in one run, the time per sample in each stage (where each sample's time goes),
+samples per second per core, and the projected time of the paper's full CMU protocol. The same
 config with the ``ideal`` observation alone runs beside them on the 2-worker executor, so
 the cost of the camera profiles is a ratio measured in one run.
 
@@ -17,14 +17,10 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-
 from benchmark.profilers import BenchOptions
 from benchmark.records import environment
 from benchmark.report import markdown_table
-from core.shards import Shard
 from generators.executors import Executor
-from generators.ground_truth import MeshSDF
 from generators.pipeline import generate
 from generators.plan import GenerateConfig
 
@@ -38,34 +34,12 @@ def _run(config: GenerateConfig, executor: Executor) -> dict:
         report = generate(config, Path(tmp), progress=False, executor=executor)
         wall = time.perf_counter() - start
         card = json.loads((report.path / "dataset.json").read_text())
-        gt = ground_truth_order_speedup(report.path) if executor == Executor() else None
     per_sample = {k: 1000 * report.stage_seconds[k] / report.samples for k in STAGES}
     core = sum(report.stage_seconds[k] for k in STAGES) / report.samples
     return {"executor": executor.describe(), "samples": report.samples, "wall_s": wall,
             "samples_per_s": report.samples / wall, "stage_ms_per_sample": per_sample,
             "stage_fraction": {k: v / sum(per_sample.values()) for k, v in per_sample.items()},
-            "core_s_per_sample": core, "content_hash": card["content_hash"], "gt_order": gt}
-
-
-def ground_truth_order_speedup(root: Path, samples: int = 20) -> dict:
-    """The ground-truth stage on stored val/test meshes and queries, queries in the given order
-    (before) and in Z order (after), timed side by side; the results must be equal."""
-    faces = np.load(root / "faces.npy")
-    shard = next(p for p in sorted((root / "shards").glob("*.npz")) if not p.name.startswith("train-"))
-    stored = Shard(shard).arrays(("vertices", "query_points"))
-    vertices, queries = stored["vertices"][:samples], stored["query_points"][:samples]
-    times = {"given_order_ms": 0.0, "z_order_ms": 0.0}
-    for v, q in zip(vertices, queries):
-        results = []
-        for key, sort in (("given_order_ms", False), ("z_order_ms", True)):
-            t = time.perf_counter()
-            results.append(MeshSDF(v, faces, check=False, sort_queries=sort)(q))
-            times[key] += 1000 * (time.perf_counter() - t)
-        if not np.array_equal(*results):
-            raise AssertionError("Z-order ground truth differs from the given order")
-    n = len(vertices)
-    return {"samples": n, "queries": int(queries.shape[1]), "given_order_ms": times["given_order_ms"] / n,
-            "z_order_ms": times["z_order_ms"] / n, "speedup": times["given_order_ms"] / times["z_order_ms"]}
+            "core_s_per_sample": core, "samples_per_core_s": 1.0 / core, "content_hash": card["content_hash"]}
 
 
 def run_generate_bench(config: GenerateConfig, workers: int = 2, dask: bool = True) -> dict:
@@ -89,15 +63,12 @@ def run(options: BenchOptions, log=print) -> dict:
     config = GenerateConfig(sequences=options.sequences, frames_per_sequence=options.frames_per_sequence,
                             seed=options.seed)
     result = run_generate_bench(config, workers=options.workers, dask=options.dask)
-    log(f"{'executor':<34} {'samples':>7} {'wall s':>7} {'samples/s':>9} {'core s/sample':>13}  "
+    log(f"{'executor':<34} {'samples':>7} {'wall s':>7} {'samples/s':>9} {'per core':>8} {'core s/sample':>13}  "
         + " ".join(f"{k + ' ms':>16}" for k in STAGES))
     for r in result["runs"]:
         ms = r["stage_ms_per_sample"]
         log(f"{r['executor']:<34} {r['samples']:>7} {r['wall_s']:>7.1f} {r['samples_per_s']:>9.2f} "
-            f"{r['core_s_per_sample']:>13.3f}  " + " ".join(f"{ms[k]:>16.1f}" for k in ms))
-    gt = result["runs"][0]["gt_order"]
-    log(f"ground truth, {gt['queries']} queries: {gt['given_order_ms']:.1f} ms in the given order, "
-        f"{gt['z_order_ms']:.1f} ms in Z order ({gt['speedup']:.2f}x, identical values)")
+            f"{r['samples_per_core_s']:>8.2f} {r['core_s_per_sample']:>13.3f}  " + " ".join(f"{ms[k]:>16.1f}" for k in ms))
     obs = result["observations"]
     log(f"observation profiles {','.join(obs['profiles'])}: {obs['samples_per_s']:.2f} samples/s against "
         f"{obs['ideal_only_samples_per_s']:.2f} with ideal alone ({obs['rate_ratio']:.2f}x the rate, {obs['executor']})")
@@ -110,16 +81,16 @@ def run(options: BenchOptions, log=print) -> dict:
 def markdown(payload: dict) -> str:
     """The executors side by side, the cost of the camera profiles and the projection of the
     CMU protocol, as Markdown."""
-    lines = markdown_table(("executor", "samples", "wall s", "samples/s", "core s/sample", *(f"{k} ms" for k in STAGES)),
+    lines = markdown_table(("executor", "samples", "wall s", "samples/s", "samples/s per core", "core s/sample",
+                            *(f"{k} ms" for k in STAGES)),
                            [[r["executor"], str(r["samples"]), f"{r['wall_s']:.1f}", f"{r['samples_per_s']:.2f}",
-                             f"{r['core_s_per_sample']:.3f}", *(f"{r['stage_ms_per_sample'][k]:.1f}" for k in STAGES)]
+                             f"{r['samples_per_core_s']:.2f}", f"{r['core_s_per_sample']:.3f}",
+                             *(f"{r['stage_ms_per_sample'][k]:.1f}" for k in STAGES)]
                             for r in payload["runs"]])
-    obs, cmu, gt = payload["observations"], payload["cmu_protocol"], payload["runs"][0]["gt_order"]
+    obs, cmu = payload["observations"], payload["cmu_protocol"]
     lines += ["", f"- Observation profiles {', '.join(obs['profiles'])}: {obs['samples_per_s']:.2f} samples/s against "
               f"{obs['ideal_only_samples_per_s']:.2f} with `ideal` alone ({obs['rate_ratio']:.2f}x the rate; "
               f"{obs['executor']}).",
-              f"- Ground truth of one sample ({gt['queries']} queries): {gt['given_order_ms']:.1f} ms in the given "
-              f"order, {gt['z_order_ms']:.1f} ms in Z order ({gt['speedup']:.2f}x, identical values).",
               f"- The paper's CMU protocol ({cmu['samples']:,} samples): {cmu['core_hours']:.1f} core-hours; "
               + ", ".join(f"{h:.2f} h on {n} cores" for n, h in sorted(cmu["hours_on"].items(), key=lambda kv: int(kv[0])))
               + "."]

@@ -1,8 +1,10 @@
-"""One depth camera's view of a mesh: ray casting, then the sensor's noise model.
+"""One depth camera's view of a mesh: the first hit of every pixel's ray, then the sensor's noise model.
 
-Pure functions of (mesh, camera, pose, rng). Rays are cast only through the pixels that can
-see the person: the image cells (4 x 4 px) covered by some triangle's projected bounding box,
-a conservative mask. A pixel's measurement follows ``docs/SENSORS.md``: incidence dropout,
+Pure functions of (mesh, camera, pose, rng). The first hits come from rasterising the mesh
+over the pixel centres of the window that can see the person (the image cells, 4 x 4 px,
+covered by some triangle's projected bounding box, and a pixel around them): per pixel, the
+face whose projection covers its centre nearest along its ray, which is the face a ray cast
+through that centre meets first. A pixel's measurement follows ``docs/SENSORS.md``: incidence dropout,
 invalid pixels at depth jumps (a share of them flying points between the two surfaces, ToF
 only), axial and lateral noise, a systematic offset per camera and sequence (ToF), 1 mm
 quantisation, and the camera's range; an active-stereo pixel also needs a clear line of sight
@@ -13,9 +15,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as nb
 import numpy as np
 
 from core.types import CameraModel
+from generators.mesh_bvh import TriangleBVH, rasterize, unit_normals
 from generators.sensors.profiles import (DEPTH_STEP_M, EDGE_JUMP_M, FLYING_FRACTION, TOF_OFFSET_BASE_M,
                                          TOF_OFFSET_PER_M, dropout_probability, lateral_sigma_px, stereo_sigma_z,
                                          tof_sigma_z)
@@ -25,33 +29,53 @@ STEREO_VISIBILITY_TOLERANCE_M = 0.002
 
 
 class RayCaster:
-    """First-hit ray casting on one triangle mesh (trimesh + embreex, Embree 4 robust mode).
+    """First hits on one triangle mesh: of a camera's pixel rays by rasterising the triangles (a
+    z-buffer over the pixel centres: the face a pixel's ray meets first), of any other rays
+    through the mesh's tree (:class:`generators.mesh_bvh.TriangleBVH`). Hit distances come from
+    the hit triangle's plane, in float64.
 
-    Hit distances are recomputed in float64 from the hit triangle's plane, so they do not carry
-    Embree's single precision."""
+    Args:
+        vertices: ``(V, 3)`` metres.
+        faces: ``(F, 3)``.
+        bvh: the mesh's tree, when the caller has it (ground truth builds one per sample).
+    """
 
-    def __init__(self, vertices: np.ndarray, faces: np.ndarray) -> None:
-        import trimesh
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, bvh: TriangleBVH | None = None) -> None:
         self.vertices = np.asarray(vertices, np.float64)
-        self.faces = np.asarray(faces)
+        self.faces = np.ascontiguousarray(faces, np.int64)
         self.triangles = self.vertices[self.faces]
-        cross = np.cross(self.triangles[:, 1] - self.triangles[:, 0], self.triangles[:, 2] - self.triangles[:, 0])
-        self.normals = cross / np.maximum(np.linalg.norm(cross, axis=1), 1e-20)[:, None]
-        self._intersector = RayMeshIntersector(trimesh.Trimesh(vertices, faces, process=False))
+        self.normals = unit_normals(self.triangles)
+        self._bvh = bvh
+
+    @property
+    def bvh(self) -> TriangleBVH:
+        if self._bvh is None:
+            self._bvh = TriangleBVH(self.triangles)
+        return self._bvh
+
+    def _plane_t(self, face: np.ndarray, origins: np.ndarray, directions: np.ndarray) -> np.ndarray:
+        n = self.normals[face]
+        return np.einsum("nd,nd->n", n, self.triangles[face, 0] - origins) / np.einsum("nd,nd->n", n, directions)
 
     def first_hit(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Face index ``(N,)`` (-1: miss) and distance ``(N,)`` m (inf: miss) of the first hit of
         each ray ``origins (N, 3)`` + t ``directions (N, 3)`` (unit vectors)."""
         origins = np.ascontiguousarray(np.broadcast_to(origins, directions.shape), np.float64)
-        face = np.asarray(self._intersector.intersects_first(origins, directions), np.int64)
+        face, _ = self.bvh.first_hit(origins, directions)
         t = np.full(len(face), np.inf)
         hit = face >= 0
-        n = self.normals[face[hit]]
-        t[hit] = np.einsum("nd,nd->n", n, self.triangles[face[hit], 0] - origins[hit]) / \
-            np.einsum("nd,nd->n", n, directions[hit])
+        t[hit] = self._plane_t(face[hit], origins[hit], directions[hit])
         return face, t
+
+    def pixel_hits(self, u: np.ndarray, v: np.ndarray, in_front: np.ndarray, window: tuple[int, int, int, int],
+                   origin: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Face ``(P,)`` (-1: miss) and distance ``(P,)`` (inf: miss) of the first hit of the ray
+        through the centre of each pixel of ``window`` (rows r0:r1, columns c0:c1, row-major;
+        ``directions (P, 3)`` unit), from the vertices' pixel coordinates ``u, v (V,)`` and the
+        faces ``in_front (F,)`` of the camera at ``origin``."""
+        return rasterize(np.ascontiguousarray(u), np.ascontiguousarray(v), self.faces, np.ascontiguousarray(in_front),
+                          *window, np.ascontiguousarray(origin, np.float64), np.ascontiguousarray(directions),
+                          np.ascontiguousarray(self.triangles[:, 0]), self.normals)
 
 
 @dataclass(frozen=True)
@@ -77,48 +101,84 @@ def project(points: np.ndarray, pose: np.ndarray, camera: CameraModel) -> tuple[
     return camera.fx * local[:, 0] / safe + camera.cx, camera.fy * local[:, 1] / safe + camera.cy, z
 
 
-def candidate_cells(triangles_uv: np.ndarray, camera: CameraModel) -> np.ndarray:
-    """``(rows, cols)`` bool: the 4 x 4 px image cells that some triangle's projected bounding
-    box touches (``triangles_uv (F, 3, 2)`` pixel coordinates); no other pixel can see the mesh."""
+@nb.njit(cache=True)
+def _view_window(u, v, z, faces, cell, rows, cols, height, width):
+    """:func:`view_window` in one pass: the faces in front of the camera and the window."""
+    in_front = np.zeros(len(faces), np.bool_)
+    r_lo, r_hi, c_lo, c_hi = rows, -1, cols, -1
+    for f in range(len(faces)):
+        i, j, k = faces[f, 0], faces[f, 1], faces[f, 2]
+        if not (z[i] > 1e-3 and z[j] > 1e-3 and z[k] > 1e-3):
+            continue
+        in_front[f] = True
+        lo_c = int(np.floor(min(u[i], u[j], u[k]) / cell))
+        hi_c = int(np.floor(max(u[i], u[j], u[k]) / cell))
+        lo_r = int(np.floor(min(v[i], v[j], v[k]) / cell))
+        hi_r = int(np.floor(max(v[i], v[j], v[k]) / cell))
+        if hi_c < 0 or lo_c >= cols or hi_r < 0 or lo_r >= rows:
+            continue
+        c_lo, c_hi = min(c_lo, max(lo_c, 0)), max(c_hi, min(hi_c, cols - 1))
+        r_lo, r_hi = min(r_lo, max(lo_r, 0)), max(r_hi, min(hi_r, rows - 1))
+    if r_hi < 0:
+        return in_front, -1, -1, -1, -1
+    return (in_front, max(r_lo * cell - 1, 0), min((r_hi + 1) * cell + 1, height),
+            max(c_lo * cell - 1, 0), min((c_hi + 1) * cell + 1, width))
+
+
+def view_window(u: np.ndarray, v: np.ndarray, z: np.ndarray, faces: np.ndarray,
+                camera: CameraModel) -> tuple[np.ndarray, tuple[int, int, int, int] | None]:
+    """The faces in front of the camera (every vertex more than 1 mm ahead, ``(F,)``), and the
+    rows ``r0:r1`` and columns ``c0:c1`` of the pixels that can see them: the 4 x 4 px cells that
+    some such face's projected bounding box touches (``u, v, z (V,)``: the vertices' pixel
+    coordinates and depth), and one pixel around them; None when no face is in view."""
     rows, cols = -(-camera.height // CELL_PX), -(-camera.width // CELL_PX)
-    lo = np.floor(triangles_uv.min(axis=1) / CELL_PX).astype(np.int64)
-    hi = np.floor(triangles_uv.max(axis=1) / CELL_PX).astype(np.int64)
-    inside = (hi[:, 0] >= 0) & (lo[:, 0] < cols) & (hi[:, 1] >= 0) & (lo[:, 1] < rows)
-    lo, hi = lo[inside], hi[inside]
-    lo = np.maximum(lo, 0)
-    hi = np.minimum(hi, [cols - 1, rows - 1])
-    mask = np.zeros((rows, cols), bool)
-    span = hi - lo
-    for du in range(int(span[:, 0].max(initial=-1)) + 1):
-        for dv in range(int(span[:, 1].max(initial=-1)) + 1):
-            ok = (span[:, 0] >= du) & (span[:, 1] >= dv)
-            mask[lo[ok, 1] + dv, lo[ok, 0] + du] = True
-    return mask
+    in_front, *window = _view_window(np.ascontiguousarray(u), np.ascontiguousarray(v), np.ascontiguousarray(z),
+                                     faces, CELL_PX, rows, cols, camera.height, camera.width)
+    return in_front, (tuple(window) if window[0] >= 0 else None)
 
 
-def _rays(camera: CameraModel, pose: np.ndarray, u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unit world directions ``(N, 3)`` through pixel coordinates ``u, v`` and their length
-    factor ``(N,)`` (distance along the ray per metre of depth)."""
-    local = np.stack([(u - camera.cx) / camera.fx, (v - camera.cy) / camera.fy, np.ones_like(u)], axis=1)
-    norm = np.linalg.norm(local, axis=1)
-    return (local / norm[:, None]) @ pose[:3, :3].T, norm
+@nb.njit(cache=True)
+def _window_rays(r0, r1, c0, c1, fx, fy, cx, cy, z_max, pose):
+    """Per pixel of the window (row-major): the unit world direction ``(P, 3)`` of the ray
+    through its centre, that ray's length per metre of depth ``(P,)``, and the depth ``(P,)`` of
+    what lies behind the person along it: the floor z = 0, else the far end of the range."""
+    n = (r1 - r0) * (c1 - c0)
+    directions = np.empty((n, 3))
+    per_depth = np.empty(n)
+    background = np.empty(n)
+    p = 0
+    for r in range(r0, r1):
+        for c in range(c0, c1):
+            x, y = (c + 0.5 - cx) / fx, (r + 0.5 - cy) / fy
+            norm = np.sqrt(x * x + y * y + 1.0)
+            lx, ly, lz = x / norm, y / norm, 1.0 / norm
+            for k in range(3):
+                directions[p, k] = pose[k, 0] * lx + pose[k, 1] * ly + pose[k, 2] * lz
+            per_depth[p] = norm
+            dz = directions[p, 2]
+            background[p] = min(-pose[2, 3] / dz / norm, z_max) if dz < -1e-9 else z_max
+            p += 1
+    return directions, per_depth, background
 
 
-def _background_depth(camera: CameraModel, pose: np.ndarray, directions: np.ndarray, per_depth: np.ndarray) -> np.ndarray:
-    """Depth (m) of what lies behind the person along each ray: the floor z = 0, else the far end of the range."""
-    down = directions[:, 2] < -1e-9
-    t_floor = np.where(down, -pose[2, 3] / np.where(down, directions[:, 2], -1.0), np.inf)
-    return np.minimum(t_floor / per_depth, camera.z_max)
-
-
-def _jumps(depth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+@nb.njit(cache=True)
+def _jumps(depth):
     """Per pixel of ``depth (h, w)``: the largest depth difference to its 8 neighbours and the
     largest neighbouring depth (the image border counts as the pixel itself)."""
-    padded = np.pad(depth, 1, mode="edge")
     h, w = depth.shape
-    neighbours = np.stack([padded[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]
-                           for dy in (-1, 0, 1) for dx in (-1, 0, 1) if dy or dx])
-    return np.abs(neighbours - depth).max(axis=0), neighbours.max(axis=0)
+    jump = np.zeros((h, w))
+    far = np.full((h, w), -np.inf)
+    for r in range(h):
+        for c in range(w):
+            d = depth[r, c]
+            for dr in (-1, 0, 1):
+                for dc in (-1, 0, 1):
+                    if dr == 0 and dc == 0:
+                        continue
+                    n = depth[min(max(r + dr, 0), h - 1), min(max(c + dc, 0), w - 1)]
+                    jump[r, c] = max(jump[r, c], abs(n - d))
+                    far[r, c] = max(far[r, c], n)
+    return jump, far
 
 
 def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np.random.Generator,
@@ -130,29 +190,20 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     pure function of its inputs.
     """
     u, v, z = project(caster.vertices, pose, camera)
-    in_front = (z[caster.faces] > 1e-3).all(axis=1)
-    cells = candidate_cells(np.stack([u, v], axis=1)[caster.faces][in_front], camera)
-    if not cells.any():
+    in_front, window = view_window(u, v, z, caster.faces, camera)
+    if window is None:
         return DepthView(np.empty((0, 3)), np.empty((0, 2), np.int64), np.empty((0, 3)), 0, 0)
-    rows, cols = np.nonzero(cells)
-    r0, r1 = max(rows.min() * CELL_PX - 1, 0), min((rows.max() + 1) * CELL_PX + 1, camera.height)
-    c0, c1 = max(cols.min() * CELL_PX - 1, 0), min((cols.max() + 1) * CELL_PX + 1, camera.width)
-    pv, pu = np.mgrid[r0:r1, c0:c1]
-    pu, pv = pu.ravel() + 0.5, pv.ravel() + 0.5
-    directions, per_depth = _rays(camera, pose, pu, pv)
-    depth = _background_depth(camera, pose, directions, per_depth)
-    cast = cells[(pv // CELL_PX).astype(np.int64), (pu // CELL_PX).astype(np.int64)]
-    cast_face, cast_t = caster.first_hit(pose[:3, 3], directions[cast])
-    face = np.full(len(pu), -1, np.int64)
-    face[cast] = cast_face
-    hit_t = np.full(len(pu), np.inf)
-    hit_t[cast] = cast_t
+    r0, r1, c0, c1 = window
+    directions, per_depth, depth = _window_rays(r0, r1, c0, c1, camera.fx, camera.fy, camera.cx, camera.cy,
+                                                camera.z_max, np.ascontiguousarray(pose, np.float64))
+    face, hit_t = caster.pixel_hits(u, v, in_front, window, pose[:3, 3], directions)
     hit = face >= 0
     depth[hit] = hit_t[hit] / per_depth[hit]
     jump, far = _jumps(depth.reshape(r1 - r0, c1 - c0))
     jump, far = jump.ravel()[hit], far.ravel()[hit]
 
     idx = np.flatnonzero(hit)
+    rows, cols = r0 + idx // (c1 - c0), c0 + idx % (c1 - c0)
     z_true = depth[idx]
     surface = pose[:3, 3] + directions[idx] * hit_t[idx, None]
     cos_inc = np.abs(np.einsum("nd,nd->n", caster.normals[face[idx]], directions[idx]))
@@ -172,14 +223,14 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     z = z_true + sigma * noise_z + offset
     z = np.where(flying, z_true + fly_at * (far - z_true), z)
     lateral = lateral_sigma_px(theta)
-    mu, mv = pu[idx] + lateral * noise_u, pv[idx] + lateral * noise_v
+    mu, mv = cols + 0.5 + lateral * noise_u, rows + 0.5 + lateral * noise_v
     z = np.round(z / DEPTH_STEP_M) * DEPTH_STEP_M
     valid = ((~dropped & ~edge) | flying) & (z >= camera.z_min) & (z <= camera.z_max)
     if camera.kind == "stereo":
         valid &= _seen_from_second_origin(caster, camera, pose, surface, valid)
     local = np.stack([(mu - camera.cx) / camera.fx * z, (mv - camera.cy) / camera.fy * z, z], axis=1)[valid]
     points = local @ pose[:3, :3].T + pose[:3, 3]
-    pixels = np.stack([r0 + idx // (c1 - c0), c0 + idx % (c1 - c0)], axis=1)[valid]
+    pixels = np.stack([rows, cols], axis=1)[valid]
     return DepthView(points=points, pixels=pixels, surface=surface, hit_pixels=n, valid_pixels=int(valid.sum()))
 
 
@@ -191,8 +242,5 @@ def _seen_from_second_origin(caster: RayCaster, camera: CameraModel, pose: np.nd
     seen = np.zeros(len(surface), bool)
     idx = np.flatnonzero(candidates)
     if len(idx):
-        offset = surface[idx] - origin
-        distance = np.linalg.norm(offset, axis=1)
-        _, t = caster.first_hit(origin, offset / distance[:, None])
-        seen[idx] = t >= distance - STEREO_VISIBILITY_TOLERANCE_M
+        seen[idx] = ~caster.bvh.blocked(origin, surface[idx], STEREO_VISIBILITY_TOLERANCE_M)
     return seen

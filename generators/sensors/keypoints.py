@@ -11,6 +11,7 @@ surface is occluded: confidence LOW, and missing (NaN, confidence 0) 30 % of the
 
 from __future__ import annotations
 
+import numba as nb
 import numpy as np
 
 from generators.sensors.profiles import (HIGH_CONFIDENCE, JOINT_SIGMA_MULTIPLIER, LOW_CONFIDENCE, MISSING_CONFIDENCE,
@@ -38,12 +39,23 @@ def occluded_joints(depth_under_skin: np.ndarray, keypoints: np.ndarray, visible
     nearest point of ``visible_surface (H, 3)`` is more than ``radius`` m farther than the
     joint's ``depth_under_skin (32,)`` (its distance to the nearest point of the whole surface:
     a joint lies inside the body, and that depth does not count as occlusion)."""
-    from scipy.spatial import cKDTree
-
     if len(visible_surface) == 0:
         return np.ones(len(keypoints), bool)
-    seen, _ = cKDTree(visible_surface).query(keypoints, k=1, distance_upper_bound=float(depth_under_skin.max()) + radius)
+    seen = _nearest_distance(np.ascontiguousarray(keypoints, np.float64), np.ascontiguousarray(visible_surface, np.float64))
     return seen > depth_under_skin + radius
+
+
+@nb.njit(cache=True)
+def _nearest_distance(queries, cloud):
+    """``(Q,)`` distance (m) from each of ``queries (Q, 3)`` to the nearest point of ``cloud (H, 3)``."""
+    out = np.empty(len(queries))
+    for q in range(len(queries)):
+        best = np.inf
+        for i in range(len(cloud)):
+            d = (cloud[i, 0] - queries[q, 0]) ** 2 + (cloud[i, 1] - queries[q, 1]) ** 2 + (cloud[i, 2] - queries[q, 2]) ** 2
+            best = min(best, d)
+        out[q] = np.sqrt(best)
+    return out
 
 
 def estimate_keypoints(keypoints: np.ndarray, model: KeypointModel, temporal: np.ndarray, occluded: np.ndarray,

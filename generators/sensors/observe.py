@@ -14,6 +14,7 @@ import numpy as np
 
 from core.seeds import rng_for
 from core.types import IDEAL
+from generators.mesh_bvh import TriangleBVH
 from generators.sensors.depth import DepthView, RayCaster, depth_view
 from generators.sensors.keypoints import ar1_state, estimate_keypoints, occluded_joints
 from generators.sensors.profiles import POINTS_PER_OBSERVATION, PROFILES, KeypointModel
@@ -58,14 +59,15 @@ def keypoint_error_state(key: SampleKey, estimator: KeypointModel) -> np.ndarray
 
 def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, keypoints: np.ndarray,
             key: SampleKey, points: int = POINTS_PER_OBSERVATION,
-            draw: RigDraw | None = None) -> dict[str, dict[str, np.ndarray]]:
+            draw: RigDraw | None = None, bvh: TriangleBVH | None = None) -> dict[str, dict[str, np.ndarray]]:
     """``{profile: arrays}`` for every camera profile in ``profiles`` (``ideal`` is the sample's
     own area-weighted points and is not built here). Arrays: ``surface_points (points, 3)``,
     ``keypoints (32, 3)`` (NaN where missing), ``keypoint_confidence (32,)``, ``camera_poses
     (C, 4, 4)`` world-from-camera, ``valid_pixels (C,)``. The rig is the sequence's
     (:func:`generators.sensors.rig.rig_draw`) unless ``draw`` gives another (a scene whose robot
-    stands where it stands). Raises ``ValueError`` when no camera of a profile measured a point
-    (the person left the view)."""
+    stands where it stands). ``bvh``: the mesh's tree, when the caller has built it (for the
+    stereo pair's line of sight). Raises ``ValueError`` when no camera of a profile measured a
+    point (the person left the view)."""
     from scipy.spatial import cKDTree
 
     poses = camera_poses(keypoints, draw or rig_draw(key.seed, key.sequence_id))
@@ -81,7 +83,7 @@ def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, 
         profile = PROFILES[name]
         for role, model in profile.cameras:
             if (role, model.name) not in views:
-                caster = caster or RayCaster(vertices, faces)
+                caster = caster or RayCaster(vertices, faces, bvh)
                 offset = tof_offset_draw(key.seed, role, model.name, key.sequence_id)
                 views[role, model.name] = depth_view(caster, model, poses[role],
                                                      rng_for(key.seed, "depth", role, model.name, key.sample_id), offset)

@@ -1,0 +1,740 @@
+"""A bounding-volume hierarchy over one triangle mesh, with the queries exact ground truth and
+the depth cameras need, compiled with numba: nearest triangle, winding number, triangles within
+a radius, first hit of a ray; and a z-buffer rasteriser for the rays of a camera's pixels.
+
+* Build: the triangles are sorted along the Morton curve of their centroids and split in
+  halves down to leaves of :data:`LEAF` triangles; boxes are the exact float64 bounds.
+* :meth:`TriangleBVH.nearest`: exact point-triangle distance (Ericson, *Real-Time Collision
+  Detection*, 5.1.5) to the nearest triangle, its index and the nearest point.
+* :meth:`TriangleBVH.winding_number`: the generalised winding number of a closed mesh, an
+  integer off the surface, as the signed count of the triangles a ray from the point to infinity
+  crosses (+1 leaving through a face's outer side, -1 entering). A ray that passes within
+  :data:`RAY_EPS` (barycentric) of an edge or starts within it of a face is cast again in
+  another direction; a point no direction settles (it lies on the surface) gets libigl's exact
+  winding number.
+* :meth:`TriangleBVH.within`: every triangle nearer than a radius to each point.
+
+All coordinates are metres, float64; points ``(N, 3)``. Queries run in parallel over the
+points (numba threads) and each point's answer depends on that point alone, so results are
+the same bytes whatever the thread count.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+LEAF = 4
+STACK = 128
+RAY_EPS = 1e-9
+SURFACE_M = 1e-12   # a path that meets a face within this of its ends: the end is on the surface
+# Ray directions for the winding number, tried in turn (unit, not along any axis or diagonal).
+RAY_DIRECTIONS = np.array([[0.8123456, 0.5676543, 0.1337711], [-0.3141593, 0.2718282, 0.9096334],
+                           [0.1414214, -0.9732051, 0.1812345]])
+RAY_DIRECTIONS /= np.linalg.norm(RAY_DIRECTIONS, axis=1, keepdims=True)
+
+
+@nb.njit(inline="always")
+def _spread(x):
+    """The 10 low bits of ``x`` spread to every third bit."""
+    x &= 0x3FF
+    x = (x | (x << 16)) & 0x30000FF
+    x = (x | (x << 8)) & 0x300F00F
+    x = (x | (x << 4)) & 0x30C30C3
+    x = (x | (x << 2)) & 0x9249249
+    return x
+
+
+@nb.njit(cache=True)
+def _morton_codes(points):
+    """Morton codes ``(N,)`` of ``points (N, 3)`` on a 1024^3 grid over their bounding box."""
+    n = len(points)
+    lo = np.empty(3)
+    span = np.empty(3)
+    for k in range(3):
+        lo[k] = points[:, k].min()
+        span[k] = max(points[:, k].max() - lo[k], 1e-12)
+    codes = np.empty(n, np.int64)
+    for i in range(n):
+        code = 0
+        for k in range(3):
+            cell = int((points[i, k] - lo[k]) / span[k] * 1023.0)
+            code |= _spread(cell) << k
+        codes[i] = code
+    return codes
+
+
+@nb.njit(cache=True)
+def signed_volume(tri):
+    """The volume (m^3) the closed triangles ``tri (F, 3, 3)`` enclose, negative when they face inwards."""
+    total = 0.0
+    for t in range(len(tri)):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        total += a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0])
+    return total / 6.0
+
+
+@nb.njit(cache=True)
+def unit_normals(tri):
+    """``(F, 3)`` unit normals of the triangles ``tri (F, 3, 3)`` (zero for a degenerate one)."""
+    out = np.zeros((len(tri), 3))
+    for t in range(len(tri)):
+        a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+        nx = (b[1] - a[1]) * (c[2] - a[2]) - (b[2] - a[2]) * (c[1] - a[1])
+        ny = (b[2] - a[2]) * (c[0] - a[0]) - (b[0] - a[0]) * (c[2] - a[2])
+        nz = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        norm = max(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-20)
+        out[t, 0], out[t, 1], out[t, 2] = nx / norm, ny / norm, nz / norm
+    return out
+
+
+def morton_order(points: np.ndarray) -> np.ndarray:
+    """The permutation that sorts ``points (N, 3)`` along the Morton (Z-order) curve of a
+    1024^3 grid over their bounding box: near points end up near each other."""
+    return np.argsort(_morton_codes(np.ascontiguousarray(points, np.float64)), kind="stable")
+
+
+@nb.njit(cache=True)
+def _triangle_boxes(tri):
+    """Per triangle of ``tri (F, 3, 3)``: its box ``lo, hi (F, 3)`` and centroid ``(F, 3)``."""
+    n = len(tri)
+    lo = np.empty((n, 3))
+    hi = np.empty((n, 3))
+    centre = np.empty((n, 3))
+    for t in range(n):
+        for k in range(3):
+            a, b, c = tri[t, 0, k], tri[t, 1, k], tri[t, 2, k]
+            lo[t, k] = min(a, b, c)
+            hi[t, k] = max(a, b, c)
+            centre[t, k] = (a + b + c) / 3.0
+    return lo, hi, centre
+
+
+@nb.njit(cache=True)
+def _build(centre, tri_lo, tri_hi, leaf):
+    """The tree: each node's triangles split in two at the middle of the longest axis of their
+    centroids' box (at the median where that leaves one side empty), down to leaves of at most
+    ``leaf``. Returns the triangle order and the nodes ``(lo (M, 3), hi (M, 3), left (M,),
+    start (M,), count (M,))``: an inner node's children are ``left`` and ``left + 1``; a leaf
+    holds ``order[start:start + count]``."""
+    n = len(centre)
+    idx = np.arange(n)
+    cen = centre.copy()                   # the centroids in the order of idx, swapped with it
+    cap = 2 * n + 1
+    start = np.empty(cap, np.int64)
+    count = np.empty(cap, np.int64)
+    left = np.full(cap, -1, np.int64)
+    start[0], count[0] = 0, n
+    made = 1
+    i = 0
+    while i < made:                       # breadth first: children always come after their parent
+        s, c = start[i], count[i]
+        if c > leaf:
+            x0 = x1 = cen[s, 0]
+            y0 = y1 = cen[s, 1]
+            z0 = z1 = cen[s, 2]
+            for t in range(s + 1, s + c):
+                x0, x1 = min(x0, cen[t, 0]), max(x1, cen[t, 0])
+                y0, y1 = min(y0, cen[t, 1]), max(y1, cen[t, 1])
+                z0, z1 = min(z0, cen[t, 2]), max(z1, cen[t, 2])
+            axis, mid = 0, 0.5 * (x0 + x1)
+            if y1 - y0 > x1 - x0 and y1 - y0 >= z1 - z0:
+                axis, mid = 1, 0.5 * (y0 + y1)
+            elif z1 - z0 > x1 - x0 and z1 - z0 > y1 - y0:
+                axis, mid = 2, 0.5 * (z0 + z1)
+            j = s
+            for t in range(s, s + c):
+                if cen[t, axis] < mid:
+                    idx[t], idx[j] = idx[j], idx[t]
+                    for k in range(3):
+                        cen[t, k], cen[j, k] = cen[j, k], cen[t, k]
+                    j += 1
+            half = j - s
+            if half == 0 or half == c:    # all centroids equal along the axis: split by count
+                half = c // 2
+            left[i] = made
+            start[made], count[made] = s, half
+            start[made + 1], count[made + 1] = s + half, c - half
+            made += 2
+        i += 1
+    lo = np.empty((made, 3))
+    hi = np.empty((made, 3))
+    for i in range(made - 1, -1, -1):
+        if left[i] < 0:
+            for k in range(3):
+                lo[i, k] = tri_lo[idx[start[i]], k]
+                hi[i, k] = tri_hi[idx[start[i]], k]
+            for t in range(start[i] + 1, start[i] + count[i]):
+                for k in range(3):
+                    lo[i, k] = min(lo[i, k], tri_lo[idx[t], k])
+                    hi[i, k] = max(hi[i, k], tri_hi[idx[t], k])
+        else:
+            a, b = left[i], left[i] + 1
+            for k in range(3):
+                lo[i, k] = min(lo[a, k], lo[b, k])
+                hi[i, k] = max(hi[a, k], hi[b, k])
+    return idx, lo[:made].copy(), hi[:made].copy(), left[:made].copy(), start[:made].copy(), count[:made].copy()
+
+
+@nb.njit(cache=True)
+def _build_tree(tri, leaf):
+    """:func:`_build` over ``tri (F, 3, 3)``: the order, the triangles in that order and the nodes."""
+    lo, hi, centre = _triangle_boxes(tri)
+    order, nlo, nhi, left, start, count = _build(centre, lo, hi, leaf)
+    ordered = np.empty_like(tri)
+    for t in range(len(order)):
+        ordered[t] = tri[order[t]]
+    return order, ordered, nlo, nhi, left, start, count
+
+
+@nb.njit(inline="always")
+def _box_sq(px, py, pz, lo, hi, i):
+    dx = max(lo[i, 0] - px, 0.0, px - hi[i, 0])
+    dy = max(lo[i, 1] - py, 0.0, py - hi[i, 1])
+    dz = max(lo[i, 2] - pz, 0.0, pz - hi[i, 2])
+    return dx * dx + dy * dy + dz * dz
+
+
+@nb.njit(inline="always")
+def _closest_on_triangle(px, py, pz, a, b, c):
+    """The point of triangle ``(a, b, c)`` (each ``(3,)``) nearest to ``p``."""
+    abx, aby, abz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    acx, acy, acz = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    apx, apy, apz = px - a[0], py - a[1], pz - a[2]
+    d1 = abx * apx + aby * apy + abz * apz
+    d2 = acx * apx + acy * apy + acz * apz
+    if d1 <= 0.0 and d2 <= 0.0:
+        return a[0], a[1], a[2]
+    bpx, bpy, bpz = px - b[0], py - b[1], pz - b[2]
+    d3 = abx * bpx + aby * bpy + abz * bpz
+    d4 = acx * bpx + acy * bpy + acz * bpz
+    if d3 >= 0.0 and d4 <= d3:
+        return b[0], b[1], b[2]
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        v = d1 / (d1 - d3)
+        return a[0] + v * abx, a[1] + v * aby, a[2] + v * abz
+    cpx, cpy, cpz = px - c[0], py - c[1], pz - c[2]
+    d5 = abx * cpx + aby * cpy + abz * cpz
+    d6 = acx * cpx + acy * cpy + acz * cpz
+    if d6 >= 0.0 and d5 <= d6:
+        return c[0], c[1], c[2]
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        w = d2 / (d2 - d6)
+        return a[0] + w * acx, a[1] + w * acy, a[2] + w * acz
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and (d4 - d3) >= 0.0 and (d5 - d6) >= 0.0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return b[0] + w * (c[0] - b[0]), b[1] + w * (c[1] - b[1]), b[2] + w * (c[2] - b[2])
+    denom = 1.0 / (va + vb + vc)
+    v = vb * denom
+    w = vc * denom
+    return a[0] + abx * v + acx * w, a[1] + aby * v + acy * w, a[2] + abz * v + acz * w
+
+
+BLOCK = 32     # queries handled one after the other, each starting from its predecessor's triangle
+
+
+@nb.njit(parallel=True, cache=True)
+def _nearest(points, tri, mask, lo, hi, left, start, count):
+    """Squared distance, triangle (sorted index, -1: none allowed) and nearest point of each
+    point, over the triangles whose ``mask`` is set. Points go in blocks of :data:`BLOCK`; in a
+    block each search starts from the distance to the previous point's triangle (the caller
+    orders the points along the Morton curve, so that bound is tight). Ties go to the triangle
+    found first, so a result depends on the point and its block, never on the thread count."""
+    n = len(points)
+    sq = np.full(n, np.inf)
+    face = np.full(n, -1, np.int64)
+    closest = np.zeros((n, 3))
+    for blk in nb.prange((n + BLOCK - 1) // BLOCK):
+        stack = np.empty(STACK, np.int64)
+        hint = -1
+        for i in range(blk * BLOCK, min(n, (blk + 1) * BLOCK)):
+            px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+            best = np.inf
+            bf = -1
+            bx = by = bz = 0.0
+            if hint >= 0:
+                bx, by, bz = _closest_on_triangle(px, py, pz, tri[hint, 0], tri[hint, 1], tri[hint, 2])
+                best, bf = (px - bx) ** 2 + (py - by) ** 2 + (pz - bz) ** 2, hint
+            stack[0] = 0
+            top = 1
+            while top:
+                top -= 1
+                node = stack[top]
+                if _box_sq(px, py, pz, lo, hi, node) >= best:
+                    continue
+                if left[node] < 0:
+                    for t in range(start[node], start[node] + count[node]):
+                        if not mask[t] or t == bf:
+                            continue
+                        qx, qy, qz = _closest_on_triangle(px, py, pz, tri[t, 0], tri[t, 1], tri[t, 2])
+                        d = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+                        if d < best:
+                            best, bf, bx, by, bz = d, t, qx, qy, qz
+                else:
+                    a, b = left[node], left[node] + 1
+                    da, db = _box_sq(px, py, pz, lo, hi, a), _box_sq(px, py, pz, lo, hi, b)
+                    if da <= db:            # the nearer child is popped first
+                        if db < best:
+                            stack[top] = b
+                            top += 1
+                        if da < best:
+                            stack[top] = a
+                            top += 1
+                    else:
+                        if da < best:
+                            stack[top] = a
+                            top += 1
+                        if db < best:
+                            stack[top] = b
+                            top += 1
+            sq[i], face[i] = best, bf
+            closest[i, 0], closest[i, 1], closest[i, 2] = bx, by, bz
+            hint = bf
+    return sq, face, closest
+
+
+@nb.njit(inline="always")
+def _crosses(px, py, pz, dx, dy, dz, t_end, tol, a, b, c):
+    """Whether ``p + t d``, 0 < t < ``t_end``, crosses triangle ``(a, b, c)``: ``(0, 0)`` no,
+    ``(1, sign)`` yes (+1 leaving through its outer side, -1 entering), ``(2, 0)`` too close to
+    one of its edges (within :data:`RAY_EPS` barycentric) or to an end (within ``tol``) to say."""
+    e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+    det = e1x * hx + e1y * hy + e1z * hz
+    if det == 0.0:
+        return 0, 0                  # parallel: a path in a face's plane is caught at its neighbours' edges
+    inv = 1.0 / det
+    sx, sy, sz = px - a[0], py - a[1], pz - a[2]
+    u = (sx * hx + sy * hy + sz * hz) * inv
+    if u < -RAY_EPS or u > 1.0 + RAY_EPS:
+        return 0, 0
+    qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+    v = (dx * qx + dy * qy + dz * qz) * inv
+    if v < -RAY_EPS or u + v > 1.0 + RAY_EPS:
+        return 0, 0
+    at = (e2x * qx + e2y * qy + e2z * qz) * inv
+    if at < -tol or at > t_end + tol:
+        return 0, 0
+    if u < RAY_EPS or v < RAY_EPS or u + v > 1.0 - RAY_EPS or at < tol or at > t_end - tol:
+        return 2, 0
+    return 1, (1 if det < 0.0 else -1)      # det < 0: the path leaves through the face's outer side
+
+
+@nb.njit(inline="always")
+def _crossings(px, py, pz, dx, dy, dz, t_end, tol, tri, lo, hi, left, start, count, stack):
+    """Signed count of the triangles that ``p + t d``, 0 < t < ``t_end``, crosses (+1 leaving
+    through a face's outer side, -1 entering), and whether a crossing lies within
+    :data:`RAY_EPS` (barycentric) of an edge or within ``tol`` (in t) of either end, where the
+    count cannot be trusted (then ``(0, True)``)."""
+    ix = 1.0 / dx if dx != 0.0 else np.inf
+    iy = 1.0 / dy if dy != 0.0 else np.inf
+    iz = 1.0 / dz if dz != 0.0 else np.inf
+    stack[0] = 0
+    top = 1
+    total = 0
+    while top:
+        top -= 1
+        node = stack[top]
+        t1, t2 = (lo[node, 0] - px) * ix, (hi[node, 0] - px) * ix
+        tmin, tmax = min(t1, t2), max(t1, t2)
+        t1, t2 = (lo[node, 1] - py) * iy, (hi[node, 1] - py) * iy
+        tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+        t1, t2 = (lo[node, 2] - pz) * iz, (hi[node, 2] - pz) * iz
+        tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+        if min(tmax, t_end + tol) < max(tmin, 0.0) - tol:
+            continue
+        if left[node] >= 0:
+            stack[top], stack[top + 1] = left[node], left[node] + 1
+            top += 2
+            continue
+        for t in range(start[node], start[node] + count[node]):
+            hit, sign = _crosses(px, py, pz, dx, dy, dz, t_end, tol, tri[t, 0], tri[t, 1], tri[t, 2])
+            if hit == 2:
+                return 0, True
+            if hit == 1:
+                total += sign
+    return total, False
+
+
+@nb.njit(parallel=True, cache=True)
+def _first_hit(origins, directions, tri, lo, hi, left, start, count):
+    """The nearest triangle (sorted index, -1: none) each ray ``origins + t directions``, t > 0,
+    meets, and its t: the Moller-Trumbore test on the nodes the ray passes, nearest first."""
+    n = len(origins)
+    face = np.full(n, -1, np.int64)
+    dist = np.full(n, np.inf)
+    for i in nb.prange(n):
+        px, py, pz = origins[i, 0], origins[i, 1], origins[i, 2]
+        dx, dy, dz = directions[i, 0], directions[i, 1], directions[i, 2]
+        ix = 1.0 / dx if dx != 0.0 else np.inf
+        iy = 1.0 / dy if dy != 0.0 else np.inf
+        iz = 1.0 / dz if dz != 0.0 else np.inf
+        stack = np.empty(STACK, np.int64)
+        stack[0] = 0
+        top = 1
+        best = np.inf
+        bf = -1
+        while top:
+            top -= 1
+            node = stack[top]
+            t1, t2 = (lo[node, 0] - px) * ix, (hi[node, 0] - px) * ix
+            tmin, tmax = min(t1, t2), max(t1, t2)
+            t1, t2 = (lo[node, 1] - py) * iy, (hi[node, 1] - py) * iy
+            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+            t1, t2 = (lo[node, 2] - pz) * iz, (hi[node, 2] - pz) * iz
+            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+            if tmax < max(tmin, 0.0) or tmin > best:
+                continue
+            if left[node] >= 0:
+                stack[top], stack[top + 1] = left[node], left[node] + 1
+                top += 2
+                continue
+            for t in range(start[node], start[node] + count[node]):
+                a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+                e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+                e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+                hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+                det = e1x * hx + e1y * hy + e1z * hz
+                if det == 0.0:
+                    continue
+                inv = 1.0 / det
+                sx, sy, sz = px - a[0], py - a[1], pz - a[2]
+                u = (sx * hx + sy * hy + sz * hz) * inv
+                if u < 0.0 or u > 1.0:
+                    continue
+                qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+                v = (dx * qx + dy * qy + dz * qz) * inv
+                if v < 0.0 or u + v > 1.0:
+                    continue
+                at = (e2x * qx + e2y * qy + e2z * qz) * inv
+                if 0.0 < at < best:
+                    best, bf = at, t
+        face[i], dist[i] = bf, best
+    return face, dist
+
+
+@nb.njit(parallel=True, cache=True)
+def _blocked(origin, targets, clearance, tri, lo, hi, left, start, count):
+    """Whether some triangle meets the segment from ``origin (3,)`` to each of ``targets (N, 3)``
+    short of ``clearance`` m before the target (the target's own surface does not block it)."""
+    n = len(targets)
+    out = np.zeros(n, np.bool_)
+    px, py, pz = origin[0], origin[1], origin[2]
+    for i in nb.prange(n):
+        dx, dy, dz = targets[i, 0] - px, targets[i, 1] - py, targets[i, 2] - pz
+        length = np.sqrt(dx * dx + dy * dy + dz * dz)
+        dx, dy, dz = dx / length, dy / length, dz / length
+        limit = length - clearance
+        ix = 1.0 / dx if dx != 0.0 else np.inf
+        iy = 1.0 / dy if dy != 0.0 else np.inf
+        iz = 1.0 / dz if dz != 0.0 else np.inf
+        stack = np.empty(STACK, np.int64)
+        stack[0] = 0
+        top = 1
+        while top and not out[i]:
+            top -= 1
+            node = stack[top]
+            t1, t2 = (lo[node, 0] - px) * ix, (hi[node, 0] - px) * ix
+            tmin, tmax = min(t1, t2), max(t1, t2)
+            t1, t2 = (lo[node, 1] - py) * iy, (hi[node, 1] - py) * iy
+            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+            t1, t2 = (lo[node, 2] - pz) * iz, (hi[node, 2] - pz) * iz
+            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+            if tmax < max(tmin, 0.0) or tmin >= limit:
+                continue
+            if left[node] >= 0:
+                stack[top], stack[top + 1] = left[node], left[node] + 1
+                top += 2
+                continue
+            for t in range(start[node], start[node] + count[node]):
+                a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
+                e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+                e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+                hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+                det = e1x * hx + e1y * hy + e1z * hz
+                if det == 0.0:
+                    continue
+                inv = 1.0 / det
+                sx, sy, sz = px - a[0], py - a[1], pz - a[2]
+                u = (sx * hx + sy * hy + sz * hz) * inv
+                if u < 0.0 or u > 1.0:
+                    continue
+                qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+                v = (dx * qx + dy * qy + dz * qz) * inv
+                if v < 0.0 or u + v > 1.0:
+                    continue
+                at = (e2x * qx + e2y * qy + e2z * qz) * inv
+                if 0.0 < at < limit:
+                    out[i] = True
+                    break
+    return out
+
+
+@nb.njit(cache=True)
+def rasterize(u, v, faces, in_front, r0, r1, c0, c1, origin, directions, v0, normals):
+    """Per pixel of the window ``[r0, r1) x [c0, c1)`` (row-major): the face whose projection
+    (vertex pixel coordinates ``u, v``) covers the pixel's centre nearest along its ray
+    (``directions``, one per window pixel, from ``origin``), and that distance t, from the face's
+    plane (``v0``: a vertex, ``normals``: unit). -1 and inf where no face does."""
+    width = c1 - c0
+    face = np.full((r1 - r0) * width, -1, np.int64)
+    dist = np.full((r1 - r0) * width, np.inf)
+    for f in range(len(faces)):
+        if not in_front[f]:
+            continue
+        i, j, k = faces[f, 0], faces[f, 1], faces[f, 2]
+        ua, va, ub, vb, uc, vc = u[i], v[i], u[j], v[j], u[k], v[k]
+        area = (ub - ua) * (vc - va) - (vb - va) * (uc - ua)
+        if area == 0.0:
+            continue
+        col0 = max(int(np.ceil(min(ua, ub, uc) - 0.5)), c0)
+        col1 = min(int(np.floor(max(ua, ub, uc) - 0.5)), c1 - 1)
+        row0 = max(int(np.ceil(min(va, vb, vc) - 0.5)), r0)
+        row1 = min(int(np.floor(max(va, vb, vc) - 0.5)), r1 - 1)
+        nx, ny, nz = normals[f, 0], normals[f, 1], normals[f, 2]
+        plane = nx * (v0[f, 0] - origin[0]) + ny * (v0[f, 1] - origin[1]) + nz * (v0[f, 2] - origin[2])
+        for row in range(row0, row1 + 1):
+            y = row + 0.5
+            for col in range(col0, col1 + 1):
+                x = col + 0.5
+                w0 = (ub - x) * (vc - y) - (vb - y) * (uc - x)
+                w1 = (uc - x) * (va - y) - (vc - y) * (ua - x)
+                w2 = (ua - x) * (vb - y) - (va - y) * (ub - x)
+                if area > 0.0:
+                    if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
+                        continue
+                elif w0 > 0.0 or w1 > 0.0 or w2 > 0.0:
+                    continue
+                pix = (row - r0) * width + (col - c0)
+                d = directions[pix]
+                along = nx * d[0] + ny * d[1] + nz * d[2]
+                if along == 0.0:
+                    continue
+                t = plane / along
+                if 0.0 < t < dist[pix]:
+                    dist[pix], face[pix] = t, f
+    return face, dist
+
+
+@nb.njit(parallel=True, cache=True)
+def _winding(points, directions, tri, lo, hi, left, start, count):
+    """Integer winding number of each point (as float) and whether any ray direction settled it:
+    w(p) is the number of faces a ray to infinity leaves through less those it enters by."""
+    n = len(points)
+    w = np.zeros(n)
+    settled = np.zeros(n, np.bool_)
+    for i in nb.prange(n):
+        stack = np.empty(STACK, np.int64)
+        for k in range(len(directions)):
+            total, unsure = _crossings(points[i, 0], points[i, 1], points[i, 2], directions[k, 0], directions[k, 1],
+                                       directions[k, 2], np.inf, SURFACE_M, tri, lo, hi, left, start, count, stack)
+            if not unsure:
+                w[i] = total
+                settled[i] = True
+                break
+    return w, settled
+
+
+@nb.njit(parallel=True, cache=True)
+def _sub_winding(faces, anchor_w, weights, offset, tri, lo, hi, left, start, count):
+    """Winding number ``(f, s)`` of the centroid of each of the ``s`` sub-triangles (barycentric
+    corner ``weights (s, 3, 3)``) of each triangle ``faces (f, 3, 3)``, moved ``offset`` m off
+    its outer side, from the triangle's own centroid so moved (``anchor_w (f,)``): less the signed
+    count of faces each short segment between the two crosses. The faces that can cross one are
+    gathered once per triangle (those whose box meets the triangle's). ``settled (f, s)`` is False
+    where a count cannot be trusted."""
+    nf, ns = len(faces), len(weights)
+    w = np.zeros((nf, ns))
+    settled = np.zeros((nf, ns), np.bool_)
+    for f in nb.prange(nf):
+        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+        nx = (b[1] - a[1]) * (c[2] - a[2]) - (b[2] - a[2]) * (c[1] - a[1])
+        ny = (b[2] - a[2]) * (c[0] - a[0]) - (b[0] - a[0]) * (c[2] - a[2])
+        nz = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
+        norm = max(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-30)
+        nx, ny, nz = nx / norm * offset, ny / norm * offset, nz / norm * offset
+        ax, ay, az = (a[0] + b[0] + c[0]) / 3.0 + nx, (a[1] + b[1] + c[1]) / 3.0 + ny, (a[2] + b[2] + c[2]) / 3.0 + nz
+        blo = np.empty(3)
+        bhi = np.empty(3)
+        for k in range(3):
+            blo[k] = min(a[k], b[k], c[k]) - 2.0 * offset
+            bhi[k] = max(a[k], b[k], c[k]) + 2.0 * offset
+        near = []                                  # faces whose box meets this triangle's
+        stack = np.empty(STACK, np.int64)
+        stack[0] = 0
+        top = 1
+        while top:
+            top -= 1
+            node = stack[top]
+            if (lo[node, 0] > bhi[0] or hi[node, 0] < blo[0] or lo[node, 1] > bhi[1] or hi[node, 1] < blo[1]
+                    or lo[node, 2] > bhi[2] or hi[node, 2] < blo[2]):
+                continue
+            if left[node] >= 0:
+                stack[top], stack[top + 1] = left[node], left[node] + 1
+                top += 2
+            else:
+                for t in range(start[node], start[node] + count[node]):
+                    near.append(t)
+        for s in range(ns):
+            px = py = pz = 0.0
+            for k in range(3):
+                cx = (weights[s, k, 0] * a[0] + weights[s, k, 1] * b[0] + weights[s, k, 2] * c[0]) / 3.0
+                cy = (weights[s, k, 0] * a[1] + weights[s, k, 1] * b[1] + weights[s, k, 2] * c[1]) / 3.0
+                cz = (weights[s, k, 0] * a[2] + weights[s, k, 1] * b[2] + weights[s, k, 2] * c[2]) / 3.0
+                px, py, pz = px + cx, py + cy, pz + cz
+            dx, dy, dz = px + nx - ax, py + ny - ay, pz + nz - az
+            length = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if length == 0.0:
+                w[f, s], settled[f, s] = anchor_w[f], True
+                continue
+            tol = SURFACE_M / length
+            total = 0
+            unsure = False
+            for t in near:
+                hit, sign = _crosses(ax, ay, az, dx, dy, dz, 1.0, tol, tri[t, 0], tri[t, 1], tri[t, 2])
+                if hit == 2:
+                    unsure = True
+                    break
+                if hit == 1:
+                    total += sign
+            if not unsure:
+                w[f, s] = anchor_w[f] - total
+                settled[f, s] = True
+    return w, settled
+
+
+@nb.njit(cache=True)
+def _within(points, radii, tri, mask, lo, hi, left, start, count):
+    """``(pairs, 2)`` (point, sorted triangle) of every masked triangle nearer than the point's radius."""
+    out = []
+    stack = np.empty(STACK, np.int64)
+    for i in range(len(points)):
+        px, py, pz = points[i, 0], points[i, 1], points[i, 2]
+        r2 = radii[i] * radii[i]
+        stack[0] = 0
+        top = 1
+        while top:
+            top -= 1
+            node = stack[top]
+            if _box_sq(px, py, pz, lo, hi, node) > r2:
+                continue
+            if left[node] >= 0:
+                stack[top], stack[top + 1] = left[node], left[node] + 1
+                top += 2
+                continue
+            for t in range(start[node], start[node] + count[node]):
+                if mask[t]:
+                    qx, qy, qz = _closest_on_triangle(px, py, pz, tri[t, 0], tri[t, 1], tri[t, 2])
+                    if (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2 <= r2:
+                        out.append((i, t))
+    result = np.empty((len(out), 2), np.int64)
+    for k in range(len(out)):
+        result[k, 0], result[k, 1] = out[k]
+    return result
+
+
+class TriangleBVH:
+    """The tree over ``triangles (F, 3, 3)`` metres (float64). ``faces`` of its queries are
+    indices into ``triangles``."""
+
+    def __init__(self, triangles: np.ndarray) -> None:
+        tri = np.ascontiguousarray(triangles, np.float64)
+        if len(tri) == 0:
+            raise ValueError("a BVH needs at least one triangle")
+        self.order, self.tri, *nodes = _build_tree(tri, LEAF)
+        self._nodes = tuple(nodes)
+        self._all = np.ones(len(tri), np.bool_)
+
+    def _sorted_mask(self, mask: np.ndarray | None) -> np.ndarray:
+        return self._all if mask is None else np.ascontiguousarray(np.asarray(mask, bool)[self.order])
+
+    def nearest(self, points: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Squared distance ``(N,)``, triangle ``(N,)`` (-1 where ``mask`` allows none) and
+        nearest point ``(N, 3)`` among the triangles ``mask (F,)`` allows (default: all)."""
+        p = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+        sq, face, closest = _nearest(p, self.tri, self._sorted_mask(mask), *self._nodes)
+        return sq, np.where(face >= 0, self.order[np.maximum(face, 0)], -1), closest
+
+    def winding_number(self, points: np.ndarray, fallback) -> np.ndarray:
+        """``(N,)`` winding number of ``points (N, 3)`` (1 inside a closed outward mesh, 0
+        outside, 2 inside two overlapping parts). ``fallback(points) -> (M,)`` gives it for the
+        points on the surface, where no ray settles it."""
+        p = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+        w, settled = _winding(p, RAY_DIRECTIONS, self.tri, *self._nodes)
+        if not settled.all():
+            w[~settled] = fallback(np.ascontiguousarray(p[~settled]))
+        return w
+
+    def subtriangle_winding(self, faces: np.ndarray, anchor_w: np.ndarray, weights: np.ndarray, offset: float,
+                            fallback) -> np.ndarray:
+        """``(f, s)`` winding number of the centroids of the sub-triangles (barycentric corner
+        ``weights (s, 3, 3)``) of triangles ``faces (f, 3, 3)``, moved ``offset`` m off their outer
+        side, from the winding number ``anchor_w (f,)`` of each triangle's centroid so moved (the
+        faces a short segment between the two crosses); where that count cannot be trusted, along
+        a ray (:meth:`winding_number`)."""
+        tri = np.ascontiguousarray(faces, np.float64).reshape(-1, 3, 3)
+        w, settled = _sub_winding(tri, np.ascontiguousarray(anchor_w, np.float64), np.ascontiguousarray(weights, np.float64),
+                                  float(offset), self.tri, *self._nodes)
+        if not settled.all():
+            f, k = np.nonzero(~settled)
+            corners = np.einsum("nck,nkd->ncd", weights[k], tri[f])
+            normal = np.cross(tri[f, 1] - tri[f, 0], tri[f, 2] - tri[f, 0])
+            normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-30)
+            w[f, k] = self.winding_number(corners.mean(axis=1) + offset * normal, fallback)
+        return w
+
+    def first_hit(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The triangle ``(N,)`` (-1: none) each ray ``origins (N, 3)`` + t ``directions (N, 3)``,
+        t > 0, meets first, and its t ``(N,)`` (inf: none)."""
+        o = np.ascontiguousarray(np.broadcast_to(origins, np.shape(directions)), np.float64)
+        face, t = _first_hit(o, np.ascontiguousarray(directions, np.float64), self.tri, *self._nodes)
+        return np.where(face >= 0, self.order[np.maximum(face, 0)], -1), t
+
+    def blocked(self, origin: np.ndarray, targets: np.ndarray, clearance: float) -> np.ndarray:
+        """``(N,)`` bool: some triangle meets the segment from ``origin (3,)`` to each of ``targets
+        (N, 3)`` more than ``clearance`` m before the target (no clear line of sight)."""
+        return _blocked(np.ascontiguousarray(origin, np.float64), np.ascontiguousarray(targets, np.float64),
+                        float(clearance), self.tri, *self._nodes)
+
+    def within(self, points: np.ndarray, radii: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
+        """``(pairs, 2)`` int: (point, triangle) for every allowed triangle within ``radii (N,)`` m of each point."""
+        p = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
+        pairs = _within(p, np.ascontiguousarray(radii, np.float64), self.tri, self._sorted_mask(mask), *self._nodes)
+        pairs[:, 1] = self.order[pairs[:, 1]]
+        return pairs
+
+
+@lru_cache(maxsize=1)
+def warm() -> None:
+    """Compile every kernel (or load it from numba's cache beside this file) with a tetrahedron."""
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    tri = v[np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])]
+    bvh = TriangleBVH(tri)
+    points = np.array([[0.1, 0.1, 0.1], [2.0, 2.0, 2.0]])
+    bvh.nearest(points)
+    bvh.nearest(points, np.array([True, False, True, True]))
+    bvh.winding_number(points, lambda p: np.zeros(len(p)))
+    bvh.within(points, np.ones(2))
+    bvh.subtriangle_winding(tri[:1], np.zeros(1), np.full((1, 3, 3), 1.0 / 3.0), 1e-5, lambda p: np.zeros(len(p)))
+    bvh.first_hit(points, np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
+    bvh.blocked(points[1], points[:1], 1e-3)
+    rasterize(np.array([0.0, 4.0, 0.0]), np.array([0.0, 0.0, 4.0]), np.array([[0, 1, 2]]), np.ones(1, np.bool_),
+              0, 2, 0, 2, np.zeros(3), np.tile([0.0, 0.0, 1.0], (4, 1)), np.ones((1, 3)), np.array([[0.0, 0.0, -1.0]]))
+    signed_volume(tri)
+    unit_normals(tri)
+    morton_order(points)
+
+
+def compiled_cache_files() -> list[Path]:
+    """The files of numba's cache of this module's kernels (``__pycache__`` beside it), after
+    :func:`warm` has made sure they are there."""
+    warm()
+    folder = Path(__file__).resolve().parent / "__pycache__"
+    return sorted(p for p in folder.glob(f"{Path(__file__).stem}.*") if p.suffix in (".nbi", ".nbc"))
