@@ -107,7 +107,9 @@ def _dask(executor: Executor, fn: Callable, tasks: dict[str, tuple], retries: in
     try:
         futures = {client.submit(fn, *args, key=f"hsdf-{name}-{uuid.uuid4().hex[:8]}", pure=False,
                                  retries=retries): name for name, args in tasks.items()}
-        for fut in as_completed(futures):
+        # as_completed follows the process's default client unless told the loop: with another
+        # client in the process (a notebook's, a test's) it would wait on the wrong event loop.
+        for fut in as_completed(futures, loop=client.loop):
             yield futures[fut], fut.result()
     finally:
         cluster = client.cluster

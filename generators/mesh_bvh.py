@@ -300,6 +300,39 @@ def _nearest(points, tri, mask, lo, hi, left, start, count):
 
 
 @nb.njit(inline="always")
+def _slab(px, py, pz, ix, iy, iz, lo, hi, node):
+    """The interval of t over which the ray ``p + t d`` (``i = 1 / d`` per axis) is in box ``node``."""
+    t1, t2 = (lo[node, 0] - px) * ix, (hi[node, 0] - px) * ix
+    tmin, tmax = min(t1, t2), max(t1, t2)
+    t1, t2 = (lo[node, 1] - py) * iy, (hi[node, 1] - py) * iy
+    tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+    t1, t2 = (lo[node, 2] - pz) * iz, (hi[node, 2] - pz) * iz
+    return max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+
+
+@nb.njit(inline="always")
+def _ray_triangle(px, py, pz, dx, dy, dz, a, b, c):
+    """The t at which the ray ``p + t d`` meets triangle ``(a, b, c)`` (Moller-Trumbore, edges
+    included), or inf where it does not."""
+    e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
+    det = e1x * hx + e1y * hy + e1z * hz
+    if det == 0.0:
+        return np.inf
+    inv = 1.0 / det
+    sx, sy, sz = px - a[0], py - a[1], pz - a[2]
+    u = (sx * hx + sy * hy + sz * hz) * inv
+    if u < 0.0 or u > 1.0:
+        return np.inf
+    qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
+    v = (dx * qx + dy * qy + dz * qz) * inv
+    if v < 0.0 or u + v > 1.0:
+        return np.inf
+    return (e2x * qx + e2y * qy + e2z * qz) * inv
+
+
+@nb.njit(inline="always")
 def _crosses(px, py, pz, dx, dy, dz, t_end, tol, a, b, c):
     """Whether ``p + t d``, 0 < t < ``t_end``, crosses triangle ``(a, b, c)``: ``(0, 0)`` no,
     ``(1, sign)`` yes (+1 leaving through its outer side, -1 entering), ``(2, 0)`` too close to
@@ -342,12 +375,7 @@ def _crossings(px, py, pz, dx, dy, dz, t_end, tol, tri, lo, hi, left, start, cou
     while top:
         top -= 1
         node = stack[top]
-        t1, t2 = (lo[node, 0] - px) * ix, (hi[node, 0] - px) * ix
-        tmin, tmax = min(t1, t2), max(t1, t2)
-        t1, t2 = (lo[node, 1] - py) * iy, (hi[node, 1] - py) * iy
-        tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
-        t1, t2 = (lo[node, 2] - pz) * iz, (hi[node, 2] - pz) * iz
-        tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+        tmin, tmax = _slab(px, py, pz, ix, iy, iz, lo, hi, node)
         if min(tmax, t_end + tol) < max(tmin, 0.0) - tol:
             continue
         if left[node] >= 0:
@@ -384,12 +412,7 @@ def _first_hit(origins, directions, tri, lo, hi, left, start, count):
         while top:
             top -= 1
             node = stack[top]
-            t1, t2 = (lo[node, 0] - px) * ix, (hi[node, 0] - px) * ix
-            tmin, tmax = min(t1, t2), max(t1, t2)
-            t1, t2 = (lo[node, 1] - py) * iy, (hi[node, 1] - py) * iy
-            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
-            t1, t2 = (lo[node, 2] - pz) * iz, (hi[node, 2] - pz) * iz
-            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+            tmin, tmax = _slab(px, py, pz, ix, iy, iz, lo, hi, node)
             if tmax < max(tmin, 0.0) or tmin > best:
                 continue
             if left[node] >= 0:
@@ -397,23 +420,7 @@ def _first_hit(origins, directions, tri, lo, hi, left, start, count):
                 top += 2
                 continue
             for t in range(start[node], start[node] + count[node]):
-                a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
-                e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-                e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-                hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
-                det = e1x * hx + e1y * hy + e1z * hz
-                if det == 0.0:
-                    continue
-                inv = 1.0 / det
-                sx, sy, sz = px - a[0], py - a[1], pz - a[2]
-                u = (sx * hx + sy * hy + sz * hz) * inv
-                if u < 0.0 or u > 1.0:
-                    continue
-                qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
-                v = (dx * qx + dy * qy + dz * qz) * inv
-                if v < 0.0 or u + v > 1.0:
-                    continue
-                at = (e2x * qx + e2y * qy + e2z * qz) * inv
+                at = _ray_triangle(px, py, pz, dx, dy, dz, tri[t, 0], tri[t, 1], tri[t, 2])
                 if 0.0 < at < best:
                     best, bf = at, t
         face[i], dist[i] = bf, best
@@ -441,12 +448,7 @@ def _blocked(origin, targets, clearance, tri, lo, hi, left, start, count):
         while top and not out[i]:
             top -= 1
             node = stack[top]
-            t1, t2 = (lo[node, 0] - px) * ix, (hi[node, 0] - px) * ix
-            tmin, tmax = min(t1, t2), max(t1, t2)
-            t1, t2 = (lo[node, 1] - py) * iy, (hi[node, 1] - py) * iy
-            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
-            t1, t2 = (lo[node, 2] - pz) * iz, (hi[node, 2] - pz) * iz
-            tmin, tmax = max(tmin, min(t1, t2)), min(tmax, max(t1, t2))
+            tmin, tmax = _slab(px, py, pz, ix, iy, iz, lo, hi, node)
             if tmax < max(tmin, 0.0) or tmin >= limit:
                 continue
             if left[node] >= 0:
@@ -454,23 +456,7 @@ def _blocked(origin, targets, clearance, tri, lo, hi, left, start, count):
                 top += 2
                 continue
             for t in range(start[node], start[node] + count[node]):
-                a, b, c = tri[t, 0], tri[t, 1], tri[t, 2]
-                e1x, e1y, e1z = b[0] - a[0], b[1] - a[1], b[2] - a[2]
-                e2x, e2y, e2z = c[0] - a[0], c[1] - a[1], c[2] - a[2]
-                hx, hy, hz = dy * e2z - dz * e2y, dz * e2x - dx * e2z, dx * e2y - dy * e2x
-                det = e1x * hx + e1y * hy + e1z * hz
-                if det == 0.0:
-                    continue
-                inv = 1.0 / det
-                sx, sy, sz = px - a[0], py - a[1], pz - a[2]
-                u = (sx * hx + sy * hy + sz * hz) * inv
-                if u < 0.0 or u > 1.0:
-                    continue
-                qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
-                v = (dx * qx + dy * qy + dz * qz) * inv
-                if v < 0.0 or u + v > 1.0:
-                    continue
-                at = (e2x * qx + e2y * qy + e2z * qz) * inv
+                at = _ray_triangle(px, py, pz, dx, dy, dz, tri[t, 0], tri[t, 1], tri[t, 2])
                 if 0.0 < at < limit:
                     out[i] = True
                     break
@@ -542,17 +528,61 @@ def _winding(points, directions, tri, lo, hi, left, start, count):
     return w, settled
 
 
+@nb.njit(inline="always")
+def _separated(p, q):
+    """Whether triangles ``p`` and ``q`` (each ``(3, 3)``) are apart by more than 1e-12 m along
+    one of the 11 axes that separate any two disjoint triangles (the two normals and the 9
+    cross products of their edges): False where they may touch."""
+    axes = np.empty((11, 3))
+    for which, t in ((0, p), (1, q)):
+        e1 = t[1] - t[0]
+        e2 = t[2] - t[0]
+        axes[which, 0] = e1[1] * e2[2] - e1[2] * e2[1]
+        axes[which, 1] = e1[2] * e2[0] - e1[0] * e2[2]
+        axes[which, 2] = e1[0] * e2[1] - e1[1] * e2[0]
+    k = 2
+    for i in range(3):
+        ep = p[(i + 1) % 3] - p[i]
+        for j in range(3):
+            eq = q[(j + 1) % 3] - q[j]
+            axes[k, 0] = ep[1] * eq[2] - ep[2] * eq[1]
+            axes[k, 1] = ep[2] * eq[0] - ep[0] * eq[2]
+            axes[k, 2] = ep[0] * eq[1] - ep[1] * eq[0]
+            k += 1
+    for k in range(11):
+        length = np.sqrt(axes[k, 0] ** 2 + axes[k, 1] ** 2 + axes[k, 2] ** 2)
+        if length < 1e-300:
+            continue
+        p_lo, p_hi, q_lo, q_hi = np.inf, -np.inf, np.inf, -np.inf
+        for v in range(3):
+            x = (p[v, 0] * axes[k, 0] + p[v, 1] * axes[k, 1] + p[v, 2] * axes[k, 2]) / length
+            p_lo, p_hi = min(p_lo, x), max(p_hi, x)
+            y = (q[v, 0] * axes[k, 0] + q[v, 1] * axes[k, 1] + q[v, 2] * axes[k, 2]) / length
+            q_lo, q_hi = min(q_lo, y), max(q_hi, y)
+        if p_hi < q_lo - 1e-12 or q_hi < p_lo - 1e-12:
+            return True
+    return False
+
+
 @nb.njit(parallel=True, cache=True)
 def _sub_winding(faces, anchor_w, weights, offset, tri, lo, hi, left, start, count):
     """Winding number ``(f, s)`` of the centroid of each of the ``s`` sub-triangles (barycentric
     corner ``weights (s, 3, 3)``) of each triangle ``faces (f, 3, 3)``, moved ``offset`` m off
     its outer side, from the triangle's own centroid so moved (``anchor_w (f,)``): less the signed
     count of faces each short segment between the two crosses. The faces that can cross one are
-    gathered once per triangle (those whose box meets the triangle's). ``settled (f, s)`` is False
-    where a count cannot be trusted."""
+    gathered once per triangle (those whose box meets the triangle's). Every segment lies in the
+    triangle shrunk about its centroid to hold just the sub-centroids and moved off like them;
+    where no gathered face meets that (a separating axis), no segment is crossed and every
+    sub-triangle has the centroid's winding number. ``settled (f, s)`` is False where a count
+    cannot be trusted."""
     nf, ns = len(faces), len(weights)
     w = np.zeros((nf, ns))
     settled = np.zeros((nf, ns), np.bool_)
+    smallest = 1.0                               # the least barycentric coordinate of a sub-centroid
+    for s in range(ns):
+        for k in range(3):
+            smallest = min(smallest, (weights[s, 0, k] + weights[s, 1, k] + weights[s, 2, k]) / 3.0)
+    shrink = 1.0 - 3.0 * smallest
     for f in nb.prange(nf):
         a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
         nx = (b[1] - a[1]) * (c[2] - a[2]) - (b[2] - a[2]) * (c[1] - a[1])
@@ -582,6 +612,20 @@ def _sub_winding(faces, anchor_w, weights, offset, tri, lo, hi, left, start, cou
             else:
                 for t in range(start[node], start[node] + count[node]):
                     near.append(t)
+        hull = np.empty((3, 3))                  # the shrunk, moved-off triangle that holds every segment
+        for v in range(3):
+            for k in range(3):
+                centre = (a[k] + b[k] + c[k]) / 3.0
+                hull[v, k] = centre + shrink * (faces[f, v, k] - centre) + (nx, ny, nz)[k]
+        clear = True
+        for t in near:
+            if not _separated(hull, tri[t]):
+                clear = False
+                break
+        if clear:
+            for s in range(ns):
+                w[f, s], settled[f, s] = anchor_w[f], True
+            continue
         for s in range(ns):
             px = py = pz = 0.0
             for k in range(3):

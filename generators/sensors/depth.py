@@ -162,6 +162,47 @@ def _window_rays(r0, r1, c0, c1, fx, fy, cx, cy, z_max, pose):
 
 
 @nb.njit(cache=True)
+def _hits(idx, r0, c0, width, origin, directions, hit_t, face, normals):
+    """Per hit pixel (``idx`` into the window, row-major, ``width`` columns from ``(r0, c0)``):
+    its row and column, the surface point ``origin + t d`` its ray hit, and the incidence (rad)
+    between the ray and the hit face's normal."""
+    n = len(idx)
+    rows = np.empty(n, np.int64)
+    cols = np.empty(n, np.int64)
+    surface = np.empty((n, 3))
+    theta = np.empty(n)
+    for i in range(n):
+        p = idx[i]
+        rows[i], cols[i] = r0 + p // width, c0 + p % width
+        f = face[p]
+        cos = 0.0
+        for k in range(3):
+            surface[i, k] = origin[k] + directions[p, k] * hit_t[p]
+            cos += normals[f, k] * directions[p, k]
+        theta[i] = np.arccos(min(max(abs(cos), 0.0), 1.0))
+    return rows, cols, surface, theta
+
+
+@nb.njit(cache=True)
+def _unproject(mu, mv, z, valid, rows, cols, fx, fy, cx, cy, pose):
+    """World points ``(M, 3)`` of the valid measurements (pixel coordinates ``mu, mv``, depth
+    ``z``) and the ``(row, column)`` ``(M, 2)`` each was measured in."""
+    m = int(valid.sum())
+    points = np.empty((m, 3))
+    pixels = np.empty((m, 2), np.int64)
+    j = 0
+    for i in range(len(z)):
+        if not valid[i]:
+            continue
+        local = ((mu[i] - cx) / fx * z[i], (mv[i] - cy) / fy * z[i], z[i])
+        for k in range(3):
+            points[j, k] = local[0] * pose[k, 0] + local[1] * pose[k, 1] + local[2] * pose[k, 2] + pose[k, 3]
+        pixels[j, 0], pixels[j, 1] = rows[i], cols[i]
+        j += 1
+    return points, pixels
+
+
+@nb.njit(cache=True)
 def _jumps(depth):
     """Per pixel of ``depth (h, w)``: the largest depth difference to its 8 neighbours and the
     largest neighbouring depth (the image border counts as the pixel itself)."""
@@ -203,11 +244,9 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     jump, far = jump.ravel()[hit], far.ravel()[hit]
 
     idx = np.flatnonzero(hit)
-    rows, cols = r0 + idx // (c1 - c0), c0 + idx % (c1 - c0)
     z_true = depth[idx]
-    surface = pose[:3, 3] + directions[idx] * hit_t[idx, None]
-    cos_inc = np.abs(np.einsum("nd,nd->n", caster.normals[face[idx]], directions[idx]))
-    theta = np.arccos(np.clip(cos_inc, 0.0, 1.0))
+    rows, cols, surface, theta = _hits(idx, r0, c0, c1 - c0, np.ascontiguousarray(pose[:3, 3]), directions, hit_t, face,
+                                       caster.normals)
     n = len(idx)
     dropped = rng.random(n) < dropout_probability(theta)
     edge = jump > EDGE_JUMP_M
@@ -228,9 +267,8 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     valid = ((~dropped & ~edge) | flying) & (z >= camera.z_min) & (z <= camera.z_max)
     if camera.kind == "stereo":
         valid &= _seen_from_second_origin(caster, camera, pose, surface, valid)
-    local = np.stack([(mu - camera.cx) / camera.fx * z, (mv - camera.cy) / camera.fy * z, z], axis=1)[valid]
-    points = local @ pose[:3, :3].T + pose[:3, 3]
-    pixels = np.stack([rows, cols], axis=1)[valid]
+    points, pixels = _unproject(mu, mv, z, valid, rows, cols, camera.fx, camera.fy, camera.cx, camera.cy,
+                                np.ascontiguousarray(pose, np.float64))
     return DepthView(points=points, pixels=pixels, surface=surface, hit_pixels=n, valid_pixels=int(valid.sum()))
 
 
