@@ -25,15 +25,14 @@ from benchmark.profilers import warp_kernels
 
 @dataclass(frozen=True)
 class Peer:
-    """A peer engine: ``name``, the PyPI package it needs, how it signs, how many threads it
-    runs, ``run(vertices, faces, points) -> signed distance (N,)``, and whether its magnitude is
+    """A peer engine: ``name``, the PyPI package it needs, how it signs,
+    ``run(vertices, faces, points) -> signed distance (N,)``, and whether its magnitude is
     the distance to the nearest triangle (libigl's fast-winding ``signed_distance`` multiplies it
     by 1 - 2w, which is not the distance where w is not exactly 0 or 1)."""
 
     name: str
     package: str
     sign: str
-    threads: str
     run: Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
     nearest_magnitude: bool = True
 
@@ -111,14 +110,14 @@ def _warp(vertices, faces, points):
 
 
 PEERS: tuple[Peer, ...] = (
-    Peer("trimesh", "trimesh", "ray tests (contains)", "1", _trimesh),
-    Peer("libigl pseudonormal", "libigl", "pseudonormal", "all cores", _igl("SIGNED_DISTANCE_TYPE_PSEUDONORMAL")),
-    Peer("libigl fast winding", "libigl", "fast winding number", "all cores", _igl("SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER"),
+    Peer("trimesh", "trimesh", "ray tests (contains)", _trimesh),
+    Peer("libigl pseudonormal", "libigl", "pseudonormal", _igl("SIGNED_DISTANCE_TYPE_PSEUDONORMAL")),
+    Peer("libigl fast winding", "libigl", "fast winding number", _igl("SIGNED_DISTANCE_TYPE_FAST_WINDING_NUMBER"),
          nearest_magnitude=False),
-    Peer("open3d RaycastingScene", "open3d", "ray parity", "all cores", _open3d),
-    Peer("fcpw + libigl fwn", "fcpw", "fast winding number", "1 + all cores", _fcpw_winding),
-    Peer("fcpw contains", "fcpw", "ray parity", "1", _fcpw_contains),
-    Peer("warp mesh_query_point", "warp", "pseudonormal", "1", _warp),
+    Peer("open3d RaycastingScene", "open3d", "ray parity", _open3d),
+    Peer("fcpw + libigl fwn", "fcpw", "fast winding number", _fcpw_winding),
+    Peer("fcpw contains", "fcpw", "ray parity", _fcpw_contains),
+    Peer("warp mesh_query_point", "warp", "pseudonormal", _warp),
 )
 
 
