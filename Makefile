@@ -3,6 +3,9 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 DEMO_OUT := data
+# The demo cuts each timing figure after 2 s (never below 3 timed runs); the leaderboard's records
+# use evaluate's default of 10 s.
+DEMO_TIMING := --time-budget 2
 
 .PHONY: install demo test bench clean
 
@@ -18,7 +21,7 @@ demo: $(PY)
 	$(PY) cli.py generate --dataset synthetic --out $(DEMO_OUT) --workers 2
 	$(PY) cli.py validate --data $(DEMO_OUT)/synthetic/1.5.0
 	$(PY) cli.py show --data $(DEMO_OUT)/synthetic/1.5.0 --out $(DEMO_OUT)/synthetic/1.5.0/samples.png
-	$(PY) cli.py evaluate --method all --data $(DEMO_OUT)/synthetic/1.5.0 --sizes 1000,20000 --out $(DEMO_OUT)/results
+	$(PY) cli.py evaluate --method all --data $(DEMO_OUT)/synthetic/1.5.0 --sizes 1000,20000 $(DEMO_TIMING) --out $(DEMO_OUT)/results
 	$(PY) cli.py leaderboard --results $(DEMO_OUT)/results --data $(DEMO_OUT)/synthetic/1.5.0 --out $(DEMO_OUT)/leaderboard
 	@echo "picture: $(DEMO_OUT)/synthetic/1.5.0/samples.png; result records: $(DEMO_OUT)/results/"
 	@echo "leaderboard: $(DEMO_OUT)/leaderboard/index.html (opens offline) and $(DEMO_OUT)/leaderboard/LEADERBOARD.md"

@@ -13,7 +13,7 @@ import numpy as np
 
 from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
 from benchmark.evaluate import predict, trust_of
-from benchmark.records import environment, method_block, read_predictions, write_checked
+from benchmark.records import environment, method_block, people, read_predictions, write_checked
 from benchmark.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
 from core.errors import UserError
 from core.files import file_sha256, write_npz
@@ -42,9 +42,11 @@ class CalibrationProtocol:
                 "alphas": list(self.alphas), "safety_range_m": SAFETY_RANGE_M}
 
 
-def load_splits(root: Path, observation: str, protocol: CalibrationProtocol, check: bool = True) -> tuple[EvalSet, EvalSet]:
-    """The calibration (val) and test frames of ``protocol`` under ``observation``."""
-    return tuple(load_eval_set(root, split=split, frames=frames, queries=protocol.queries, seed=protocol.seed,
+def load_splits(root: Path, observation: str, protocol: CalibrationProtocol, check: bool = True,
+                load=load_eval_set) -> tuple[EvalSet, EvalSet]:
+    """The calibration (val) and test frames of ``protocol`` under ``observation``, read by
+    ``load`` (:func:`dataset.frames.load_eval_set` or a caller's memo of it)."""
+    return tuple(load(root, split=split, frames=frames, queries=protocol.queries, seed=protocol.seed,
                                check=check and split == "val", observation=observation)
                  for split, frames in (("val", protocol.calibration_frames), ("test", protocol.test_frames)))
 
@@ -91,7 +93,8 @@ def run_calibration(name: str, val: EvalSet, test: EvalSet, protocol: Calibratio
         "kind": "calibration",
         "isolation": trust.isolation,
         "method": block,
-        "dataset": {k: test.dataset[k] for k in ("name", "version", "content_hash", "observation")},
+        "dataset": {**{k: test.dataset[k] for k in ("name", "version", "content_hash", "observation")},
+                    "people": {"val": people(val), "test": people(test)}},
         "protocol": protocol.to_dict(),
         "uncertainty": "val_spread" in predictions,
         "results": results_of(val, test, predictions, protocol.to_dict()),
@@ -120,9 +123,10 @@ def write_calibration(path: Path, record: dict, predictions: dict[str, np.ndarra
     return record
 
 
-def verify_calibration(path: Path, record: dict, data_root: Path) -> list[str]:
+def verify_calibration(path: Path, record: dict, data_root: Path, load=load_eval_set) -> list[str]:
     """What is wrong with a calibration record: its predictions file, its dataset, its frames,
-    and every figure recomputed from the stored predictions and the dataset's ground truth."""
+    and every figure recomputed from the stored predictions and the dataset's ground truth
+    (its frames read by ``load``, as in :func:`load_splits`)."""
     card = json.loads((Path(data_root) / "dataset.json").read_text())
     ds, problems = record["dataset"], []
     for key in ("name", "version", "content_hash"):
@@ -141,9 +145,12 @@ def verify_calibration(path: Path, record: dict, data_root: Path) -> list[str]:
     p = record["protocol"]
     protocol = CalibrationProtocol(p["calibration_frames"], p["test_frames"], p["queries_per_frame"], p["seed"],
                                    tuple(p["alphas"]))
-    val, test = load_splits(Path(data_root), ds["observation"], protocol, check=False)
+    val, test = load_splits(Path(data_root), ds["observation"], protocol, check=False, load=load)
     if list(stored["val_sample_ids"]) != val.sample_ids or list(stored["test_sample_ids"]) != test.sample_ids:
         return ["the frames in the predictions are not those the protocol selects from the dataset"]
+    if "people" in ds and ds["people"] != {"val": people(val), "test": people(test)}:
+        problems.append(f"dataset people: record {ds['people']}, the frames come from "
+                        f"{ {'val': people(val), 'test': people(test)} }")
     for split, data in (("val", val), ("test", test)):
         for key in (f"{split}_pred", f"{split}_spread"):
             if key in stored and (stored[key].shape != data.sdf.shape or stored[key].dtype.kind != "f"):

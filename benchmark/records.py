@@ -74,6 +74,12 @@ def method_block(method: SDFMethod) -> dict:
             "training_data": method.training_data()}
 
 
+def people(data) -> dict:
+    """How many distinct sequences (the units the intervals resample) and subjects the frames of
+    the eval set ``data`` come from: what the intervals can speak for."""
+    return {"sequences": len(set(data.sequence_ids)), "subjects": len(set(data.subject_ids))}
+
+
 def new_record(name: str, data, protocol: dict) -> dict:
     """A record with everything but the outcome (status, metrics, timing)."""
     return {
@@ -82,7 +88,7 @@ def new_record(name: str, data, protocol: dict) -> dict:
         "error": None,
         "method": {"name": name},
         "dataset": {**{k: data.dataset[k] for k in ("name", "version", "content_hash", "split", "observation")},
-                    "frames": len(data.sample_ids), "queries_per_frame": int(data.sdf.shape[1])},
+                    "frames": len(data.sample_ids), "queries_per_frame": int(data.sdf.shape[1]), **people(data)},
         "protocol": protocol,
         "metrics": None,
         "timing": None,

@@ -15,7 +15,6 @@ import numpy as np
 
 REPLICATES = 1000
 LEVEL = 0.95
-_CHUNK = 50          # replicates per weighted-percentile pass (memory: chunk x points)
 
 
 def replicate_weights(groups: np.ndarray, seed: int = 0, replicates: int = REPLICATES) -> np.ndarray:
@@ -50,19 +49,34 @@ def mean_ci(x: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> list[floa
 
 def weighted_percentiles(x: np.ndarray, groups: np.ndarray, weights: np.ndarray, q: float) -> np.ndarray:
     """``(replicates,)`` the ``q``-th percentile of ``x`` (N,) in each replicate: the smallest
-    value whose cumulative weight reaches q % of the replicate's total."""
+    value whose cumulative weight reaches q % of the replicate's total.
+
+    A point's weight is its group's, so the sorted values are cut into blocks of about sqrt(N)
+    whose group counts give every replicate's cumulative weight at each block's end (one
+    product); the block that reaches the target is then summed point by point. The weights are
+    whole draws, so every sum is exact and the answer is the one a full cumulative sum gives.
+    """
     out = np.full(len(weights), np.nan)
     if x.size == 0:
         return out
     order = np.argsort(x, kind="stable")
     xs, gs = x[order], groups[order]
-    for start in range(0, len(weights), _CHUNK):
-        w = weights[start:start + _CHUNK][:, gs]                          # (chunk, N)
-        cum = np.cumsum(w, axis=1)
-        total = cum[:, -1]
-        idx = np.argmax(cum >= (q / 100.0) * total[:, None], axis=1)
-        out[start:start + _CHUNK] = np.where(total > 0, xs[idx], np.nan)
-    return out
+    n, count = x.size, weights.shape[1]
+    step = max(1, int(np.sqrt(n)))
+    blocks = -(-n // step)
+    per_block = np.bincount(np.arange(n) // step * count + gs, minlength=blocks * count).reshape(blocks, count)
+    reached = np.cumsum(per_block, axis=0).astype(np.float64) @ weights.T           # (blocks, replicates)
+    total = reached[-1]
+    target = (q / 100.0) * total
+    block = np.argmax(reached >= target, axis=0)
+    replicate = np.arange(len(weights))
+    before = np.where(block > 0, reached[np.maximum(block - 1, 0), replicate], 0.0)
+    at = block[:, None] * step + np.arange(step)                                      # (replicates, step)
+    inside = at < n
+    running = before[:, None] + np.cumsum(np.where(inside, weights[replicate[:, None], gs[np.minimum(at, n - 1)]], 0.0),
+                                          axis=1)
+    position = block * step + np.argmax(running >= target[:, None], axis=1)
+    return np.where(total > 0, xs[np.minimum(position, n - 1)], np.nan)
 
 
 def accuracy_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> dict:

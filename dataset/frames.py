@@ -34,7 +34,8 @@ class EvalSet:
     ``ideal``); the ground truth: vertices ``(F, V, 3)`` or ``None``
     when the split stores no meshes, faces ``(Fc, 3)``, query_points ``(F, q, 3)``, sdf
     ``(F, q)`` ground truth, stratum ``(F, q)`` (0 near, 1 mid, 2 uniform); all float32/uint8.
-    ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample); ``identity``
+    ``sequence_ids[i]`` is frame i's sequence (the unit the intervals resample) and
+    ``subject_ids[i]`` its performer; ``identity``
     describes the whole split (:func:`dataset.leakage.identity_of`), for the leakage check
     of learned methods.
     """
@@ -42,6 +43,7 @@ class EvalSet:
     dataset: dict          # name, version, content_hash, split, observation
     sample_ids: list[str]
     sequence_ids: list[str]
+    subject_ids: list[str]
     identity: dict
     keypoints: np.ndarray
     keypoint_confidence: np.ndarray
@@ -69,7 +71,7 @@ class EvalSet:
         pick = list(frames)
         return dataclasses.replace(
             self, sample_ids=[self.sample_ids[i] for i in pick], sequence_ids=[self.sequence_ids[i] for i in pick],
-            keypoints=self.keypoints[pick], keypoint_confidence=self.keypoint_confidence[pick],
+            subject_ids=[self.subject_ids[i] for i in pick], keypoints=self.keypoints[pick], keypoint_confidence=self.keypoint_confidence[pick],
             surface_points=self.surface_points[pick], cameras=tuple(self.cameras[i] for i in pick),
             vertices=None if self.vertices is None else self.vertices[pick], query_points=self.query_points[pick],
             sdf=self.sdf[pick], stratum=self.stratum[pick])
@@ -160,7 +162,7 @@ def load_eval_set(root: Path, split: str = "test", frames: int = 100, queries: i
         dataset={"name": card["name"], "version": card["version"], "content_hash": card["content_hash"],
                  "split": split, "observation": observation},
         sample_ids=[m["sample_id"][i] for i in order], sequence_ids=[m["sequence_id"][i] for i in order],
-        identity=identity_of(card, m, split),
+        subject_ids=[m["subject"][i] for i in order], identity=identity_of(card, m, split),
         keypoints=arrays["keypoints"], keypoint_confidence=confidence, surface_points=arrays["surface_points"],
         cameras=cameras, vertices=arrays.get("vertices"),
         faces=read_only(faces), query_points=arrays["query_points"], sdf=arrays["sdf"],

@@ -12,6 +12,7 @@ from benchmark.calibration_record import verify_calibration
 from benchmark.records import read_predictions
 from core.errors import UserError
 from core.files import atomic_write
+from dataset.frames import EvalSet, load_eval_set
 from leaderboard.render import groups, markdown, page
 from leaderboard.rerun import rerun_record
 from leaderboard.verify import read_record, verify_record
@@ -58,6 +59,19 @@ def datasets_by_hash(data_dirs: list[Path]) -> dict[str, Path]:
     return found
 
 
+def eval_set_memo():
+    """:func:`dataset.frames.load_eval_set` remembering what it read: records of one dataset,
+    split, profile and protocol (every method of a run) share their frames, read once."""
+    read: dict[tuple, EvalSet] = {}
+
+    def load(root: Path, **options) -> EvalSet:
+        key = (str(Path(root).resolve()), tuple(sorted(options.items())))
+        if key not in read:
+            read[key] = load_eval_set(root, **options)
+        return read[key]
+    return load
+
+
 def isolation_of(record: dict) -> str:
     """Where a record's method ran (records from before the isolated runner ran in-process: ``none``)."""
     return (record.get("isolation") or {}).get("mode", "none")
@@ -74,6 +88,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     if out.exists() and any(not (p.is_file() and (p.suffix == ".png" or p.name in SITE_FILES)) for p in out.iterdir()):
         raise UserError(f"--out {out} holds files other than a rendered leaderboard; give an empty or new folder")
     by_hash = datasets_by_hash(data_dirs)
+    load = eval_set_memo()
     built, verified, studies = Built(), [], {"planning": [], "gradients": [], "calibration": []}
     slices: dict[int, object] = {}
     for path in record_files(results):
@@ -97,9 +112,9 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
             continue
         try:
             if kind == "calibration":
-                problems = verify_calibration(path, record, by_hash[d["content_hash"]])
+                problems = verify_calibration(path, record, by_hash[d["content_hash"]], load)
             else:
-                checked = verify_record(path, by_hash[d["content_hash"]])
+                checked = verify_record(path, by_hash[d["content_hash"]], load)
                 record, problems = checked.record, checked.problems
         except UserError as exc:                 # its dataset cannot be read as the record needs: this record alone
             problems = [str(exc)]

@@ -51,8 +51,12 @@ def observation_of(record: dict) -> str:
 
 
 def split_label(record: dict) -> str:
+    """``synthetic 1.5.0 test (hash12), 100 x 1000``, with the sequences and subjects the frames
+    come from where the record keeps them (``, 40 sequences of 10 subjects``)."""
     d = record["dataset"]
-    return f"{d['name']} {d['version']} {d['split']} ({d['content_hash'][:12]}), {d['frames']} x {d['queries_per_frame']}"
+    people = f", {d['sequences']} sequences of {d['subjects']} subjects" if "subjects" in d else ""
+    return (f"{d['name']} {d['version']} {d['split']} ({d['content_hash'][:12]}), {d['frames']} x "
+            f"{d['queries_per_frame']}{people}")
 
 
 def dataset_label(record: dict) -> str:
@@ -257,6 +261,12 @@ def gradient_section(record: dict) -> Section:
     return Section(heading, note, GRADIENT_COLUMNS, gradient_rows(record))
 
 
+def _people(record: dict, split: str) -> str:
+    """`` (40 sequences of 10 subjects)``: where a calibration record's ``split`` frames come from, if it says."""
+    p = record["dataset"].get("people", {}).get(split)
+    return f" ({p['sequences']} sequences of {p['subjects']} subjects)" if p else ""
+
+
 def calibration_sections(records: list[dict]) -> list[Section]:
     """One table per dataset, observation and alpha, every method's variants."""
     keyed: dict[tuple, list[dict]] = {}
@@ -271,8 +281,9 @@ def calibration_sections(records: list[dict]) -> list[Section]:
             out.append(Section(
                 f"Safety margins at alpha = {100 * alpha:g} %: {name} {version} ({content_hash[:12]}), observed by "
                 f"{observation}",
-                f"Split-conformal calibration (benchmark/calibration.py) on {p['calibration_frames']} val frames x "
-                f"{p['queries_per_frame']} queries, checked on {p['test_frames']} test frames: the violation is pred - "
+                f"Split-conformal calibration (benchmark/calibration.py) on {p['calibration_frames']} val frames"
+                f"{_people(rs[0], 'val')} x {p['queries_per_frame']} queries, checked on {p['test_frames']} test frames"
+                f"{_people(rs[0], 'test')}: the violation is pred - "
                 f"margin > gt within {p['safety_range_m']} m of the body; the clearance given up is the mean of gt - "
                 "(pred - margin) there; 95 % CIs over test sequences. Every figure recomputed from the predictions "
                 f"stored beside the record. Reproduce: `python cli.py calibrate --method NAME --data DIR "

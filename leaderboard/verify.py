@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.provenance import bound_dataset, changed_files
-from benchmark.records import read_predictions
+from benchmark.records import people, read_predictions
 from benchmark.timing import MIN_RUNS
 from core.errors import UserError
 from core.files import file_sha256
@@ -57,8 +57,9 @@ def read_record(path: Path) -> tuple[dict | None, list[str]]:
     return record, [f"schema: {e}" for e in schema_errors(SCHEMA_OF_KIND.get(kind, "result"), record)]
 
 
-def verify_record(path: Path, data_root: Path) -> Checked:
-    """Verify the record in ``path`` against the dataset in ``data_root``."""
+def verify_record(path: Path, data_root: Path, load=load_eval_set) -> Checked:
+    """Verify the record in ``path`` against the dataset in ``data_root`` (its frames read by
+    ``load``, :func:`dataset.frames.load_eval_set` or a caller's memo of it)."""
     path = Path(path)
     record, problems = read_record(path)
     if record is None or problems:
@@ -82,8 +83,10 @@ def verify_record(path: Path, data_root: Path) -> Checked:
     stored, unreadable = read_predictions(npz, ("sample_ids", "query_points", "sdf", "pred", "stratum"))
     if unreadable:
         return Checked(path, record, [unreadable])
-    data = load_eval_set(Path(data_root), split=ds["split"], frames=ds["frames"], queries=ds["queries_per_frame"],
+    data = load(Path(data_root), split=ds["split"], frames=ds["frames"], queries=ds["queries_per_frame"],
                          seed=record["protocol"]["seed"], check=False, observation=ds.get("observation", "ideal"))
+    problems += [f"dataset {key}: record {ds[key]}, the frames come from {n}" for key, n in people(data).items()
+                 if key in ds and ds[key] != n]
     if list(stored["sample_ids"]) != data.sample_ids:
         problems.append("the frames in the predictions are not those the protocol selects from the dataset")
     elif not np.array_equal(stored["query_points"], data.query_points):

@@ -111,6 +111,10 @@ def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_data
     (out / "tampered.json").write_text(json.dumps(tampered))
     problems = verify_calibration(out / "tampered.json", tampered, small_dataset)
     assert any("violation_rate" in p for p in problems)
+    tampered = json.loads(json.dumps(record))
+    tampered["dataset"]["people"]["test"]["subjects"] += 9                  # claims more people than it saw
+    (out / "tampered.json").write_text(json.dumps(tampered))
+    assert any("dataset people" in p for p in verify_calibration(out / "tampered.json", tampered, small_dataset))
 
     from leaderboard.build import build_leaderboard
 
@@ -119,6 +123,8 @@ def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_data
     assert not built.skipped and len(built.rendered) == 2
     text = built.markdown.read_text()
     assert "## Safety margins at alpha = 1 %" in text and "| skelshell-tof1 | tof-1 | normalised |" in text
+    people = record["dataset"]["people"]
+    assert f"val frames ({people['val']['sequences']} sequences of {people['val']['subjects']} subjects)" in text
 
     assert main(["calibrate", "--method", "capsules19", "--data", str(small_dataset), "--alpha", "2",
                  "--out", str(out)]) == 2

@@ -48,6 +48,11 @@ def test_verify_recomputes_and_catches_edits_and_swaps(results, small_dataset, t
     record["metrics"]["overall"]["mae"] *= 0.5
     (edited / "aabb.json").write_text(json.dumps(record))
     assert any("metrics.overall.mae" in p for p in verify_record(edited / "aabb.json", small_dataset).problems)
+    record = json.loads((results / "capsules19.json").read_text())
+    assert record["dataset"]["subjects"] == len(set(load_eval_set(small_dataset, frames=3, queries=200).subject_ids)) >= 1
+    record["dataset"]["subjects"] += 9                                          # more people than it was scored on
+    (edited / "capsules19.json").write_text(json.dumps(record))
+    assert any("dataset subjects" in p for p in verify_record(edited / "capsules19.json", small_dataset).problems)
     shutil.copy(edited / "capsules19.npz", edited / "nearest-point.npz")         # someone else's predictions
     assert any("sha256" in p for p in verify_record(edited / "nearest-point.json", small_dataset).problems)
     other = tmp_path / "other"
@@ -123,6 +128,8 @@ def test_leaderboard_renders_verified_records_and_skips_a_bad_one(results, small
     assert [p.name for p, _ in built.skipped] == ["broken.json"] and "schema" in built.skipped[0][1]
     text = (tmp_path / "LEADERBOARD.md").read_text()
     assert "sensor track" in text and all(f"`{m}`" in text for m in METHODS) and "broken.json" in text
+    people = record["dataset"]
+    assert f"3 x 200, {people['sequences']} sequences of {people['subjects']} subjects, observed by ideal" in text
     pngs = sorted(p.name for p in (tmp_path / "site").glob("*.png"))
     assert len(pngs) >= 4 and all(p.stat().st_size > 5000 for p in (tmp_path / "site").glob("*.png"))
     slices = [p for p in pngs if p.endswith("-slices.png")]        # one frontal slice per method

@@ -103,6 +103,21 @@ def test_sequence_bootstrap_equals_resampling_whole_sequences():
     assert ci["mae"][0] < point < ci["mae"][1]
 
 
+def test_weighted_percentile_of_each_replicate_is_that_of_its_repeated_points():
+    """Each replicate's percentile is the inverted-CDF percentile of its points repeated as
+    often as their sequence was drawn: sequences interleaved in value, ties, the far tail."""
+    from core.intervals import replicate_weights, weighted_percentiles
+
+    rng = np.random.default_rng(4)
+    groups = rng.integers(0, 9, 3000)
+    x = np.round(rng.gamma(2.0, 0.01, groups.size), 3)          # many ties
+    weights = replicate_weights(groups, seed=5, replicates=60)
+    for q in (50.0, 95.0, 99.9):
+        got = weighted_percentiles(x, groups, weights, q)
+        want = [np.percentile(np.repeat(x, w[groups].astype(int)), q, method="inverted_cdf") for w in weights]
+        np.testing.assert_array_equal(got, want)
+
+
 def test_intervals_are_wide_across_sequences_and_tight_within_one():
     """Points of one sequence are one draw: an interval over 1 sequence has no width, and 5
     sequences of different error give a wide one however many points each holds."""

@@ -1,20 +1,26 @@
-"""Body models: pose + shape -> closed posed mesh + the 32 keypoints (float32, metres, z up)."""
+"""Body models: pose + shape -> closed posed mesh + the 32 keypoints (float32, metres, z up).
+
+Each model is named by its class (``module:Class``) and imported when it is built, as the
+method registry does (:mod:`baselines.registry`): the models need torch, and naming them
+needs nothing.
+"""
+
+import importlib
 
 from core.errors import UserError
-from generators.bodies.anny_body import AnnyBody
 from generators.bodies.base import BodyBatch, BodyModel
-from generators.bodies.smplh_body import SMPLHBody
 
-BODY_MODELS = ("anny", "smplh")
+BODY_CLASSES = {"anny": "generators.bodies.anny_body:AnnyBody", "smplh": "generators.bodies.smplh_body:SMPLHBody"}
+BODY_MODELS = tuple(BODY_CLASSES)
 
 
 def load_body_model(name: str, smplh_dir: str | None = None) -> BodyModel:
     """The body model registered under ``name`` (``smplh`` from the user's files in ``smplh_dir``)."""
-    if name == "anny":
-        return AnnyBody()
-    if name == "smplh":
-        return SMPLHBody(smplh_dir)
-    raise UserError(f"unknown body model {name!r}; choose one of: {', '.join(BODY_MODELS)}")
+    if name not in BODY_CLASSES:
+        raise UserError(f"unknown body model {name!r}; choose one of: {', '.join(BODY_MODELS)}")
+    module, cls = BODY_CLASSES[name].split(":")
+    model = getattr(importlib.import_module(module), cls)
+    return model(smplh_dir) if name == "smplh" else model()
 
 
 __all__ = ["BodyBatch", "BodyModel", "BODY_MODELS", "load_body_model"]
