@@ -148,9 +148,9 @@ def verify_calibration(path: Path, record: dict, data_root: Path, load=load_eval
     val, test = load_splits(Path(data_root), ds["observation"], protocol, check=False, load=load)
     if list(stored["val_sample_ids"]) != val.sample_ids or list(stored["test_sample_ids"]) != test.sample_ids:
         return ["the frames in the predictions are not those the protocol selects from the dataset"]
-    if "people" in ds and ds["people"] != {"val": people(val), "test": people(test)}:
-        problems.append(f"dataset people: record {ds['people']}, the frames come from "
-                        f"{ {'val': people(val), 'test': people(test)} }")
+    counted = {"val": people(val), "test": people(test)}
+    if "people" in ds and ds["people"] != counted:
+        problems.append(f"dataset people: record {ds['people']}, the frames come from {counted}")
     for split, data in (("val", val), ("test", test)):
         for key in (f"{split}_pred", f"{split}_spread"):
             if key in stored and (stored[key].shape != data.sdf.shape or stored[key].dtype.kind != "f"):

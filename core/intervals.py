@@ -76,7 +76,7 @@ def weighted_percentiles(x: np.ndarray, groups: np.ndarray, weights: np.ndarray,
     running = before[:, None] + np.cumsum(np.where(inside, weights[replicate[:, None], gs[np.minimum(at, n - 1)]], 0.0),
                                           axis=1)
     position = block * step + np.argmax(running >= target[:, None], axis=1)
-    return np.where(total > 0, xs[np.minimum(position, n - 1)], np.nan)
+    return np.where(total > 0, xs[position], np.nan)
 
 
 def accuracy_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> dict:

@@ -54,9 +54,14 @@ def split_label(record: dict) -> str:
     """``synthetic 1.5.0 test (hash12), 100 x 1000``, with the sequences and subjects the frames
     come from where the record keeps them (``, 40 sequences of 10 subjects``)."""
     d = record["dataset"]
-    people = f", {d['sequences']} sequences of {d['subjects']} subjects" if "subjects" in d else ""
+    people = f", {people_text(d)}" if "subjects" in d else ""
     return (f"{d['name']} {d['version']} {d['split']} ({d['content_hash'][:12]}), {d['frames']} x "
             f"{d['queries_per_frame']}{people}")
+
+
+def people_text(counts: dict) -> str:
+    """``40 sequences of 10 subjects``, from ``{"sequences": 40, "subjects": 10}``."""
+    return f"{counts['sequences']} sequences of {counts['subjects']} subjects"
 
 
 def dataset_label(record: dict) -> str:
@@ -264,7 +269,7 @@ def gradient_section(record: dict) -> Section:
 def _people(record: dict, split: str) -> str:
     """`` (40 sequences of 10 subjects)``: where a calibration record's ``split`` frames come from, if it says."""
     p = record["dataset"].get("people", {}).get(split)
-    return f" ({p['sequences']} sequences of {p['subjects']} subjects)" if p else ""
+    return f" ({people_text(p)})" if p else ""
 
 
 def calibration_sections(records: list[dict]) -> list[Section]:
