@@ -140,7 +140,7 @@ class MeshSDF:
         if not np.isfinite(vertices).all():
             raise ValueError("mesh vertices hold NaN or infinite values")
         faces = np.ascontiguousarray(faces, dtype=np.int64)
-        triangles = vertices[faces]
+        triangles = vertices.take(faces.reshape(-1), axis=0).reshape(-1, 3, 3)   # 4x vertices[faces]
         check_outward(vertices, faces, float(mesh_bvh.signed_volume(triangles)))
         self.bvh = TriangleBVH(triangles)
         self.winding_number = WindingNumber(vertices, faces, self.bvh)
@@ -148,7 +148,6 @@ class MeshSDF:
         self._state = np.zeros(len(self.faces), dtype=np.uint8)   # per face: 0 unknown, 1 exposed, 2 buried
         self._anchor_w = np.full(len(self.faces), np.nan)          # per face: w just off its centroid, once tested
         self._exposed_parts: dict[int, np.ndarray] = {}            # face -> its exposed sub-triangles (k, 3, 3)
-        self._vertex_faces = None                                  # (V, F) incidence, on first need
 
     def unsigned(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` float64 exact distance to the nearest triangle (buried ones included)."""
@@ -173,15 +172,11 @@ class MeshSDF:
         return w > 0.5
 
     def _neighbours(self, faces: np.ndarray) -> np.ndarray:
-        """The faces that share a vertex with any of ``faces`` (``faces`` among them)."""
-        if self._vertex_faces is None:
-            import scipy.sparse as sp
-
-            n = len(self.faces)
-            self._vertex_faces = sp.csr_matrix((np.ones(3 * n, dtype=bool), (self.faces.ravel(), np.repeat(np.arange(n), 3))),
-                                               shape=(len(self.vertices), n))
-        rows = self._vertex_faces[np.unique(self.faces[faces])]
-        return np.unique(rows.indices)
+        """The faces that share a vertex with any of ``faces`` (``faces`` among them), sorted."""
+        touched = np.zeros(len(self.vertices), dtype=bool)
+        touched[self.faces[faces]] = True
+        f = self.faces
+        return np.flatnonzero(touched[f[:, 0]] | touched[f[:, 1]] | touched[f[:, 2]])
 
     def _grow_buried(self, seeds: np.ndarray) -> None:
         """Classify the faces of the buried regions that hold ``seeds`` (and the ring of exposed

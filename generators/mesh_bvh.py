@@ -2,8 +2,9 @@
 the depth cameras need, compiled with numba: nearest triangle, winding number, triangles within
 a radius, first hit of a ray; and a z-buffer rasteriser for the rays of a camera's pixels.
 
-* Build: the triangles are sorted along the Morton curve of their centroids and split in
-  halves down to leaves of :data:`LEAF` triangles; boxes are the exact float64 bounds.
+* Build: each node's triangles are split at the middle of the longest axis of their centroids'
+  box, down to leaves of :data:`LEAF` triangles, the nodes of one level in parallel; boxes are
+  the exact float64 bounds.
 * :meth:`TriangleBVH.nearest`: exact point-triangle distance (Ericson, *Real-Time Collision
   Detection*, 5.1.5) to the nearest triangle, its index and the nearest point.
 * :meth:`TriangleBVH.winding_number`: the generalised winding number of a closed mesh, an
@@ -97,14 +98,14 @@ def morton_order(points: np.ndarray) -> np.ndarray:
     return np.argsort(_morton_codes(np.ascontiguousarray(points, np.float64)), kind="stable")
 
 
-@nb.njit(cache=True)
+@nb.njit(parallel=True, cache=True)
 def _triangle_boxes(tri):
     """Per triangle of ``tri (F, 3, 3)``: its box ``lo, hi (F, 3)`` and centroid ``(F, 3)``."""
     n = len(tri)
     lo = np.empty((n, 3))
     hi = np.empty((n, 3))
     centre = np.empty((n, 3))
-    for t in range(n):
+    for t in nb.prange(n):
         for k in range(3):
             a, b, c = tri[t, 0, k], tri[t, 1, k], tri[t, 2, k]
             lo[t, k] = min(a, b, c)
@@ -113,13 +114,47 @@ def _triangle_boxes(tri):
     return lo, hi, centre
 
 
-@nb.njit(cache=True)
+@nb.njit(inline="always")
+def _split(idx, cen, s, c, leaf):
+    """Partition the centroids ``cen[s:s + c]`` (and ``idx`` with them) at the middle of the
+    longest axis of their box (by count where that leaves one side empty): the size of the
+    first half, or 0 for a leaf (``c <= leaf``)."""
+    if c <= leaf:
+        return 0
+    x0 = x1 = cen[s, 0]
+    y0 = y1 = cen[s, 1]
+    z0 = z1 = cen[s, 2]
+    for t in range(s + 1, s + c):
+        x0, x1 = min(x0, cen[t, 0]), max(x1, cen[t, 0])
+        y0, y1 = min(y0, cen[t, 1]), max(y1, cen[t, 1])
+        z0, z1 = min(z0, cen[t, 2]), max(z1, cen[t, 2])
+    axis, mid = 0, 0.5 * (x0 + x1)
+    if y1 - y0 > x1 - x0 and y1 - y0 >= z1 - z0:
+        axis, mid = 1, 0.5 * (y0 + y1)
+    elif z1 - z0 > x1 - x0 and z1 - z0 > y1 - y0:
+        axis, mid = 2, 0.5 * (z0 + z1)
+    j = s
+    for t in range(s, s + c):
+        if cen[t, axis] < mid:
+            idx[t], idx[j] = idx[j], idx[t]
+            for k in range(3):
+                cen[t, k], cen[j, k] = cen[j, k], cen[t, k]
+            j += 1
+    half = j - s
+    if half == 0 or half == c:
+        half = c // 2
+    return half
+
+
+@nb.njit(parallel=True, cache=True)
 def _build(centre, tri_lo, tri_hi, leaf):
     """The tree: each node's triangles split in two at the middle of the longest axis of their
     centroids' box (at the median where that leaves one side empty), down to leaves of at most
     ``leaf``. Returns the triangle order and the nodes ``(lo (M, 3), hi (M, 3), left (M,),
     start (M,), count (M,))``: an inner node's children are ``left`` and ``left + 1``; a leaf
-    holds ``order[start:start + count]``."""
+    holds ``order[start:start + count]``. Nodes are numbered breadth first; the nodes of one
+    level own disjoint ranges of the triangles, so they are split in parallel and their
+    children numbered in order afterwards (the same tree whatever the thread count)."""
     n = len(centre)
     idx = np.arange(n)
     cen = centre.copy()                   # the centroids in the order of idx, swapped with it
@@ -127,39 +162,21 @@ def _build(centre, tri_lo, tri_hi, leaf):
     start = np.empty(cap, np.int64)
     count = np.empty(cap, np.int64)
     left = np.full(cap, -1, np.int64)
+    halves = np.zeros(cap, np.int64)
     start[0], count[0] = 0, n
-    made = 1
-    i = 0
-    while i < made:                       # breadth first: children always come after their parent
-        s, c = start[i], count[i]
-        if c > leaf:
-            x0 = x1 = cen[s, 0]
-            y0 = y1 = cen[s, 1]
-            z0 = z1 = cen[s, 2]
-            for t in range(s + 1, s + c):
-                x0, x1 = min(x0, cen[t, 0]), max(x1, cen[t, 0])
-                y0, y1 = min(y0, cen[t, 1]), max(y1, cen[t, 1])
-                z0, z1 = min(z0, cen[t, 2]), max(z1, cen[t, 2])
-            axis, mid = 0, 0.5 * (x0 + x1)
-            if y1 - y0 > x1 - x0 and y1 - y0 >= z1 - z0:
-                axis, mid = 1, 0.5 * (y0 + y1)
-            elif z1 - z0 > x1 - x0 and z1 - z0 > y1 - y0:
-                axis, mid = 2, 0.5 * (z0 + z1)
-            j = s
-            for t in range(s, s + c):
-                if cen[t, axis] < mid:
-                    idx[t], idx[j] = idx[j], idx[t]
-                    for k in range(3):
-                        cen[t, k], cen[j, k] = cen[j, k], cen[t, k]
-                    j += 1
-            half = j - s
-            if half == 0 or half == c:    # all centroids equal along the axis: split by count
-                half = c // 2
-            left[i] = made
-            start[made], count[made] = s, half
-            start[made + 1], count[made + 1] = s + half, c - half
-            made += 2
-        i += 1
+    first, made = 0, 1
+    while first < made:                   # one level of the tree: nodes first .. made - 1
+        for i in nb.prange(first, made):
+            halves[i] = _split(idx, cen, start[i], count[i], leaf)
+        end = made
+        for i in range(first, end):
+            half = halves[i]
+            if half > 0:
+                left[i] = made
+                start[made], count[made] = start[i], half
+                start[made + 1], count[made + 1] = start[i] + half, count[i] - half
+                made += 2
+        first = end
     lo = np.empty((made, 3))
     hi = np.empty((made, 3))
     for i in range(made - 1, -1, -1):
@@ -179,13 +196,13 @@ def _build(centre, tri_lo, tri_hi, leaf):
     return idx, lo[:made].copy(), hi[:made].copy(), left[:made].copy(), start[:made].copy(), count[:made].copy()
 
 
-@nb.njit(cache=True)
+@nb.njit(parallel=True, cache=True)
 def _build_tree(tri, leaf):
     """:func:`_build` over ``tri (F, 3, 3)``: the order, the triangles in that order and the nodes."""
     lo, hi, centre = _triangle_boxes(tri)
     order, nlo, nhi, left, start, count = _build(centre, lo, hi, leaf)
     ordered = np.empty_like(tri)
-    for t in range(len(order)):
+    for t in nb.prange(len(order)):
         ordered[t] = tri[order[t]]
     return order, ordered, nlo, nhi, left, start, count
 

@@ -214,8 +214,11 @@ def test_the_tree_finds_libigls_nearest_distance_and_exact_winding_number(anny_b
 
 
 def test_the_same_values_whatever_the_thread_count(anny_body):
+    """The tree (built level by level in parallel) and the values are the same bytes on one
+    thread and on all."""
     import numba
 
+    from generators.mesh_bvh import TriangleBVH
     from generators.sampling import SurfaceSampler, sample_queries
 
     vertices, faces = _posed_overlapping(anny_body), anny_body.faces
@@ -223,9 +226,11 @@ def test_the_same_values_whatever_the_thread_count(anny_body):
     before = numba.get_num_threads()
     try:
         numba.set_num_threads(1)
-        one = MeshSDF(vertices, faces)(points)
+        one, tree_one = MeshSDF(vertices, faces)(points), TriangleBVH(vertices[faces])
         numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
-        many = MeshSDF(vertices, faces)(points)
+        many, tree_many = MeshSDF(vertices, faces)(points), TriangleBVH(vertices[faces])
     finally:
         numba.set_num_threads(before)
     assert np.array_equal(one, many)
+    assert np.array_equal(tree_one.order, tree_many.order)
+    assert all(np.array_equal(a, b) for a, b in zip(tree_one._nodes, tree_many._nodes))

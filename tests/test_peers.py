@@ -34,3 +34,19 @@ def test_a_peer_is_negative_inside_and_metric_on_a_sphere(peer, sphere):
         np.testing.assert_allclose(np.abs(d), ours, atol=1e-5)
     else:                                                  # scaled by 1 - 2w: off the distance by up to a millimetre
         assert not np.allclose(np.abs(d), ours, atol=1e-5)
+
+
+def test_the_peer_bench_times_the_engines_in_interleaved_rounds():
+    """Each round calls every engine twice in turn (the second call timed, warm); an engine too
+    slow to repeat is called once, in the first round; each reports its last answer."""
+    from benchmark.profilers.gt import timed_rounds
+
+    calls = []
+
+    def engine(name):
+        return lambda: calls.append(name) or np.full(2, len(calls), float)
+
+    out = timed_rounds({"a": engine("a"), "b": engine("b"), "slow": engine("slow")}, rounds=2, once=frozenset({"slow"}))
+    assert calls == ["a", "a", "b", "b", "slow", "a", "a", "b", "b"]
+    assert out["a"][0][0] == 7 and out["b"][0][0] == 9 and out["slow"][0][0] == 5
+    assert all(ms > 0 and busy >= 0 for _, ms, busy in out.values())

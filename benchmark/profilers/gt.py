@@ -6,13 +6,15 @@ and self-overlapping frames.
 Both run on the same posed Anny body (the procedural raise-arm motion, mid-clip) and the same
 stratified query points, in one process, one after the other for each query count: one
 warm-up call, then the median of :data:`benchmark.timing.MIN_RUNS` timed calls each (every call
-builds its trees anew, so repeating it memoises nothing). Where the body overlaps itself the
+builds its trees anew, so repeating it memoises nothing); the peers are timed in interleaved
+rounds instead (:func:`timed_rounds`). Where the body overlaps itself the
 two differ in depth by design: ours measures to the union's boundary, trimesh to the nearest
 triangle.
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -124,48 +126,65 @@ def peer_frame(motion: str, seed: int = 0) -> tuple[np.ndarray, np.ndarray, int]
     return vertices, body.faces, buried
 
 
-def _timed(run, runs: int = MIN_RUNS, warmup: bool = True) -> tuple[np.ndarray, float, float]:
-    """The answer of ``run()`` after one warm-up call (unless not ``warmup``), the median wall
-    time (ms) of ``runs`` calls and the CPU seconds per wall second over them."""
-    import time
+PEER_ROUNDS = 5          # timed rounds of the peer bench: every engine twice per round, the second call timed
 
-    answer = run() if warmup else None
-    walls, cpus = [], []
-    for _ in range(runs):
-        w, c = time.perf_counter(), time.process_time()
-        answer = run()
-        walls.append(time.perf_counter() - w)
-        cpus.append(time.process_time() - c)
-    return answer, 1000 * float(np.median(walls)), float(sum(cpus) / max(sum(walls), 1e-12))
+
+def _cpu_timed(run) -> tuple[np.ndarray, float, float]:
+    """``run()``'s answer, its wall time (s) and CPU time (s)."""
+    w, c = time.perf_counter(), time.process_time()
+    answer = run()
+    return answer, time.perf_counter() - w, time.process_time() - c
+
+
+def timed_rounds(runs: dict[str, object], rounds: int = PEER_ROUNDS, once: frozenset[str] = frozenset()
+                 ) -> dict[str, tuple[np.ndarray, float, float]]:
+    """Per engine of ``runs`` (name -> ``run()``): its answer, the median wall time (ms) of
+    ``rounds`` timed calls and the CPU seconds per wall second over them. Each round calls every
+    engine in turn, twice, and times the second call: the engine is timed warm, as it runs
+    frame after frame, and a drift in the machine's load reaches every engine alike. The
+    engines of ``once`` (too slow to repeat) are called once, in the first round."""
+    answers: dict[str, np.ndarray] = {}
+    walls: dict[str, list[float]] = {name: [] for name in runs}
+    cpus: dict[str, list[float]] = {name: [] for name in runs}
+    for r in range(rounds):
+        for name, run in runs.items():
+            if name in once and r:
+                continue
+            if name not in once:
+                run()
+            answers[name], wall, cpu = _cpu_timed(run)
+            walls[name].append(wall)
+            cpus[name].append(cpu)
+    return {name: (answers[name], 1000 * float(np.median(walls[name])), float(sum(cpus[name]) / max(sum(walls[name]), 1e-12)))
+            for name in runs}
 
 
 def run_peer_bench(sizes: tuple[int, ...] = PEER_SIZES, seed: int = 0, log=print) -> list[PeerRow]:
-    """Our engine and every installed peer on each of :data:`PEER_FRAMES`, at each query count."""
+    """Our engine and every installed peer on each of :data:`PEER_FRAMES`, at each query count,
+    timed in interleaved rounds (:func:`timed_rounds`)."""
     import numba
-
 
     missing = [p for p in PEERS if not available(p)]
     for peer in missing:
         log(f"skipped {peer.name}: {peer.package} is not installed (pip install -e '.[peers]')")
+    present = [p for p in PEERS if p not in missing]
+    signs = {"ours (exact-gt)": "winding number, union depth", **{p.name: p.sign for p in present}}
     rows = []
     for motion, kind in PEER_FRAMES:
         vertices, faces, buried = peer_frame(motion, seed)
         sampler = SurfaceSampler(vertices, faces)
         for n in sizes:
             points, _ = sample_queries(sampler, n, rng_for(seed, "bench-peers", motion, n))
-            ours, ms, busy = _timed(lambda: MeshSDF(vertices, faces, check=False)(points))
-            engines = [("ours (exact-gt)", "winding number, union depth", ours, ms, busy)]
-            for peer in PEERS:
-                if peer in missing:
-                    continue
-                slow = peer.name == "trimesh" and n > 5000                      # trimesh: ~24 s at 20K, once
-                d, p_ms, p_busy = _timed(lambda: peer.run(vertices, faces, points), 1 if slow else MIN_RUNS, not slow)
-                engines.append((peer.name, peer.sign, d, p_ms, p_busy))
+            runs = {"ours (exact-gt)": lambda: MeshSDF(vertices, faces, check=False)(points),
+                    **{p.name: (lambda p=p: p.run(vertices, faces, points)) for p in present}}
+            slow = frozenset({"trimesh"} if n > 5000 else ())                 # trimesh: ~21 s at 20K, once
+            timed = timed_rounds(runs, once=slow)
+            ours = timed["ours (exact-gt)"][0]
             both_inside = ours < 0
-            for name, sign, d, e_ms, e_busy in engines:
+            for name, (d, e_ms, e_busy) in timed.items():
                 inside = both_inside & (d < 0)
-                row = PeerRow(frame=motion, kind=kind, buried_faces=buried, queries=n, engine=name, sign=sign, ms=e_ms,
-                              cores_busy=e_busy, sign_disagreements=int((np.sign(d) != np.sign(ours)).sum()),
+                row = PeerRow(frame=motion, kind=kind, buried_faces=buried, queries=n, engine=name, sign=signs[name],
+                              ms=e_ms, cores_busy=e_busy, sign_disagreements=int((np.sign(d) != np.sign(ours)).sum()),
                               max_depth_difference_m=float(np.abs(d[inside] - ours[inside]).max(initial=0.0)),
                               max_abs_difference_m=float(np.abs(d - ours).max()))
                 log(f"{motion:>10} {kind:>16} {n:>6d} {name:>24} {e_ms:>9.1f} {e_busy:>5.2f} "
@@ -185,7 +204,7 @@ def run(options: BenchOptions, log=print) -> dict:
     if options.peers:
         log(PEER_HEADER)
         sizes = options.sizes if options.sizes != BenchOptions.sizes else PEER_SIZES
-        return {"bench": "gt-peers", "rows": [asdict(r) for r in run_peer_bench(sizes, options.seed, log)],
+        return {"bench": "gt-peers", "rounds": PEER_ROUNDS, "rows": [asdict(r) for r in run_peer_bench(sizes, options.seed, log)],
                 "environment": environment()}
     log(HEADER)
     return {"bench": "gt", "rows": [asdict(r) for r in run_gt_bench(options.sizes, seed=options.seed, log=log)]}
@@ -204,7 +223,8 @@ def markdown(payload: dict) -> str:
     table = markdown_table(("frame", "points", "engine", "sign", "ms", "x ours", "cores busy", "signs differ",
                             "depth Δ cm"), out)
     signed = [r for r in rows if not r["engine"].startswith("ours") and r["sign_disagreements"] == 0]
-    note = ("Times are the median of 3 calls after a warm-up (trimesh at 20K: one call), each from the mesh to the answer (structures "
+    note = (f"Times are the median of {payload.get('rounds', 3)} calls (trimesh at 20K: one call), timed in rounds that call every "
+            "engine twice in turn and time the second call (warm, as frame after frame); each call goes from the mesh to the answer (structures "
             "built anew); `cores busy` is CPU seconds per wall second. `signs differ`: points an engine signs "
             "otherwise than the winding number does; `depth Δ`: its largest difference from ours where both "
             "call a point inside (depth to the nearest triangle, buried or not, against depth to the union's "
