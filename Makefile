@@ -3,9 +3,9 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 DEMO_OUT := data
-# The demo cuts each timing figure after 2 s (never below 3 timed runs); the leaderboard's records
+# The demo cuts each timing figure after 1 s (never below 3 timed runs); the leaderboard's records
 # use evaluate's default of 10 s.
-DEMO_TIMING := --time-budget 2
+DEMO_TIMING := --time-budget 1
 
 .PHONY: install demo test bench clean
 

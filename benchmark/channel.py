@@ -1,5 +1,6 @@
 """The wire between the harness and a method's worker process: one message is a JSON header
-and the raw bytes of its arrays, over a pipe.
+and the raw bytes of its arrays, over a pipe, written with one ``writev`` and read through a
+buffer (:class:`Reader`), so that a small message costs one system call each way.
 
 Nothing is unpickled on either side: a header is JSON, an array is a dtype from
 :data:`DTYPES`, a shape and its bytes, and the reader checks each against the bytes it got. The
@@ -37,39 +38,62 @@ class ChannelTimeout(Exception):
     """No message within the deadline."""
 
 
-def _write_all(fd: int, data: bytes | memoryview, deadline: float | None) -> None:
-    view = memoryview(data)
-    while view:
-        if deadline is not None:
-            left = deadline - time.monotonic()
-            if left <= 0 or not select.select([], [fd], [], left)[1]:
-                raise ChannelTimeout("the other end stopped reading")
-        try:
-            view = view[os.write(fd, view[: 1 << 20]):]
-        except BlockingIOError:
-            continue
-        except (BrokenPipeError, OSError) as exc:
-            raise ChannelClosed(f"the pipe is closed ({exc})") from None
+IOV_MAX = 1024                   # buffers one writev takes at most (Linux)
+READ_BYTES = 1 << 20             # the most one read asks for
 
 
-def _read_exact(fd: int, count: int, deadline: float | None) -> bytes:
-    chunks, left = [], count
-    while left:
-        if deadline is not None:
-            wait = deadline - time.monotonic()
-            if wait <= 0 or not select.select([fd], [], [], wait)[0]:
-                raise ChannelTimeout("no answer in time")
+def _wait(fd: int, for_write: bool, deadline: float | None) -> None:
+    """Block until ``fd`` is ready (a non-blocking end), at most until ``deadline`` (``None``: for as long as it takes)."""
+    wait = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+    ready = select.select([], [fd], [], wait)[1] if for_write else select.select([fd], [], [], wait)[0]
+    if not ready:
+        raise ChannelTimeout("the other end stopped reading" if for_write else "no answer in time")
+
+
+def _write_all(fd: int, pieces: list, deadline: float | None) -> None:
+    """Write ``pieces`` (bytes-like) in order, as few system calls as the pipe takes: one
+    ``writev`` for a message that fits in the pipe's buffer."""
+    views = [memoryview(p).cast("B") for p in pieces]
+    views = [v for v in views if len(v)]
+    while views:
         try:
-            chunk = os.read(fd, min(left, 1 << 20))
+            written = os.writev(fd, views[:IOV_MAX])
         except BlockingIOError:
+            _wait(fd, True, deadline)
             continue
         except OSError as exc:
             raise ChannelClosed(f"the pipe is closed ({exc})") from None
-        if not chunk:
-            raise ChannelClosed("the other end closed the pipe")
-        chunks.append(chunk)
-        left -= len(chunk)
-    return b"".join(chunks)
+        while written:
+            if written >= len(views[0]):
+                written -= len(views.pop(0))
+            else:
+                views[0], written = views[0][written:], 0
+
+
+class Reader:
+    """The reading end of a pipe, buffered: a message that arrived whole is taken in one read.
+    ``deadline`` applies to a non-blocking end (the harness's); the worker's end blocks."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self._buffer = bytearray()
+
+    def take(self, count: int, deadline: float | None) -> bytearray:
+        """The next ``count`` bytes (a fresh, writable buffer)."""
+        while len(self._buffer) < count:
+            try:
+                chunk = os.read(self.fd, min(READ_BYTES, max(count - len(self._buffer), 1 << 16)))
+            except BlockingIOError:
+                _wait(self.fd, False, deadline)
+                continue
+            except OSError as exc:
+                raise ChannelClosed(f"the pipe is closed ({exc})") from None
+            if not chunk:
+                raise ChannelClosed("the other end closed the pipe")
+            self._buffer += chunk
+        out = self._buffer[:count]
+        del self._buffer[:count]
+        return out
 
 
 def send(fd: int, header: dict, arrays: dict[str, np.ndarray] | None = None, deadline: float | None = None) -> None:
@@ -80,18 +104,16 @@ def send(fd: int, header: dict, arrays: dict[str, np.ndarray] | None = None, dea
             raise TypeError(f"array {name!r} has dtype {a.dtype}, which the channel does not carry ({', '.join(DTYPES)})")
     head = json.dumps({**header, "arrays": [[k, a.dtype.name, list(a.shape)] for k, a in arrays.items()]},
                       allow_nan=False).encode()
-    _write_all(fd, _LENGTH.pack(len(head)) + head, deadline)
-    for a in arrays.values():
-        _write_all(fd, a.reshape(-1).view(np.uint8).data if a.size else b"", deadline)
+    _write_all(fd, [_LENGTH.pack(len(head)) + head, *(a.reshape(-1).view(np.uint8) for a in arrays.values())], deadline)
 
 
-def receive(fd: int, deadline: float | None = None) -> tuple[dict, dict[str, np.ndarray]]:
+def receive(reader: Reader, deadline: float | None = None) -> tuple[dict, dict[str, np.ndarray]]:
     """Read one message: its header and its arrays (each a fresh, writable array)."""
-    (length,) = _LENGTH.unpack(_read_exact(fd, _LENGTH.size, deadline))
+    (length,) = _LENGTH.unpack(reader.take(_LENGTH.size, deadline))
     if length > MAX_HEADER_BYTES:
         raise ChannelClosed(f"a header of {length} bytes (at most {MAX_HEADER_BYTES})")
     try:
-        header = json.loads(_read_exact(fd, length, deadline))
+        header = json.loads(reader.take(length, deadline))
         specs = header.pop("arrays")
         layout = [(str(name), np.dtype(dtype), tuple(int(n) for n in shape)) for name, dtype, shape in specs]
     except (ValueError, TypeError, KeyError, AttributeError) as exc:
@@ -103,7 +125,7 @@ def receive(fd: int, deadline: float | None = None) -> tuple[dict, dict[str, np.
         size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         if size > MAX_ARRAY_BYTES:
             raise ChannelClosed(f"array {name!r} of {size} bytes (at most {MAX_ARRAY_BYTES})")
-        arrays[name] = np.frombuffer(bytearray(_read_exact(fd, size, deadline)), dtype=dtype).reshape(shape)
+        arrays[name] = np.frombuffer(reader.take(size, deadline), dtype=dtype).reshape(shape)
     return header, arrays
 
 

@@ -20,6 +20,7 @@ with the frame named. The worker's stdout and stderr go to the method's log file
 
 from __future__ import annotations
 
+import fcntl
 import functools
 import os
 import shutil
@@ -35,7 +36,7 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.registry import find_method, make_method
-from benchmark.channel import ChannelClosed, ChannelTimeout, encode_observation, receive, send
+from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, encode_observation, receive, send
 from core.errors import UserError
 from core.types import Observation
 from generators import mesh_bvh
@@ -44,6 +45,7 @@ from generators.executors import die_with_parent
 ISOLATIONS = ("sandbox", "process", "none")
 REPO = Path(__file__).resolve().parent.parent
 CALL_TIMEOUT_S = 120.0
+PIPE_BYTES = 1 << 20              # each pipe's buffer (Linux's limit for a user, /proc/sys/fs/pipe-max-size)
 BUILD_TIMEOUT_S = 600.0          # a build loads a checkpoint, and torch.compile compiles on the first calls
 _ENVIRONMENT = ("PATH", "LANG", "LC_ALL", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "CUDA_VISIBLE_DEVICES", "TZ")
 
@@ -176,6 +178,11 @@ class WorkerMethod(SDFMethod):
     def _start(self) -> None:
         worker_reads, harness_writes = os.pipe()
         harness_reads, worker_writes = os.pipe()
+        for fd in (harness_writes, worker_writes):
+            try:                             # a 20K-point message in one write (the default holds 64 KiB)
+                fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+            except OSError:
+                pass
         env = {k: os.environ[k] for k in _ENVIRONMENT if k in os.environ}
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         env["HOME"] = os.path.expanduser("~")
@@ -192,7 +199,9 @@ class WorkerMethod(SDFMethod):
         os.close(worker_reads)
         os.close(worker_writes)
         self._out, self._in = harness_writes, harness_reads
-        os.set_blocking(self._out, False)
+        for fd in (self._out, self._in):
+            os.set_blocking(fd, False)
+        self._reader = Reader(self._in)
 
     def _call(self, header: dict, arrays: dict, timeout_s: float, what: str) -> tuple[dict, dict]:
         if self._stopped:
@@ -200,7 +209,7 @@ class WorkerMethod(SDFMethod):
         deadline = time.monotonic() + timeout_s
         try:
             send(self._out, header, arrays, deadline)
-            reply, out = receive(self._in, deadline)
+            reply, out = receive(self._reader, deadline)
         except ChannelTimeout:
             self.close()
             limit = "--call-timeout" if timeout_s == self.isolation.call_timeout_s else "the build limit"

@@ -26,7 +26,7 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.registry import make_method
-from benchmark.channel import ChannelClosed, decode_observation, receive, send
+from benchmark.channel import ChannelClosed, Reader, decode_observation, receive, send
 from core.errors import UserError
 
 SENSOR_INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
@@ -149,7 +149,8 @@ def _answer(method: SDFMethod, op: str, header: dict, arrays: dict, state):
 def serve(fd_in: int, fd_out: int) -> None:
     """Build the method the first message names, then answer calls until ``close``."""
     opened = OpenedFiles()
-    header, _ = receive(fd_in)
+    reader = Reader(fd_in)
+    header, _ = receive(reader)
     try:
         method = _build(header, opened)
     except UserError as exc:   # a bad name or parameter: the user's error, as in-process
@@ -163,7 +164,7 @@ def serve(fd_in: int, fd_out: int) -> None:
     state = None
     while True:
         try:
-            header, arrays = receive(fd_in)
+            header, arrays = receive(reader)
         except ChannelClosed:
             return
         op = header.get("op")
