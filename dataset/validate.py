@@ -13,7 +13,8 @@ from core.files import file_sha256
 from core.shards import SHARD_NAME, Shard
 from core.types import IDEAL
 from dataset.leakage import LeakageReport, leakage_report
-from generators.card import BODY_LICENCES, MOTION_LICENCES, QUERY_ARRAYS, query_counts, shard_statistics
+from generators.bodies import BODY_LICENCES
+from generators.card import MOTION_LICENCES, QUERY_ARRAYS, query_counts, shard_statistics
 from generators.identity import content_hash
 from generators.sensors.profiles import PROFILES
 from schemas import load_schema

@@ -1,4 +1,5 @@
-"""What the commands print: backends stay quiet unless --verbose; doctor reports the install."""
+"""What the commands print: backends stay quiet unless --verbose; doctor reports the install;
+and what they load before their first line: the commands and the dataset reader load no torch."""
 
 from __future__ import annotations
 
@@ -43,3 +44,19 @@ def test_doctor_reports_every_piece_and_what_a_missing_one_enables(tmp_path):
     assert missing.returncode == 1
     assert any(x.startswith("MISSING pandas") for x in missing.stdout.splitlines())
     assert "reinstall: pip install torch==2.13.0" in missing.stdout
+
+
+def test_the_commands_and_the_dataset_reader_load_no_torch_until_a_model_needs_it(small_dataset):
+    """Every command's module, the dataset reader, validation and the eval sets: none of them
+    imports torch (about 2 s of every command's start), until a body model or the torch view of
+    a split is asked for."""
+    probe = (f"import sys, cli, commands, dataset.reader, dataset.validate, dataset.frames, benchmark.evaluate, "
+             f"leaderboard.build\n"
+             f"from dataset.reader import open_dataset\n"
+             f"ds = open_dataset({str(small_dataset)!r})\n"
+             f"next(ds.samples('test'))\n"
+             f"assert 'torch' not in sys.modules, 'torch loaded'\n"
+             f"ds.torch('train')\n"
+             f"assert 'torch' in sys.modules\n")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]

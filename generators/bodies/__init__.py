@@ -12,6 +12,9 @@ from generators.bodies.base import BodyBatch, BodyModel
 
 BODY_CLASSES = {"anny": "generators.bodies.anny_body:AnnyBody", "smplh": "generators.bodies.smplh_body:SMPLHBody"}
 BODY_MODELS = tuple(BODY_CLASSES)
+BODY_LICENCES = {"anny": "Anny: Apache-2.0 (code), CC0 (MakeHuman assets)",
+                 "smplh": "SMPL-H (MPI non-commercial licence; the user's own copy, never redistributed)"}
+"""What a dataset card states of each model's licence (each class's ``licence``)."""
 
 
 def load_body_model(name: str, smplh_dir: str | None = None) -> BodyModel:
@@ -23,4 +26,4 @@ def load_body_model(name: str, smplh_dir: str | None = None) -> BodyModel:
     return model(smplh_dir) if name == "smplh" else model()
 
 
-__all__ = ["BodyBatch", "BodyModel", "BODY_MODELS", "load_body_model"]
+__all__ = ["BodyBatch", "BodyModel", "BODY_LICENCES", "BODY_MODELS", "load_body_model"]

@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from generators.backends import init_warp
+from generators.bodies import BODY_LICENCES
 from generators.bodies.base import BodyBatch, BodyModel
 from generators.bodies.mesh_closing import ClosedMesh, close_pockets
 from generators.motion.skeleton import (JOINT_INDEX, KEYPOINT_JOINTS, NUM_JOINTS, SMPLH_JOINTS, align_directions,
@@ -89,7 +90,7 @@ class AnnyBody(BodyModel):
     """Anny as a :class:`BodyModel`. Shape vector: ``shape_labels`` phenotypes in [0, 1]."""
 
     name = "anny"
-    licence = "Anny: Apache-2.0 (code), CC0 (MakeHuman assets)"
+    licence = BODY_LICENCES["anny"]
 
     def __init__(self, cache_dir: str | os.PathLike | None = None) -> None:
         init_warp()

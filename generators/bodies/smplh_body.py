@@ -23,6 +23,7 @@ import numpy as np
 import torch
 
 from core.errors import UserError
+from generators.bodies import BODY_LICENCES
 from generators.bodies.base import BodyBatch, BodyModel
 from generators.motion.skeleton import KEYPOINT_JOINTS, NUM_JOINTS
 
@@ -93,7 +94,7 @@ class SMPLHBody(BodyModel):
     """SMPL-H as a :class:`BodyModel`."""
 
     name = "smplh"
-    licence = "SMPL-H (MPI non-commercial licence; the user's own copy, never redistributed)"
+    licence = BODY_LICENCES["smplh"]
     uses_motion_shape = True
 
     def __init__(self, model_dir: str | os.PathLike | None = None) -> None:
