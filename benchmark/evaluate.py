@@ -13,6 +13,7 @@ reads is the training record bound to the checkpoint the method loaded.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -37,7 +38,9 @@ SIZES = (1000, 5000, 20000, 50000)
 class EvalConfig:
     """How a run measures: the paper's 10 warm-up + 100 timed runs at 1K/5K/20K/50K queries,
     each measurement cut after ``budget_s`` seconds (``None``: never) but never below
-    :data:`benchmark.timing.MIN_RUNS` timed runs."""
+    :data:`benchmark.timing.MIN_RUNS` timed runs. ``jobs`` methods are evaluated at once, each
+    in its own worker process; only without timing (methods side by side would spoil each
+    other's timings), and the records are the same whatever ``jobs``."""
 
     seed: int = 0
     device: str = "cpu"
@@ -47,12 +50,21 @@ class EvalConfig:
     budget_s: float | None = 10.0
     timing: bool = True
     isolation: Isolation = field(default_factory=lambda: Isolation(default_isolation()))
+    jobs: int = 1
 
     def __post_init__(self) -> None:
         if self.runs < MIN_RUNS:
             raise UserError(f"--runs must be at least {MIN_RUNS} (a figure from fewer runs is noise), got {self.runs}")
         if self.warmup < 0:
             raise UserError(f"--warmup must be at least 0, got {self.warmup}")
+        if self.jobs < 1:
+            raise UserError(f"--jobs must be at least 1, got {self.jobs}")
+        if self.jobs > 1 and self.timing:
+            raise UserError("--jobs above 1 needs --no-timing: methods run side by side would spoil each other's "
+                            "timings")
+        if self.jobs > 1 and self.isolation.mode == "none":
+            raise UserError("--jobs above 1 runs each method in a process of its own: use --isolation sandbox or "
+                            "process")
 
     def protocol(self) -> dict:
         return {"seed": self.seed, "sizes": list(self.sizes) if self.timing else [], "warmup": self.warmup,
@@ -312,24 +324,29 @@ def evaluate_methods(names: list[str], data: EvalSet, config: EvalConfig,
                      log: Callable[[str], None] | None = None,
                      on_result: Callable[[MethodResult], None] = lambda _: None,
                      probe: Probe | None = None) -> list[MethodResult]:
-    """Every method of ``names`` on the same frames and queries, one after the other (each
-    result is handed to ``on_result`` as soon as it is done); then the speed-ups. ``log``
-    gets progress lines (and turns on a progress bar). With timing and isolation, the
+    """Every method of ``names`` on the same frames and queries, one after the other, or
+    ``config.jobs`` at a time (each result is handed to ``on_result`` as soon as it and those
+    before it are done, in the order of ``names``); then the speed-ups. ``log`` gets progress
+    lines (and, one method at a time, a progress bar). With timing and isolation, the
     channel's floor is measured first (:func:`channel_floor`)."""
-    results = []
     floor = channel_floor(data, config) if config.timing else None
     if log and floor:
         log(f"channel floor ({config.isolation.mode}): prepare {floor['prepare']['median_ms']:.3f} ms, query "
             + ", ".join(f"{n}: {t['median_ms']:.3f} ms" for n, t in floor["query"].items()) + " (medians)")
-    for name in names:
+
+    def run(name: str) -> MethodResult:
         if log:
             log(f"{name}: {len(data.sample_ids)} frames x {data.sdf.shape[1]} queries"
                 + (f", then timing at {', '.join(map(str, config.sizes))} queries" if config.timing else ""))
-        result = evaluate_method(name, data, config, (params or {}).get(name), strict=len(names) == 1,
-                                 progress=log is not None, floor=floor, probe=probe)
-        if log and not result.ok:
-            log(f"{name}: FAILED: {result.record['error']}")
-        on_result(result)
-        results.append(result)
+        return evaluate_method(name, data, config, (params or {}).get(name), strict=len(names) == 1,
+                               progress=log is not None and config.jobs == 1, floor=floor, probe=probe)
+
+    results = []
+    with ThreadPoolExecutor(max_workers=config.jobs) as pool:   # each thread drives one worker process
+        for result in (pool.map(run, names) if config.jobs > 1 else map(run, names)):
+            if log and not result.ok:
+                log(f"{result.name}: FAILED: {result.record['error']}")
+            on_result(result)
+            results.append(result)
     add_speedups(results)
     return results

@@ -34,6 +34,8 @@ def add_arguments(parser) -> None:
     parser.add_argument("--time-budget", type=float, default=10.0,
                         help="seconds per measurement before runs are cut (default 10; 0 = no limit)")
     parser.add_argument("--no-timing", action="store_true", help="accuracy only")
+    parser.add_argument("--jobs", type=int, default=1,
+                        help="methods evaluated at once, each in its own process (with --no-timing only; default 1)")
     parser.add_argument("--out", required=True, help="RESULT.json for one method; a directory for several")
     parser.add_argument("--fresh-seed", action="store_true",
                         help="score on a test split generated now, from --data's config and a seed drawn now (new "
@@ -83,7 +85,7 @@ def run(args) -> int:
         args.data, draw = _fresh_draw(args)
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
                         budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes),
-                        isolation=isolation)
+                        isolation=isolation, jobs=args.jobs)
     data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
                          observation=args.observation)
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))

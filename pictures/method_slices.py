@@ -21,7 +21,7 @@ from benchmark.evaluate import Probe
 from dataset.reader import Dataset
 from pictures.samples import default_samples, draw_slice, save_figure, truth_slices
 
-SPACING = 0.005        # m: coarser than show's, as every method of the board draws one
+SPACING = 0.005        # m, evaluate's grid: coarser than show's, as every method of the board draws one
 SAME_AS_TRUTH = 1e-4   # m: a record's MAE below this is the ground truth's field
 PLANE = "frontal"
 
@@ -34,15 +34,16 @@ def records_to_draw(records: list[dict]) -> list[dict]:
     return list(chosen.values())
 
 
-def slice_probe(dataset: Dataset, profile: str) -> Probe:
+def slice_probe(dataset: Dataset, profile: str, spacing: float = SPACING) -> Probe:
     """The slice every method of an ``evaluate`` run is also asked: the frontal plane through the
-    first test body (:func:`pictures.samples.default_samples`), observed under ``profile``."""
+    first test body (:func:`pictures.samples.default_samples`), observed under ``profile``, on a
+    grid of ``spacing`` m (the leaderboard draws it at the spacing its records were asked at)."""
     sid = default_samples(dataset, 1)[0]
-    truth = truth_slices(dataset.sample(sid), dataset.faces, SPACING, planes=(PLANE,))[0]
+    truth = truth_slices(dataset.sample(sid), dataset.faces, spacing, planes=(PLANE,))[0]
     observed = dataset.sample(sid, profile)
     return Probe(observation=lambda inputs: dataset.observation(observed, inputs),
                  points=truth.plane.points().astype(np.float32),
-                 info={"sample_id": sid, "plane": PLANE, "spacing": SPACING, "shape": list(truth.plane.shape)})
+                 info={"sample_id": sid, "plane": PLANE, "spacing": spacing, "shape": list(truth.plane.shape)})
 
 
 def method_slices(records: list[dict], answers: dict[int, np.ndarray], dataset: Dataset, out: Path,
@@ -55,17 +56,19 @@ def method_slices(records: list[dict], answers: dict[int, np.ndarray], dataset: 
     import matplotlib.pyplot as plt
 
     sid = default_samples(dataset, 1)[0]
-    truth = truth_slices(dataset.sample(sid), dataset.faces, SPACING, planes=(PLANE,))[0]
-    drawn = []
     to_draw = records_to_draw(records)
+    spacing = next((r["slice"]["spacing"] for r in to_draw if r.get("slice")), SPACING)
+    truth = truth_slices(dataset.sample(sid), dataset.faces, spacing, planes=(PLANE,))[0]
+    drawn = []
     exact = [r["method"]["name"] for r in to_draw if r["metrics"]["overall"]["mae"] < SAME_AS_TRUTH]
     for record in (r for r in to_draw if r["method"]["name"] not in exact):
         info, stored = record.get("slice"), answers.get(id(record))
         if stored is None or info is None:
             log(f"slice of {record['method']['name']} not drawn: its record stores no slice answers")
             continue
-        if info.get("sample_id") != sid or stored.size != truth.sdf.size or info.get("spacing") != SPACING:
-            log(f"slice of {record['method']['name']} not drawn: its stored slice is not this dataset's {sid}")
+        if info.get("sample_id") != sid or stored.size != truth.sdf.size or info.get("spacing") != spacing:
+            log(f"slice of {record['method']['name']} not drawn: its stored slice is not this dataset's {sid} "
+                f"at {1000 * spacing:g} mm")
             continue
         field = dataclasses.replace(truth, prediction=stored.astype(np.float64).reshape(truth.plane.shape))
         drawn.append((record["method"]["name"], record["dataset"]["observation"], field))

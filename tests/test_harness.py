@@ -272,6 +272,27 @@ def test_records_validate_and_predictions_reproduce_the_metrics(eval_set, tmp_pa
     assert ref["speedup"]["query"]["200"] == 1.0
 
 
+def test_methods_evaluated_side_by_side_give_the_records_of_one_at_a_time(eval_set):
+    """``jobs=2`` runs two workers at once and hands the results over in the order asked, each
+    the same record and predictions as one at a time; with timing, or in-process, it is refused."""
+    names = ["capsules19", "aabb", "nearest-point", "nope"]
+    untimed = dataclasses.replace(FAST, timing=False)
+    handed = []
+    one = evaluate_methods(names, eval_set, untimed)
+    two = evaluate_methods(names, eval_set, dataclasses.replace(untimed, jobs=2),
+                           on_result=lambda r: handed.append(r.name))
+    assert handed == [r.name for r in two] == names
+    for a, b in zip(one, two):
+        assert a.ok == b.ok and a.record.get("error") == b.record.get("error")
+        assert a.record.get("metrics") == b.record.get("metrics")
+        assert (a.predictions is None and b.predictions is None) or np.array_equal(a.predictions, b.predictions)
+    assert not two[-1].ok and "unknown method 'nope'" in two[-1].record["error"]
+    with pytest.raises(UserError, match="--jobs above 1 needs --no-timing"):
+        dataclasses.replace(FAST, jobs=2)
+    with pytest.raises(UserError, match="use --isolation sandbox or process"):
+        dataclasses.replace(untimed, jobs=2, isolation=Isolation("none"))
+
+
 def _cli(*args):
     return subprocess.run([sys.executable, str(REPO / "cli.py"), *args], capture_output=True, text=True, cwd=REPO)
 
@@ -294,6 +315,8 @@ def test_cli_evaluate_user_errors_are_one_line(small_dataset, tmp_path):
         (["--method", "aabb", "--split", "holdout"], "split 'holdout'"),
         (["--method", "aabb", "--queries", "100000"], "--queries must be between"),
         (["--method", "aabb", "--runs", "2"], "--runs must be at least 3"),
+        (["--method", "aabb", "--jobs", "2"], "--jobs above 1 needs --no-timing"),
+        (["--method", "aabb", "--jobs", "0", "--no-timing"], "--jobs must be at least 1"),
     ]
     if not __import__("torch").cuda.is_available():
         cases.append((["--method", "aabb", "--device", "cuda"], "no CUDA GPU"))

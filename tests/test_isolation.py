@@ -242,7 +242,7 @@ def timed_records(small_dataset, eval_set, tmp_path_factory):
 
     folder = tmp_path_factory.mktemp("timed")
     config = EvalConfig(sizes=(200,), warmup=1, runs=3, budget_s=None)
-    probe = slice_probe(Dataset(small_dataset), "ideal")        # the slice picture's answers, stored
+    probe = slice_probe(Dataset(small_dataset), "ideal", spacing=0.02)   # stored slice answers (trimesh-gt: 2 s)
     for r in evaluate_methods(["trimesh-gt", "capsules19", "skelshell-tof1"], eval_set, config, probe=probe):
         assert r.ok, r.record["error"]
         write_result(folder / f"{r.name}.json", r.record, r.predictions, eval_set, r.probe)
@@ -352,7 +352,7 @@ def test_the_leaderboard_imports_no_code_and_refuses_unisolated_records(timed_re
 def test_every_registered_method_runs_on_one_frame_through_the_isolated_runner(eval_set):
     """All of them, every shipped checkpoint loaded (the ablations and posefilm-fast included)."""
     one = eval_set.subset([0])
-    results = evaluate_methods(list(BUILTIN), one, EvalConfig(timing=False))
+    results = evaluate_methods(list(BUILTIN), one, EvalConfig(timing=False, jobs=2))   # two workers at a time
     failed = {r.name: r.record["error"] for r in results if not r.ok}
     assert not failed, failed
     assert all(r.record["isolation"]["mode"] in ("sandbox", "process") for r in results)

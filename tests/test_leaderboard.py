@@ -15,6 +15,7 @@ from benchmark.records import write_result
 from dataset.frames import load_eval_set
 
 METHODS = ["aabb", "capsules19", "nearest-point", "trimesh-gt"]
+TEST_SLICE_SPACING = 0.02   # m: the slice grid of these records (evaluate's 5 mm costs trimesh-gt 29 s)
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -26,7 +27,7 @@ def results(small_dataset, tmp_path_factory):
 
     out = tmp_path_factory.mktemp("results")
     data = load_eval_set(small_dataset, frames=3, queries=200)
-    probe = slice_probe(Dataset(small_dataset), "ideal")
+    probe = slice_probe(Dataset(small_dataset), "ideal", spacing=TEST_SLICE_SPACING)
     for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=1, runs=3), probe=probe):
         write_result(out / f"{r.name}.json", r.record, r.predictions, data, r.probe)
     return out

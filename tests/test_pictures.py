@@ -10,8 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dataset.reader import open_dataset
+from benchmark.evaluate import EvalConfig, evaluate_methods
+from dataset.frames import load_eval_set
+from dataset.reader import Dataset, open_dataset
 from generators.ground_truth import MeshSDF
+from pictures.method_slices import method_slices, slice_probe
 from pictures.samples import truth_slices
 from pictures.slices import body_axes, slice_plane, zero_contours
 
@@ -85,3 +88,22 @@ def test_show_with_a_method_draws_prediction_and_error_beside_the_truth(small_da
     train = next(ds.samples("train"))["sample_id"]
     r = _cli("show", "--data", str(small_dataset), "--sample", train, "--out", str(tmp_path / "y.png"))
     assert r.returncode == 2 and "stores no mesh" in r.stderr
+
+
+def test_the_board_slice_is_drawn_at_the_spacing_its_records_were_asked_at(small_dataset, tmp_path):
+    """A slice asked on a coarser grid is drawn on that grid, and a record asked on another grid
+    than the board's first is left out with a line that says so."""
+    data = load_eval_set(small_dataset, frames=2, queries=100)
+    answers, records = {}, []
+    for spacing in (0.02, 0.04):
+        probe = slice_probe(Dataset(small_dataset), "ideal", spacing=spacing)
+        result = evaluate_methods(["capsules19" if spacing == 0.02 else "aabb"], data, EvalConfig(timing=False),
+                                  probe=probe)[0]
+        assert result.record["slice"]["spacing"] == spacing and result.probe.size == len(probe.points)
+        records.append(result.record)
+        answers[id(result.record)] = result.probe
+    lines = []
+    name = method_slices(records, answers, Dataset(small_dataset), tmp_path / "slices.png", log=lines.append)
+    assert name == "slices.png" and (tmp_path / "slices.png").stat().st_size > 0
+    assert lines == [f"slice of aabb not drawn: its stored slice is not this dataset's "
+                     f"{records[1]['slice']['sample_id']} at 20 mm"]
