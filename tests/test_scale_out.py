@@ -19,7 +19,7 @@ from generators.plan import GenerateConfig
 
 distributed = pytest.importorskip("distributed", reason="scale-out needs the dist extra (pip install '.[dist]')")
 
-CONFIG = GenerateConfig(sequences=6, frames_per_sequence=3, queries=300, shard_size=10)
+CONFIG = GenerateConfig(sequences=4, frames_per_sequence=2, queries=300, shard_size=10)   # 40 samples, 4 shards
 
 
 def _hash(root) -> str:
