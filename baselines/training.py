@@ -47,15 +47,17 @@ def read_checkpoint(path: Path, fmt: str, kind: str) -> dict:
     return ckpt
 
 
-def resolve_checkpoint(name: str, weights_dir: Path, kind: str) -> Path:
-    """A path, or the name of a checkpoint shipped in ``weights_dir``."""
+def resolve_checkpoint(name: str, weights_dir: Path, kind: str, flag: str = "--param checkpoint=PATH") -> Path:
+    """A path, or the name of a checkpoint shipped in ``weights_dir`` (with or without ``.pt``);
+    the error names ``flag``, the option that takes it where the user gave it."""
     path = Path(name)
-    if not path.exists() and (weights_dir / name).exists():
-        path = weights_dir / name
+    for shipped in (weights_dir / name, weights_dir / f"{name}.pt"):
+        if not path.exists() and shipped.is_file():
+            path = shipped
     if not path.exists():
         raise UserError(f"{kind} checkpoint {name} not found (shipped ones: "
                         f"{', '.join(p.name for p in sorted(weights_dir.glob('*.pt'))) or 'none'}); "
-                        "pass --param checkpoint=PATH (python cli.py train writes RUN_DIR/best.pt)")
+                        f"pass {flag} (python cli.py train writes RUN_DIR/best.pt)")
     return path
 
 

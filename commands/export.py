@@ -21,7 +21,7 @@ def run(args) -> int:
     from baselines.posefilm.export import export_model, export_weights
     from baselines.posefilm.method import resolve_checkpoint
 
-    checkpoint = resolve_checkpoint(args.checkpoint)
+    checkpoint = resolve_checkpoint(args.checkpoint, flag="--checkpoint PATH or a shipped name")
     suffix = {"onnx": ".onnx", "torchscript": ".ts", "weights": ".fp16.pt"}[args.format]
     out = Path(args.out) if args.out else checkpoint.with_suffix(suffix)
     if args.format == "weights":

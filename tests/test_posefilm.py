@@ -3,6 +3,9 @@
 import json
 import re
 import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -193,26 +196,44 @@ def test_too_few_train_samples_and_bad_checkpoints_are_clear(small_dataset, tmp_
 
 
 @pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
-def test_export_round_trips(tmp_path, tiny_checkpoint, fmt):
-    from baselines.posefilm.export import SingleFrameSDF, example_inputs, export_model
-    from baselines.posefilm.train import load_checkpoint, model_from_checkpoint
+def test_the_export_answers_what_the_harness_method_does_with_keypoints_missing(tmp_path, tiny_checkpoint,
+                                                                              small_dataset, fmt):
+    """The exported model against ``posefilm`` as the harness runs it (its own fill of missing
+    keypoints, centring, encoder and decoder), within 1e-4 m: on every keypoint, with two limb
+    joints missing and with the pelvis missing too, at two query counts (the count is dynamic);
+    with no keypoint at all it answers NaN, where the method refuses."""
+    from baselines.posefilm.export import export_model
+    from baselines.posefilm.method import PoseFiLMMethod
+    from core.types import Observation
+    from dataset.reader import Dataset
 
-    checkpoint = tiny_checkpoint
-    out = export_model(checkpoint, fmt, tmp_path / f"model.{fmt}")
-    reference = SingleFrameSDF(model_from_checkpoint(load_checkpoint(checkpoint)))
-    for n in (7, 2500):   # the query count is dynamic
-        kp, surf, q = example_inputs(n, seed=n)
-        with torch.no_grad():
-            expected = reference(kp, surf, q).numpy()
-            if fmt == "torchscript":
-                got = torch.jit.load(str(out))(kp, surf, q).numpy()
-        if fmt == "onnx":
-            import onnxruntime
+    out = export_model(tiny_checkpoint, fmt, tmp_path / f"model.{fmt}")
+    if fmt == "torchscript":
+        scripted = torch.jit.load(str(out))
 
-            session = onnxruntime.InferenceSession(str(out))
-            got = session.run(None, {"keypoints": kp.numpy(), "surface": surf.numpy(), "queries": q.numpy()})[0]
-        assert got.shape == (n,)
-        np.testing.assert_allclose(got, expected, atol=1e-5)
+        def run(kp, surf, q):
+            with torch.no_grad():
+                return scripted(torch.from_numpy(kp), torch.from_numpy(surf), torch.from_numpy(q)).numpy()
+    else:
+        import onnxruntime
+
+        session = onnxruntime.InferenceSession(str(out))
+
+        def run(kp, surf, q):
+            return session.run(None, {"keypoints": kp, "surface": surf, "queries": q})[0]
+    method = PoseFiLMMethod(checkpoint=str(tiny_checkpoint))
+    sample = next(Dataset(small_dataset).samples("test", observation="tof-1"))
+    surface = sample["surface_points"].astype(np.float32)
+    for missing in ((), (18, 21), (0, 18, 21)):          # none; an elbow and a wrist; and the pelvis
+        keypoints = np.where(np.isfinite(sample["keypoints"]), sample["keypoints"], 0).astype(np.float32)
+        keypoints[list(missing)] = np.nan
+        for n in (7, 600):
+            queries = sample["query_points"][:n].astype(np.float32)
+            expected = method.query(method.prepare(Observation(keypoints=keypoints, surface_points=surface)), queries)
+            got = run(keypoints, surface, queries)
+            assert got.shape == (n,) and np.isfinite(got).all()
+            np.testing.assert_allclose(got, expected, atol=1e-4)
+    assert np.isnan(run(np.full((32, 3), np.nan, np.float32), surface, sample["query_points"][:5])).all()
 
 
 def test_posefilm_method_in_the_harness(small_dataset, tiny_checkpoint, tmp_path):
@@ -359,3 +380,17 @@ def test_untrained_local_variant_starts_at_the_nearest_point_wn_baseline(small_d
     with torch.no_grad():
         got = model(kp, surf, qc, local)[0].numpy()
     np.testing.assert_allclose(got, expected, atol=1e-6)
+
+
+def test_export_takes_a_shipped_name_and_says_which_flag_takes_a_path(tmp_path):
+    """``export --checkpoint`` takes a shipped name with or without ``.pt``; an unknown one is one
+    line that lists the shipped checkpoints and names export's own flag, not the harness's."""
+    cli = [sys.executable, str(Path(__file__).resolve().parent.parent / "cli.py"), "export"]
+    done = subprocess.run(cli + ["--checkpoint", "posefilm-synthetic", "--format", "torchscript", "--out",
+                                 str(tmp_path / "m.ts")], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    assert torch.jit.load(str(tmp_path / "m.ts")) is not None
+    bad = subprocess.run(cli + ["--checkpoint", "posefilm", "--format", "onnx"], capture_output=True, text=True,
+                         timeout=600)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    assert "posefilm-synthetic.pt" in bad.stderr and "--checkpoint PATH" in bad.stderr and "--param" not in bad.stderr

@@ -8,6 +8,7 @@ from pathlib import Path
 import torch
 from torch import nn
 
+from baselines.geometry import KEYPOINT_PARENTS, PELVIS
 from baselines.posefilm.model import PoseFiLM
 from baselines.posefilm.train import CHECKPOINT_FORMAT, load_checkpoint, model_from_checkpoint
 from baselines.training import save_checkpoint
@@ -32,14 +33,31 @@ def export_weights(checkpoint: Path, out: Path, training: dict | None = None) ->
 
 class SingleFrameSDF(nn.Module):
     """``forward(keypoints (32, 3), surface (2048, 3), queries (N, 3)) -> sdf (N,)``, metres, world
-    frame: the centring on the pelvis, the encoding and the decoding in one call."""
+    frame: what the harness's ``posefilm`` does between observation and SDF, in one call (the
+    missing keypoints filled as :meth:`fill_missing` says, the centring on the pelvis, the
+    encoding and the decoding). Keypoints an estimator did not give are NaN, as the datasets
+    store them."""
 
     def __init__(self, model: PoseFiLM) -> None:
         super().__init__()
         self.model = model.eval()
+        self.parents, self.pelvis = list(KEYPOINT_PARENTS), PELVIS   # attributes: TorchScript sees no globals
+
+    def fill_missing(self, keypoints: torch.Tensor) -> torch.Tensor:
+        """:func:`baselines.geometry.fill_missing_keypoints` as a graph: each missing (NaN) joint
+        at its nearest present ancestor, a missing pelvis at the mean of the present joints (NaN
+        everywhere when none is present: there is nothing to place a body by)."""
+        present = torch.isfinite(keypoints).all(dim=1)
+        known = torch.where(present[:, None], keypoints, torch.zeros_like(keypoints))
+        mean = known.sum(dim=0) / present.sum().to(keypoints.dtype)
+        filled = [torch.where(present[self.pelvis], keypoints[self.pelvis], mean)]
+        for i in range(1, len(self.parents)):            # parents come before their children
+            filled.append(torch.where(present[i], keypoints[i], filled[self.parents[i]]))
+        return torch.stack(filled)
 
     def forward(self, keypoints: torch.Tensor, surface: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
-        origin = keypoints[0:1]
+        keypoints = self.fill_missing(keypoints)
+        origin = keypoints[self.pelvis:self.pelvis + 1]
         c, _ = self.model.encode((keypoints - origin)[None], (surface - origin)[None])
         return self.model.decode(c, (queries - origin)[None])[0]
 

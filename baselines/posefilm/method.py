@@ -33,9 +33,9 @@ SHIPPED = "posefilm-synthetic.pt"
 PRECISIONS = ("fp32", "bf16")
 
 
-def resolve_checkpoint(name: str) -> Path:
+def resolve_checkpoint(name: str, flag: str = "--param checkpoint=PATH") -> Path:
     """A path, or the name of a checkpoint shipped in ``baselines/posefilm/weights/``."""
-    return find_checkpoint(name, WEIGHTS_DIR, "PoseFiLM")
+    return find_checkpoint(name, WEIGHTS_DIR, "PoseFiLM", flag)
 
 
 class PoseFiLMMethod(SDFMethod):
