@@ -71,7 +71,8 @@ def run(args) -> int:
                             mocap_dir=args.mocap_dir or env("HSDF_MOCAP_DIR", args.dataset in MOCAP_DATASETS),
                             amass_dir=args.amass_dir or env("HSDF_AMASS_DIR", args.dataset in AMASS_DATASETS),
                             smplh_dir=args.smplh_dir or env("HSDF_SMPLH_DIR", args.body == "smplh"))
-    report = generate(config, args.out, progress=not args.quiet, executor=executor)
+    report = generate(config, args.out, progress=not args.quiet, executor=executor,
+                      warn=lambda line: print(line, file=sys.stderr))
     rate = report.samples / report.seconds if report.built_shards else float("nan")
     print(f"{report.samples} samples, {report.built_shards} shards built in {report.seconds:.1f} s"
           + (f" ({rate:.2f} samples/s)" if report.built_shards else " (nothing left to build)"), file=sys.stderr)

@@ -18,6 +18,7 @@ import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -30,7 +31,7 @@ from generators.card import MOTION_LICENCES, QUERY_ARRAYS, query_counts, shard_s
 from generators.executors import Executor, run_tasks
 from generators.ground_truth import check_closed, check_outward
 from generators.identity import content_hash
-from generators.plan import GenerateConfig, Plan, SampleSpec, make_plan
+from generators.plan import GenerateConfig, Plan, SampleSpec, empty_splits, make_plan
 from generators.sensors.profiles import PROFILES
 from generators.shard_builder import build_shard, worker_body
 from generators.splits import SPLITS
@@ -145,11 +146,12 @@ def _manifest(plan: Plan, body_params: dict[str, np.ndarray]):
 
 
 def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress: bool = True,
-             executor: Executor | None = None) -> GenerateReport:
+             executor: Executor | None = None, warn: Callable[[str], None] = lambda _: None) -> GenerateReport:
     """Generate (or finish) the dataset of ``config`` under ``out`` (a folder or an fsspec URL);
     returns where it is. Shards are built by ``executor`` (default: ``workers`` local
     processes), which must reach ``out`` by the same name; the manifest and the card are
-    written here."""
+    written here. ``warn`` gets a line, before any shard is built, when a split with a share
+    will be empty (:func:`generators.plan.empty_splits`)."""
     executor = executor or Executor("local", workers)
     start = time.perf_counter()
     root = dataset_storage(out, config)
@@ -172,6 +174,8 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
         body = load_body_model(config.body, config.smplh_dir)
         check_closed(body.faces)
         plan = make_plan(config, body)
+        if (line := empty_splits(plan)) is not None:
+            warn(line)
         _check_first_mesh(plan, body)
         root.write_bytes("faces.npy", npy_bytes(body.faces.astype(np.int32)))
         done = _trusted_shards(root, plan)

@@ -195,6 +195,24 @@ class Plan:
     skipped: list[dict] = field(default_factory=list)
 
 
+def empty_splits(plan: Plan) -> str | None:
+    """A line saying which splits the config gives a share but ``plan`` leaves empty (whole
+    subjects or sequences go to one split, so a few of them cannot fill three), and which flags
+    fix it; ``None`` when every such split has samples."""
+    config = plan.config
+    counts = {s: sum(1 for x in plan.samples if x.split == s) for s in SPLITS}
+    empty = [s for s, ratio in zip(SPLITS, config.split_ratios) if ratio > 0 and counts[s] == 0]
+    if not empty:
+        return None
+    used = [m for m in plan.motions if m is not None]
+    units = len({m.subject_id for m in used}) if config.split_by == "subject" else len(used)
+    kind = "subject" if config.split_by == "subject" else "sequence"
+    return (f"warning: split {' and '.join(empty)} will be empty: {units} {kind}{'s' * (units != 1)} split whole "
+            f"by --split-ratios {'/'.join(f'{r:g}' for r in config.split_ratios)} "
+            f"({', '.join(f'{s} {counts[s]}' for s in SPLITS)} samples); give more --sequences"
+            + (", or --split-by sequence" if kind == "subject" else "") + ", or other --split-ratios")
+
+
 def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
     """Frames, shapes, splits and shard placement of every sample. A take whose file is bad
     is skipped and listed; the run stops only when no take is usable."""

@@ -22,6 +22,10 @@ def test_generate_prints_no_backend_banner_unless_verbose(tmp_path):
     quiet = _cli(*args, "--out", str(tmp_path / "a"))
     assert quiet.returncode == 0, quiet.stderr
     assert "Warp" not in quiet.stdout + quiet.stderr and "CUDA" not in quiet.stdout + quiet.stderr
+    # one sequence of one subject: val and test get nothing, and generate says so before building
+    assert ("warning: split val and test will be empty: 1 subject split whole by --split-ratios 0.9/0.05/0.05 "
+            "(train 5, val 0, test 0 samples); give more --sequences, or --split-by sequence, or other "
+            "--split-ratios") in quiet.stderr
     assert quiet.stdout.strip().splitlines()[-1].endswith("synthetic/1.5.0")       # the dataset path, last
     loud = _cli(*args, "--out", str(tmp_path / "b"), "--verbose")
     assert loud.returncode == 0, loud.stderr

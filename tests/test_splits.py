@@ -1,3 +1,4 @@
+from generators.plan import GenerateConfig, empty_splits, make_plan
 from generators.splits import assign_splits, split_counts
 
 
@@ -91,3 +92,17 @@ def test_synthetic_splits_share_no_subject_and_no_subject_motion_pair():
     sequence_split = leakage_report([by_sequence[c.sequence_id] for c in clips], [c.sequence_id for c in clips],
                                     [c.subject_id for c in clips], [c.label for c in clips], "sequence")
     assert sequence_split.problems() == [] and len(sequence_split.subjects_in_several_splits) > 5
+
+
+def test_a_split_left_empty_is_named_with_the_flags_that_fill_it(anny_body):
+    """Three subjects fill three splits; one subject leaves val and test empty, and the line
+    says so; split by sequence the hint does not offer --split-by sequence again."""
+    assert empty_splits(make_plan(GenerateConfig(sequences=9, frames_per_sequence=1, split_ratios=(0.6, 0.2, 0.2)),
+                                  anny_body)) is None
+    line = empty_splits(make_plan(GenerateConfig(sequences=2, frames_per_sequence=1), anny_body))
+    assert line.startswith("warning: split val and test will be empty: 1 subject split whole") and "--split-by" in line
+    by_sequence = empty_splits(make_plan(GenerateConfig(sequences=2, frames_per_sequence=1, split_by="sequence",
+                                                        split_ratios=(0.5, 0.5, 0)), anny_body))
+    assert by_sequence is None
+    one = empty_splits(make_plan(GenerateConfig(sequences=1, frames_per_sequence=1, split_by="sequence"), anny_body))
+    assert "1 sequence split whole" in one and "--split-by" not in one
