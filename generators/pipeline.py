@@ -174,9 +174,9 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
         body = load_body_model(config.body, config.smplh_dir)
         check_closed(body.faces)
         plan = make_plan(config, body)
+        _check_first_mesh(plan, body)             # a broken body model is an error, before any warning
         if (line := empty_splits(plan)) is not None:
             warn(line)
-        _check_first_mesh(plan, body)
         root.write_bytes("faces.npy", npy_bytes(body.faces.astype(np.int32)))
         done = _trusted_shards(root, plan)
         todo = [n for n in plan.shards if n not in done]
