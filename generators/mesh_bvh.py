@@ -444,37 +444,118 @@ def _first_hit(origins, directions, tri, lo, hi, left, start, count):
     return face, dist
 
 
-@nb.njit(parallel=True, cache=True)
-def _blocked(origin, targets, clearance, tri, lo, hi, left, start, count):
-    """Whether some triangle meets the segment from ``origin (3,)`` to each of ``targets (N, 3)``
-    short of ``clearance`` m before the target (the target's own surface does not block it)."""
+TARGETS_PER_CELL = 2.0   # targets per grid cell of _sight_lines (1 to 4 ran within 10 % of each other)
+SIGHT_MARGIN = 1e-7   # tangent-plane slack of a triangle's projected box (rounding of the exact test)
+
+
+@nb.njit(cache=True)
+def _sight_lines(origin, targets, clearance, tri):
+    """Whether some triangle of ``tri (F, 3, 3)`` meets the segment from ``origin (3,)`` to each of
+    ``targets (N, 3)`` short of ``clearance`` m before the target, by the exact test of every
+    (target, triangle) pair whose central projection from ``origin`` can overlap.
+
+    The targets are projected onto a plane facing their mean direction and binned in a grid;
+    each triangle in front of the origin visits the cells under its projected box (the ray to a
+    target meets a triangle only where the target's projection lies in the triangle's), and a
+    triangle reaching behind the origin, or a target behind it, is tested against every
+    target. The answer is the pair test's, which does not depend on the order of the pairs."""
     n = len(targets)
     out = np.zeros(n, np.bool_)
+    if n == 0:
+        return out
     px, py, pz = origin[0], origin[1], origin[2]
-    for i in nb.prange(n):
+    dirs = np.empty((n, 3))
+    limit = np.empty(n)
+    mean = np.zeros(3)
+    for i in range(n):
         dx, dy, dz = targets[i, 0] - px, targets[i, 1] - py, targets[i, 2] - pz
         length = np.sqrt(dx * dx + dy * dy + dz * dz)
-        dx, dy, dz = dx / length, dy / length, dz / length
-        limit = length - clearance
-        ix = 1.0 / dx if dx != 0.0 else np.inf
-        iy = 1.0 / dy if dy != 0.0 else np.inf
-        iz = 1.0 / dz if dz != 0.0 else np.inf
-        stack = np.empty(STACK, np.int64)
-        stack[0] = 0
-        top = 1
-        while top and not out[i]:
-            top -= 1
-            node = stack[top]
-            tmin, tmax = _slab(px, py, pz, ix, iy, iz, lo, hi, node)
-            if tmax < max(tmin, 0.0) or tmin >= limit:
+        dirs[i, 0], dirs[i, 1], dirs[i, 2] = dx / length, dy / length, dz / length
+        limit[i] = length - clearance
+        for k in range(3):
+            mean[k] += dirs[i, k]
+    e3 = mean / max(np.sqrt((mean * mean).sum()), 1e-300)
+    axis = np.array([1.0, 0.0, 0.0]) if abs(e3[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(e3, axis)
+    e1 /= np.sqrt((e1 * e1).sum())
+    e2 = np.cross(e3, e1)
+    pa, pb, depth = np.empty(n), np.empty(n), np.empty(n)
+    front = np.zeros(n, np.bool_)
+    a_lo, a_hi, b_lo, b_hi = np.inf, -np.inf, np.inf, -np.inf
+    for i in range(n):
+        rx, ry, rz = targets[i, 0] - px, targets[i, 1] - py, targets[i, 2] - pz
+        z = rx * e3[0] + ry * e3[1] + rz * e3[2]
+        depth[i] = limit[i] * (dirs[i, 0] * e3[0] + dirs[i, 1] * e3[1] + dirs[i, 2] * e3[2])
+        if z > 0.0:
+            front[i] = True
+            pa[i] = (rx * e1[0] + ry * e1[1] + rz * e1[2]) / z
+            pb[i] = (rx * e2[0] + ry * e2[1] + rz * e2[2]) / z
+            a_lo, a_hi, b_lo, b_hi = min(a_lo, pa[i]), max(a_hi, pa[i]), min(b_lo, pb[i]), max(b_hi, pb[i])
+    span_a, span_b = max(a_hi - a_lo, 1e-12), max(b_hi - b_lo, 1e-12)
+    size = np.sqrt(span_a * span_b / max(n / TARGETS_PER_CELL, 1.0))     # square cells
+    cols = max(1, min(1024, int(span_a / size) + 1))
+    rows = max(1, min(1024, int(span_b / size) + 1))
+    sa, sb = span_a / cols, span_b / rows
+    first = np.zeros(rows * cols + 1, np.int64)
+    cell = np.empty(n, np.int64)
+    for i in range(n):
+        if front[i]:
+            ca = min(int((pa[i] - a_lo) / sa), cols - 1)
+            cb = min(int((pb[i] - b_lo) / sb), rows - 1)
+            cell[i] = cb * cols + ca
+            first[cell[i] + 1] += 1
+    for c in range(rows * cols):
+        first[c + 1] += first[c]
+    fill = first[:-1].copy()
+    members = np.empty(first[-1], np.int64)
+    for i in range(n):
+        if front[i]:
+            members[fill[cell[i]]] = i
+            fill[cell[i]] += 1
+    for t in range(len(tri)):
+        behind, ahead = 0, 0
+        ta_lo, ta_hi, tb_lo, tb_hi, near = np.inf, -np.inf, np.inf, -np.inf, np.inf
+        for v in range(3):
+            rx, ry, rz = tri[t, v, 0] - px, tri[t, v, 1] - py, tri[t, v, 2] - pz
+            z = rx * e3[0] + ry * e3[1] + rz * e3[2]
+            near = min(near, z)
+            if z <= 1e-9:
+                behind += 1
                 continue
-            if left[node] >= 0:
-                stack[top], stack[top + 1] = left[node], left[node] + 1
-                top += 2
-                continue
-            for t in range(start[node], start[node] + count[node]):
-                at = _ray_triangle(px, py, pz, dx, dy, dz, tri[t, 0], tri[t, 1], tri[t, 2])
-                if 0.0 < at < limit:
+            ahead += 1
+            a = (rx * e1[0] + ry * e1[1] + rz * e1[2]) / z
+            b = (rx * e2[0] + ry * e2[1] + rz * e2[2]) / z
+            ta_lo, ta_hi, tb_lo, tb_hi = min(ta_lo, a), max(ta_hi, a), min(tb_lo, b), max(tb_hi, b)
+        if ahead == 0:
+            continue                       # wholly behind the origin's plane: no segment reaches it
+        if behind:                         # reaches behind the origin: its projection is unbounded
+            for i in range(n):
+                if not out[i]:
+                    at = _ray_triangle(px, py, pz, dirs[i, 0], dirs[i, 1], dirs[i, 2], tri[t, 0], tri[t, 1], tri[t, 2])
+                    out[i] = 0.0 < at < limit[i]
+            continue
+        ta_lo, ta_hi = ta_lo - SIGHT_MARGIN * (1.0 + abs(ta_lo)), ta_hi + SIGHT_MARGIN * (1.0 + abs(ta_hi))
+        tb_lo, tb_hi = tb_lo - SIGHT_MARGIN * (1.0 + abs(tb_lo)), tb_hi + SIGHT_MARGIN * (1.0 + abs(tb_hi))
+        if ta_hi < a_lo or ta_lo > a_hi or tb_hi < b_lo or tb_lo > b_hi:
+            continue
+        c0 = int((ta_lo - a_lo) / sa) if ta_lo > a_lo else 0
+        c1 = min(int((ta_hi - a_lo) / sa), cols - 1)
+        r0 = int((tb_lo - b_lo) / sb) if tb_lo > b_lo else 0
+        r1 = min(int((tb_hi - b_lo) / sb), rows - 1)
+        for r in range(r0, r1 + 1):
+            for c in range(c0, c1 + 1):
+                for m in range(first[r * cols + c], first[r * cols + c + 1]):
+                    i = members[m]
+                    if out[i] or near > depth[i] + 1e-9 or pa[i] < ta_lo or pa[i] > ta_hi or pb[i] < tb_lo \
+                            or pb[i] > tb_hi:      # (a triangle wholly beyond the segment's end cannot block)
+                        continue
+                    at = _ray_triangle(px, py, pz, dirs[i, 0], dirs[i, 1], dirs[i, 2], tri[t, 0], tri[t, 1], tri[t, 2])
+                    out[i] = 0.0 < at < limit[i]
+    for i in range(n):                     # a target behind the origin's plane: against every triangle
+        if not front[i]:
+            for t in range(len(tri)):
+                at = _ray_triangle(px, py, pz, dirs[i, 0], dirs[i, 1], dirs[i, 2], tri[t, 0], tri[t, 1], tri[t, 2])
+                if 0.0 < at < limit[i]:
                     out[i] = True
                     break
     return out
@@ -761,8 +842,8 @@ class TriangleBVH:
     def blocked(self, origin: np.ndarray, targets: np.ndarray, clearance: float) -> np.ndarray:
         """``(N,)`` bool: some triangle meets the segment from ``origin (3,)`` to each of ``targets
         (N, 3)`` more than ``clearance`` m before the target (no clear line of sight)."""
-        return _blocked(np.ascontiguousarray(origin, np.float64), np.ascontiguousarray(targets, np.float64),
-                        float(clearance), self.tri, *self._nodes)
+        return _sight_lines(np.ascontiguousarray(origin, np.float64), np.ascontiguousarray(targets, np.float64),
+                            float(clearance), self.tri)
 
     def within(self, points: np.ndarray, radii: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """``(pairs, 2)`` int: (point, triangle) for every allowed triangle within ``radii (N,)`` m of each point."""

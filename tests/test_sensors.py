@@ -7,14 +7,16 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numba as nb
 import numpy as np
 import pytest
 
 from baselines.geometry import fill_missing_keypoints
 from core.seeds import rng_for
+from generators.mesh_bvh import TriangleBVH, _ray_triangle
 from generators.sensors.checks import expected_mpjpe, keypoint_mpjpe, plane, seen_fraction
 from generators.sensors.depth import RayCaster, depth_view
-from generators.sensors.keypoints import estimate_keypoints
+from generators.sensors.keypoints import estimate_keypoints, nearest_distance
 from generators.sensors.observe import SampleKey, observe
 from generators.sensors.profiles import AZURE_NFOV, MONO, PROFILES, RGBD
 from generators.sensors.rig import camera_poses, rig_draw
@@ -153,3 +155,45 @@ def test_a_dataset_stores_every_profile_and_validate_checks_them(small_dataset, 
     problems = validate_dataset(broken)
     assert any("tof-2/surface_points holds 1 NaN" in p for p in problems), problems
     assert any("stereo-1/keypoint_confidence has shape" in p for p in problems), problems
+
+
+@nb.njit(cache=False)
+def _blocked_by_any_triangle(origin, targets, clearance, tri):
+    """The definition: some triangle meets the segment short of ``clearance`` (every pair tested)."""
+    out = np.zeros(len(targets), np.bool_)
+    for i in range(len(targets)):
+        dx, dy, dz = targets[i, 0] - origin[0], targets[i, 1] - origin[1], targets[i, 2] - origin[2]
+        length = np.sqrt(dx * dx + dy * dy + dz * dz)
+        dx, dy, dz = dx / length, dy / length, dz / length
+        for t in range(len(tri)):
+            at = _ray_triangle(origin[0], origin[1], origin[2], dx, dy, dz, tri[t, 0], tri[t, 1], tri[t, 2])
+            if 0.0 < at < length - clearance:
+                out[i] = True
+                break
+    return out
+
+
+def test_the_stereo_line_of_sight_is_the_test_of_every_triangle(posed):
+    """The projected grid of ``TriangleBVH.blocked`` skips only pairs that cannot meet: the same
+    answer as testing every triangle, from a camera's second origin, and from a point beside
+    the body, where triangles and targets lie behind the origin."""
+    vertices, faces, keypoints = posed
+    tri = vertices[faces]
+    bvh = TriangleBVH(tri)
+    g = np.random.default_rng(3)
+    targets = np.concatenate([vertices[g.choice(len(vertices), 1500, replace=False)],
+                              keypoints + g.normal(0, 0.3, keypoints.shape), g.uniform(-1, 2, (300, 3))])
+    pose = camera_poses(keypoints, rig_draw(0, "seq"))["A"]
+    beside = vertices[np.argmax(vertices[:, 0])] + [0.02, 0.0, 0.0]
+    for origin in (pose[:3, 3] + 0.05 * pose[:3, 0], beside):
+        got = bvh.blocked(origin, targets, 0.002)
+        want = _blocked_by_any_triangle(origin, targets, 0.002, bvh.tri)
+        assert np.array_equal(got, want) and 0.05 < want.mean() < 0.95, want.mean()
+
+
+def test_nearest_distance_is_the_k_d_trees_to_the_bit(posed):
+    from scipy.spatial import cKDTree
+
+    vertices, _, keypoints = posed
+    assert np.array_equal(nearest_distance(keypoints, vertices), cKDTree(vertices).query(keypoints, k=1)[0])
+    assert np.isinf(nearest_distance(keypoints, np.zeros((0, 3)))).all()

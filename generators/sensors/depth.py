@@ -43,8 +43,9 @@ class RayCaster:
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, bvh: TriangleBVH | None = None) -> None:
         self.vertices = np.asarray(vertices, np.float64)
         self.faces = np.ascontiguousarray(faces, np.int64)
-        self.triangles = self.vertices[self.faces]
+        self.triangles = self.vertices.take(self.faces, axis=0)
         self.normals = unit_normals(self.triangles)
+        self.first_vertices = np.ascontiguousarray(self.triangles[:, 0])
         self._bvh = bvh
 
     @property
@@ -75,7 +76,7 @@ class RayCaster:
         faces ``in_front (F,)`` of the camera at ``origin``."""
         return rasterize(np.ascontiguousarray(u), np.ascontiguousarray(v), self.faces, np.ascontiguousarray(in_front),
                           *window, np.ascontiguousarray(origin, np.float64), np.ascontiguousarray(directions),
-                          np.ascontiguousarray(self.triangles[:, 0]), self.normals)
+                          self.first_vertices, self.normals)
 
 
 @dataclass(frozen=True)
@@ -137,27 +138,37 @@ def view_window(u: np.ndarray, v: np.ndarray, z: np.ndarray, faces: np.ndarray,
     return in_front, (tuple(window) if window[0] >= 0 else None)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, error_model="numpy")
 def _window_rays(r0, r1, c0, c1, fx, fy, cx, cy, z_max, pose):
     """Per pixel of the window (row-major): the unit world direction ``(P, 3)`` of the ray
     through its centre, that ray's length per metre of depth ``(P,)``, and the depth ``(P,)`` of
-    what lies behind the person along it: the floor z = 0, else the far end of the range."""
-    n = (r1 - r0) * (c1 - c0)
+    what lies behind the person along it: the floor z = 0, else the far end of the range. A row
+    at a time, in straight loops that vectorise (``error_model="numpy"``: a division by zero is
+    inf, and the ray that makes it takes ``z_max``)."""
+    w = c1 - c0
+    n = (r1 - r0) * w
     directions = np.empty((n, 3))
     per_depth = np.empty(n)
     background = np.empty(n)
-    p = 0
+    xs = np.empty(w)
+    for i in range(w):
+        xs[i] = (c0 + i + 0.5 - cx) / fx
+    dx, dy, dz = np.empty(w), np.empty(w), np.empty(w)
     for r in range(r0, r1):
-        for c in range(c0, c1):
-            x, y = (c + 0.5 - cx) / fx, (r + 0.5 - cy) / fy
+        y = (r + 0.5 - cy) / fy
+        p = (r - r0) * w
+        for i in range(w):
+            x = xs[i]
             norm = np.sqrt(x * x + y * y + 1.0)
             lx, ly, lz = x / norm, y / norm, 1.0 / norm
-            for k in range(3):
-                directions[p, k] = pose[k, 0] * lx + pose[k, 1] * ly + pose[k, 2] * lz
-            per_depth[p] = norm
-            dz = directions[p, 2]
-            background[p] = min(-pose[2, 3] / dz / norm, z_max) if dz < -1e-9 else z_max
-            p += 1
+            dx[i] = pose[0, 0] * lx + pose[0, 1] * ly + pose[0, 2] * lz
+            dy[i] = pose[1, 0] * lx + pose[1, 1] * ly + pose[1, 2] * lz
+            dz[i] = pose[2, 0] * lx + pose[2, 1] * ly + pose[2, 2] * lz
+            per_depth[p + i] = norm
+            floor = min(-pose[2, 3] / dz[i] / norm, z_max)
+            background[p + i] = floor if dz[i] < -1e-9 else z_max
+        for i in range(w):
+            directions[p + i, 0], directions[p + i, 1], directions[p + i, 2] = dx[i], dy[i], dz[i]
     return directions, per_depth, background
 
 
@@ -202,23 +213,44 @@ def _unproject(mu, mv, z, valid, rows, cols, fx, fy, cx, cy, pose):
     return points, pixels
 
 
+@nb.njit(inline="always")
+def _clamped_jump(depth, r, c):
+    """:func:`_jumps` of one pixel, its neighbours clamped to the image (the border)."""
+    h, w = depth.shape
+    d = depth[r, c]
+    best_jump, best_far = 0.0, -np.inf
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            if dr != 0 or dc != 0:
+                n = depth[min(max(r + dr, 0), h - 1), min(max(c + dc, 0), w - 1)]
+                best_jump, best_far = max(best_jump, abs(n - d)), max(best_far, n)
+    return best_jump, best_far
+
+
 @nb.njit(cache=True)
 def _jumps(depth):
     """Per pixel of ``depth (h, w)``: the largest depth difference to its 8 neighbours and the
-    largest neighbouring depth (the image border counts as the pixel itself)."""
+    largest neighbouring depth (the image border counts as the pixel itself). Inner pixels
+    take their 8 neighbours in a straight loop along the row, which vectorises; the border
+    clamps (:func:`_clamped_jump`)."""
     h, w = depth.shape
-    jump = np.zeros((h, w))
-    far = np.full((h, w), -np.inf)
+    jump = np.empty((h, w))
+    far = np.empty((h, w))
     for r in range(h):
-        for c in range(w):
-            d = depth[r, c]
-            for dr in (-1, 0, 1):
-                for dc in (-1, 0, 1):
-                    if dr == 0 and dc == 0:
-                        continue
-                    n = depth[min(max(r + dr, 0), h - 1), min(max(c + dc, 0), w - 1)]
-                    jump[r, c] = max(jump[r, c], abs(n - d))
-                    far[r, c] = max(far[r, c], n)
+        if 0 < r < h - 1:
+            up, mid, down = depth[r - 1], depth[r], depth[r + 1]
+            for c in range(1, w - 1):
+                d = mid[c]
+                j = max(max(max(abs(up[c - 1] - d), abs(up[c] - d)), max(abs(up[c + 1] - d), abs(mid[c - 1] - d))),
+                        max(max(abs(mid[c + 1] - d), abs(down[c - 1] - d)), max(abs(down[c] - d), abs(down[c + 1] - d))))
+                f = max(max(max(up[c - 1], up[c]), max(up[c + 1], mid[c - 1])),
+                        max(max(mid[c + 1], down[c - 1]), max(down[c], down[c + 1])))
+                jump[r, c], far[r, c] = max(j, 0.0), f
+            for c in (0, w - 1):
+                jump[r, c], far[r, c] = _clamped_jump(depth, r, c)
+        else:
+            for c in range(w):
+                jump[r, c], far[r, c] = _clamped_jump(depth, r, c)
     return jump, far
 
 

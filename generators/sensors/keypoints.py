@@ -33,29 +33,35 @@ def ar1_state(rng: np.random.Generator, frame: int, fps: float, rho: float, shap
     return state
 
 
-def occluded_joints(depth_under_skin: np.ndarray, keypoints: np.ndarray, visible_surface: np.ndarray,
-                    radius: float) -> np.ndarray:
-    """``(32,)`` bool: joints of ``keypoints (32, 3)`` whose surroundings no camera sees: the
-    nearest point of ``visible_surface (H, 3)`` is more than ``radius`` m farther than the
-    joint's ``depth_under_skin (32,)`` (its distance to the nearest point of the whole surface:
-    a joint lies inside the body, and that depth does not count as occlusion)."""
-    if len(visible_surface) == 0:
-        return np.ones(len(keypoints), bool)
-    seen = _nearest_distance(np.ascontiguousarray(keypoints, np.float64), np.ascontiguousarray(visible_surface, np.float64))
-    return seen > depth_under_skin + radius
+def occluded_joints(depth_under_skin: np.ndarray, seen_distance: np.ndarray, radius: float) -> np.ndarray:
+    """``(32,)`` bool: joints whose surroundings no camera sees: the nearest surface point some
+    camera has in view lies ``seen_distance (32,)`` m away (``inf``: none in view), more than
+    ``radius`` m farther than the joint's ``depth_under_skin (32,)`` (its distance to the nearest
+    point of the whole surface: a joint lies inside the body, and that depth does not count as
+    occlusion)."""
+    return seen_distance > depth_under_skin + radius
+
+
+def nearest_distance(queries: np.ndarray, cloud: np.ndarray) -> np.ndarray:
+    """``(Q,)`` distance (m) from each of ``queries (Q, 3)`` to the nearest point of ``cloud (H, 3)``,
+    in float64 (a brute-force pass: for the 32 keypoints it is 9x faster than building a k-d tree
+    over a body's 12K vertices, and gives the same bits)."""
+    return _nearest_distance(np.ascontiguousarray(queries, np.float64), np.ascontiguousarray(cloud, np.float64))
 
 
 @nb.njit(cache=True)
 def _nearest_distance(queries, cloud):
-    """``(Q,)`` distance (m) from each of ``queries (Q, 3)`` to the nearest point of ``cloud (H, 3)``."""
-    out = np.empty(len(queries))
-    for q in range(len(queries)):
-        best = np.inf
-        for i in range(len(cloud)):
-            d = (cloud[i, 0] - queries[q, 0]) ** 2 + (cloud[i, 1] - queries[q, 1]) ** 2 + (cloud[i, 2] - queries[q, 2]) ** 2
-            best = min(best, d)
-        out[q] = np.sqrt(best)
-    return out
+    """``(Q,)`` distance (m) from each of ``queries (Q, 3)`` to the nearest point of ``cloud (H, 3)``
+    (the cloud in the outer loop and the queries' coordinates in rows of their own, so that the
+    inner loop over the queries vectorises)."""
+    qx, qy, qz = queries[:, 0].copy(), queries[:, 1].copy(), queries[:, 2].copy()
+    best = np.full(len(queries), np.inf)
+    for i in range(len(cloud)):
+        x, y, z = cloud[i, 0], cloud[i, 1], cloud[i, 2]
+        for q in range(len(queries)):
+            d = (x - qx[q]) ** 2 + (y - qy[q]) ** 2 + (z - qz[q]) ** 2
+            best[q] = d if d < best[q] else best[q]
+    return np.sqrt(best)
 
 
 def estimate_keypoints(keypoints: np.ndarray, model: KeypointModel, temporal: np.ndarray, occluded: np.ndarray,

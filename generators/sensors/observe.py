@@ -16,7 +16,7 @@ from core.seeds import rng_for
 from core.types import IDEAL
 from generators.mesh_bvh import TriangleBVH
 from generators.sensors.depth import DepthView, RayCaster, depth_view
-from generators.sensors.keypoints import ar1_state, estimate_keypoints, occluded_joints
+from generators.sensors.keypoints import ar1_state, estimate_keypoints, nearest_distance, occluded_joints
 from generators.sensors.profiles import POINTS_PER_OBSERVATION, PROFILES, KeypointModel
 from generators.sensors.rig import RigDraw, camera_poses, rig_draw
 from schemas import load_schema
@@ -68,14 +68,13 @@ def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, 
     stands where it stands). ``bvh``: the mesh's tree, when the caller has built it (for the
     stereo pair's line of sight). Raises ``ValueError`` when no camera of a profile measured a
     point (the person left the view)."""
-    from scipy.spatial import cKDTree
-
     poses = camera_poses(keypoints, draw or rig_draw(key.seed, key.sequence_id))
     caster = None
     views: dict[tuple[str, str], DepthView] = {}
+    reach: dict[tuple[str, str], np.ndarray] = {}     # per view: each joint's distance to the surface it saw
     temporal: dict[str, np.ndarray] = {}
     occlusion: dict[tuple, np.ndarray] = {}
-    depth_under_skin = cKDTree(vertices).query(keypoints, k=1)[0]
+    depth_under_skin = nearest_distance(keypoints, vertices)
     out = {}
     for name in profiles:
         if name == IDEAL:
@@ -98,8 +97,11 @@ def observe(profiles: tuple[str, ...], vertices: np.ndarray, faces: np.ndarray, 
             temporal[est.name] = keypoint_error_state(key, est)
         rig = tuple(profile.cameras) + (est.occluded_radius,)
         if rig not in occlusion:
-            occlusion[rig] = occluded_joints(depth_under_skin, keypoints, np.concatenate([v.surface for v in seen]),
-                                             est.occluded_radius)
+            for role, model in profile.cameras:
+                if (role, model.name) not in reach:
+                    reach[role, model.name] = nearest_distance(keypoints, views[role, model.name].surface)
+            seen_distance = np.min([reach[role, model.name] for role, model in profile.cameras], axis=0)
+            occlusion[rig] = occluded_joints(depth_under_skin, seen_distance, est.occluded_radius)
         occluded = occlusion[rig]
         kp, confidence = estimate_keypoints(keypoints, est, temporal[est.name], occluded,
                                             rng_for(key.seed, "keypoint-draws", est.name, key.sample_id))
