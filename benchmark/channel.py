@@ -71,25 +71,36 @@ def _write_all(fd: int, pieces: list, deadline: float | None) -> None:
 
 
 class Reader:
-    """The reading end of a pipe, buffered: a message that arrived whole is taken in one read.
-    ``deadline`` applies to a non-blocking end (the harness's); the worker's end blocks."""
+    """The reading end of a pipe (non-blocking), buffered: a message that arrived whole is taken
+    in one read. ``take`` waits until ``deadline`` (``None``: for as long as it takes); with
+    ``awake_s`` it first polls the pipe for that many seconds before it sleeps in ``select``, so
+    that a message that comes soon finds the process on a warm core, not asleep."""
 
     def __init__(self, fd: int) -> None:
         self.fd = fd
         self._buffer = bytearray()
 
-    def take(self, count: int, deadline: float | None) -> bytearray:
+    def _read(self, count: int) -> bytes | None:
+        """One read of up to what is missing (``None``: nothing there yet)."""
+        try:
+            chunk = os.read(self.fd, min(READ_BYTES, max(count - len(self._buffer), 1 << 16)))
+        except BlockingIOError:
+            return None
+        except OSError as exc:
+            raise ChannelClosed(f"the pipe is closed ({exc})") from None
+        if not chunk:
+            raise ChannelClosed("the other end closed the pipe")
+        return chunk
+
+    def take(self, count: int, deadline: float | None, awake_s: float = 0.0) -> bytearray:
         """The next ``count`` bytes (a fresh, writable buffer)."""
+        poll_until = time.monotonic() + awake_s
         while len(self._buffer) < count:
-            try:
-                chunk = os.read(self.fd, min(READ_BYTES, max(count - len(self._buffer), 1 << 16)))
-            except BlockingIOError:
-                _wait(self.fd, False, deadline)
+            chunk = self._read(count)
+            if chunk is None:
+                if time.monotonic() >= poll_until:
+                    _wait(self.fd, False, deadline)
                 continue
-            except OSError as exc:
-                raise ChannelClosed(f"the pipe is closed ({exc})") from None
-            if not chunk:
-                raise ChannelClosed("the other end closed the pipe")
             self._buffer += chunk
         out = self._buffer[:count]
         del self._buffer[:count]
@@ -107,9 +118,10 @@ def send(fd: int, header: dict, arrays: dict[str, np.ndarray] | None = None, dea
     _write_all(fd, [_LENGTH.pack(len(head)) + head, *(a.reshape(-1).view(np.uint8) for a in arrays.values())], deadline)
 
 
-def receive(reader: Reader, deadline: float | None = None) -> tuple[dict, dict[str, np.ndarray]]:
-    """Read one message: its header and its arrays (each a fresh, writable array)."""
-    (length,) = _LENGTH.unpack(reader.take(_LENGTH.size, deadline))
+def receive(reader: Reader, deadline: float | None = None, awake_s: float = 0.0) -> tuple[dict, dict[str, np.ndarray]]:
+    """Read one message: its header and its arrays (each a fresh, writable array); ``awake_s``:
+    seconds to poll for its start before sleeping (:meth:`Reader.take`)."""
+    (length,) = _LENGTH.unpack(reader.take(_LENGTH.size, deadline, awake_s))
     if length > MAX_HEADER_BYTES:
         raise ChannelClosed(f"a header of {length} bytes (at most {MAX_HEADER_BYTES})")
     try:

@@ -14,6 +14,7 @@ reads is the training record bound to the checkpoint the method loaded.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -22,7 +23,8 @@ import numpy as np
 from baselines.base import SDFMethod
 from benchmark.provenance import provenance_block
 from benchmark.records import method_block, new_record
-from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, default_isolation, open_method
+from benchmark.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
+                              open_method)
 from benchmark.timing import MIN_RUNS, Measurement, PerfCounterClock, clock_for
 from core.errors import UserError
 from core.metrics import evaluate_predictions
@@ -158,9 +160,21 @@ def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
     that memoises gains nothing; each figure gets its warm-up, then at least
     :data:`benchmark.timing.MIN_RUNS` timed calls (:class:`Measurement`).
     """
-    clock = PerfCounterClock() if isinstance(method, WorkerMethod) else clock_for(method.device)
+    isolated = isinstance(method, WorkerMethod)
+    clock = PerfCounterClock() if isolated else clock_for(method.device)
     figures = {"prepare": Measurement(config.warmup, config.runs, config.budget_s),
                **{str(n): Measurement(config.warmup, config.runs, config.budget_s) for n in config.sizes}}
+    with method.kept_awake() if isolated else nullcontext():
+        call = _timed_calls(method, data, config, clock, figures)
+    timing = {"clock": clock.name, "device": method.device, "frames": len(set(data.sample_ids[:call])),
+              "basis": "harness round trip" if isolated else "in-process call",
+              "prepare": figures["prepare"].stats().to_dict(),
+              "query": {str(n): figures[str(n)].stats().to_dict() for n in config.sizes}}
+    return {**timing, "awake_s": AWAKE_S} if isolated else timing
+
+
+def _timed_calls(method: SDFMethod, data: EvalSet, config: EvalConfig, clock, figures: dict) -> int:
+    """Feed ``figures`` call by call (see :func:`time_method`); the number of frames cycled through."""
     call = 0
     while any(m.next_call() for m in figures.values()):
         frame = call % len(data.sample_ids)
@@ -179,10 +193,7 @@ def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
             call_method("query", sid, lambda: checked(out, n))
             figures[str(n)].add(kind, ms, sid)
         call += 1
-    return {"clock": clock.name, "device": method.device, "frames": len(set(data.sample_ids[:call])),
-            "basis": "harness round trip" if isinstance(method, WorkerMethod) else "in-process call",
-            "prepare": figures["prepare"].stats().to_dict(),
-            "query": {str(n): figures[str(n)].stats().to_dict() for n in config.sizes}}
+    return call
 
 
 def channel_floor(data: EvalSet, config: EvalConfig) -> dict | None:

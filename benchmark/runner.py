@@ -13,7 +13,8 @@ refuses them unless told ``--allow-unisolated``.
 
 The harness owns the clock: a :class:`WorkerMethod` call is timed from the harness's side of
 the pipe, and :func:`channel_floor` times an empty method through the same channel so that the
-record can give the floor beside the figures. Each call has a deadline
+record can give the floor beside the figures. While timed (:meth:`WorkerMethod.kept_awake`) a
+worker polls its pipe between calls instead of sleeping. Each call has a deadline
 (:attr:`Isolation.call_timeout_s`): a method that does not answer is stopped and the call fails
 with the frame named. The worker's stdout and stderr go to the method's log file.
 """
@@ -29,6 +30,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +38,7 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.registry import find_method, make_method
+from baselines.skelshell import kernels as skelshell_kernels
 from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, encode_observation, receive, send
 from core.errors import UserError
 from core.types import Observation
@@ -45,6 +48,7 @@ from generators.executors import die_with_parent
 ISOLATIONS = ("sandbox", "process", "none")
 REPO = Path(__file__).resolve().parent.parent
 CALL_TIMEOUT_S = 120.0
+AWAKE_S = 0.05                   # a timed call's worker polls this long for the next call before it sleeps
 PIPE_BYTES = 1 << 20              # each pipe's buffer (Linux's limit for a user, /proc/sys/fs/pipe-max-size)
 BUILD_TIMEOUT_S = 600.0          # a build loads a checkpoint, and torch.compile compiles on the first calls
 _ENVIRONMENT = ("PATH", "LANG", "LC_ALL", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "CUDA_VISIBLE_DEVICES", "TZ")
@@ -134,18 +138,23 @@ def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writ
     return command + ["--chdir", str(REPO)]
 
 
+KERNEL_MODULES = (mesh_bvh, skelshell_kernels)     # the modules whose numba kernels a worker may run
+
+
 def private_kernel_cache() -> Path:
-    """A new folder holding a copy of the compiled ground-truth kernels (numba's cache, laid out
-    as ``NUMBA_CACHE_DIR`` expects), for one sandboxed worker: its read-only view of the
-    repository would make numba compile them again (tens of seconds) at every start. The copy
-    is the worker's alone, so nothing it writes there reaches the harness or another method."""
+    """A new folder holding a copy of the compiled kernels of :data:`KERNEL_MODULES` (numba's
+    cache, laid out as ``NUMBA_CACHE_DIR`` expects), for one sandboxed worker: its read-only
+    view of the repository would make numba compile them again (seconds to tens of seconds) at
+    every start. The copy is the worker's alone, so nothing it writes there reaches the harness
+    or another method."""
     from numba.core.caching import UserProvidedCacheLocator
 
     folder = Path(tempfile.mkdtemp(prefix="humansdf-kernels-"))
-    target = folder / UserProvidedCacheLocator.get_suitable_cache_subpath(mesh_bvh.__file__)
-    target.mkdir(parents=True)
-    for f in mesh_bvh.compiled_cache_files():
-        shutil.copy2(f, target / f.name)
+    for module in KERNEL_MODULES:
+        target = folder / UserProvidedCacheLocator.get_suitable_cache_subpath(module.__file__)
+        target.mkdir(parents=True, exist_ok=True)
+        for f in module.compiled_cache_files():
+            shutil.copy2(f, target / f.name)
     return folder
 
 
@@ -161,6 +170,7 @@ class WorkerMethod(SDFMethod):
         super().__init__(device)
         self.isolation = isolation
         self.opened: list[str] = []
+        self.awake_s = 0.0
         self._stopped: str | None = None
         self._param_values = [str(v) for v in (params or {}).values()]
         log_dir = Path(isolation.log_dir) if isolation.log_dir else Path(tempfile.mkdtemp(prefix="humansdf-logs-"))
@@ -207,6 +217,8 @@ class WorkerMethod(SDFMethod):
         if self._stopped:
             raise MethodFailure(self._stopped)
         deadline = time.monotonic() + timeout_s
+        if self.awake_s and header["op"] != "build":
+            header = {**header, "awake_s": self.awake_s}
         try:
             send(self._out, header, arrays, deadline)
             reply, out = receive(self._reader, deadline)
@@ -226,6 +238,17 @@ class WorkerMethod(SDFMethod):
                 raise UserError(str(reply.get("error")))
             raise MethodFailure(str(reply.get("error")))
         return reply, out
+
+    @contextmanager
+    def kept_awake(self, seconds: float = AWAKE_S):
+        """Within: after each answer the worker polls its pipe ``seconds`` for the next call
+        before it sleeps, so that timed calls, which follow each other within milliseconds, time
+        the method on a warm core rather than a process waking up (as a control loop runs it)."""
+        self.awake_s = seconds
+        try:
+            yield self
+        finally:
+            self.awake_s = 0.0
 
     def close(self) -> None:
         """Stop the worker (asked first, then killed with its process group)."""

@@ -3,7 +3,8 @@
 
 It builds one method (the first message names it and its parameters), then answers the
 harness's calls (``prepare``, ``query``, ``query_uncertainty``, ``gradient``) over the pipe
-(:mod:`benchmark.channel`) until ``close`` or the pipe ends. It has no path to the dataset: the
+(:mod:`benchmark.channel`) until ``close`` or the pipe ends. After a call whose header carries
+``awake_s`` (a timed call) it polls the pipe that long for the next one before it sleeps. It has no path to the dataset: the
 frames arrive as messages, and only the inputs the method declared are in them. Its stdout and
 stderr are the method's log file. A Python audit hook notes every file opened from the build
 on (outside the Python installation), which each answer reports so that the harness can hash
@@ -149,6 +150,7 @@ def _answer(method: SDFMethod, op: str, header: dict, arrays: dict, state):
 def serve(fd_in: int, fd_out: int) -> None:
     """Build the method the first message names, then answer calls until ``close``."""
     opened = OpenedFiles()
+    os.set_blocking(fd_in, False)
     reader = Reader(fd_in)
     header, _ = receive(reader)
     try:
@@ -161,12 +163,13 @@ def serve(fd_in: int, fd_out: int) -> None:
         send(fd_out, {"ok": False, "error": f"building it raised {type(exc).__name__}: {exc}", "opened": opened.take()})
         return
     send(fd_out, {"ok": True, "method": _describe(method), "opened": opened.take()})
-    state = None
+    state, awake_s = None, 0.0
     while True:
         try:
-            header, arrays = receive(reader)
+            header, arrays = receive(reader, awake_s=awake_s)
         except ChannelClosed:
             return
+        awake_s = float(header.get("awake_s") or 0.0)
         op = header.get("op")
         if op == "close":
             return

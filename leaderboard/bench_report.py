@@ -25,7 +25,7 @@ SECTIONS = (
      "python cli.py bench posefilm --data data/train5k-seed1/synthetic/1.4.0 --sizes 1000,20000 "
      "--out leaderboard/bench/posefilm-cpu.json"),
     ("skelshell-cpu.json", "Where SkelShell's time goes (one `tof-1` frame)",
-     "python cli.py bench skelshell --data data/train5k-seed1/synthetic/1.4.0 --checkpoint skelshell-tof1.pt "
+     "python cli.py bench skelshell --data data/heldout20-seed2/synthetic/1.5.0 --checkpoint skelshell-tof1.pt "
      "--observation tof-1 --sizes 1000,20000 --out leaderboard/bench/skelshell-cpu.json"),
     ("learning-curves.json", "Learning curves: power laws fitted to the validation MAE",
      "python cli.py curves --training baselines/posefilm/weights/posefilm-synthetic.training.json=posefilm "

@@ -374,12 +374,12 @@ def test_the_sandbox_refuses_to_hide_the_code_it_runs(tmp_path):
 @needs_sandbox
 def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them(tmp_path):
     """The sandbox cannot write ``__pycache__``; its worker gets a private copy of the compiled
-    ground-truth kernels and loads them: after a query, every file there is still the copy."""
+    kernels (ground truth, SkelShell's) and loads them: after a query, every file there is still
+    the copy."""
     import os
 
-    from benchmark.runner import open_method
+    from benchmark.runner import KERNEL_MODULES, open_method
     from core.types import Mesh, Observation
-    from generators import mesh_bvh
 
     box = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
     faces = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4], [1, 2, 6], [1, 6, 5],
@@ -388,7 +388,7 @@ def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them
     try:
         copy = method._kernels
         before = {p.name: p.stat().st_mtime_ns for p in copy.rglob("*") if p.is_file()}
-        assert {p.name for p in mesh_bvh.compiled_cache_files()} == set(before)
+        assert {p.name for m in KERNEL_MODULES for p in m.compiled_cache_files()} == set(before)
         method.prepare(Observation(mesh=Mesh(box, faces)))
         d = method.query(None, np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5]]))
         np.testing.assert_allclose(d, [-0.5, 1.0], atol=1e-6)

@@ -39,6 +39,15 @@ def test_capsule_prior_and_nearest_distance_match_independent_geometry(small_dat
     brute = np.sqrt(((queries[:, None] - obs.surface_points[None]) ** 2).sum(-1)).min(1)
     assert np.abs(q.prior - prior).max() < 1e-4
     assert np.abs(q.nearest - brute).max() < 1e-5
+    state = frame_state(obs)                    # the k nearest points' offsets, in the body frame, and their plane
+    order = np.argsort(((queries[:, None] - obs.surface_points[None]) ** 2).sum(-1), axis=1)[:, :4]
+    offsets = queries[:, None] - obs.surface_points[order]                       # (N, 4, 3) metres, world
+    body = np.einsum("nkd,rd->nkr", offsets, state.frame).reshape(len(queries), 12)
+    assert np.abs(q.values[:, 10:22] / SCALE - body).max() < 1e-5
+    p = obs.surface_points[order[:, :3]]
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    assert np.abs(np.abs(q.values[:, 26] / SCALE) - np.abs((offsets[:, 0] * normal).sum(1))).max() < 1e-5
     assert q.values.shape == (len(queries), query_feature_count(4)) and np.isfinite(q.values).all()
     assert q.full(capsule_table(frame_state(obs))).shape[1] == feature_count(4)
 

@@ -1,5 +1,5 @@
 """Per-query features of SkelShell (ours): what a keypoint body prior, the nearest observed
-surface points and the cameras' free space say about a point. Pure numpy, float32.
+surface points and the cameras' free space say about a point. numpy and numba, float32.
 
 ``frame_state`` runs once per frame (the method's ``prepare``): the 19 capsules of the
 keypoint skeleton with radii from the stature (:mod:`baselines.capsules`), a body frame
@@ -38,6 +38,7 @@ from pykdtree.kdtree import KDTree
 
 from baselines.capsules import RADIUS_FRACTIONS
 from baselines.geometry import BODY_SEGMENTS, L_HIP, NECK, PELVIS, R_HIP, fill_missing_keypoints, skeleton, stature
+from baselines.skelshell import kernels
 from core.types import CameraModel, Observation
 
 SCALE = 10.0
@@ -103,37 +104,44 @@ class DepthMap:
     camera: CameraModel
     depth: np.ndarray
 
-    def lookup(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(N,)`` depth of ``points`` (N, 3) minus their cell's observed depth (``-inf`` where
-        the cell is empty: the camera saw past the point; ``+inf`` where the point is outside the
-        view or the range: no evidence) and ``(N,)`` bool: the cell is in view, in range and empty."""
-        cam = self.camera
-        local = (points - self.centre) @ self.rotation
-        z = local[:, 2]
-        rows, cols = self.depth.shape
-        with np.errstate(divide="ignore", invalid="ignore"):
-            col = np.floor((cam.fx * local[:, 0] / z + cam.cx) / CELL_PX)
-            row = np.floor((cam.fy * local[:, 1] / z + cam.cy) / CELL_PX)
-        inside = (z > cam.z_min) & (z < cam.z_max) & (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
-        cell = np.where(inside, row * cols + col, 0).astype(np.int64)
-        observed = self.depth.reshape(-1)[cell]
-        return np.where(inside, z - observed, np.inf), inside & ~np.isfinite(observed)
+    def intrinsics(self) -> np.ndarray:
+        """``(6,)`` float32: fx, fy, cx, cy (pixels), z_min, z_max (metres)."""
+        c = self.camera
+        return np.array([c.fx, c.fy, c.cx, c.cy, c.z_min, c.z_max], np.float32)
 
 
 def depth_map(points: np.ndarray, pose: np.ndarray, model: CameraModel) -> DepthMap:
-    """The coarse depth map of ``points (N, 3)`` as the camera at ``pose`` (4, 4) with intrinsics
-    ``model`` sees them."""
+    """The coarse depth map of ``points (N, 3)`` float32 as the camera at ``pose`` (4, 4) with
+    intrinsics ``model`` sees them."""
     rotation, centre = pose[:3, :3].astype(np.float32), pose[:3, 3].astype(np.float32)
     rows, cols = -(-model.height // CELL_PX), -(-model.width // CELL_PX)
-    local = (points - centre) @ rotation
-    z = local[:, 2]
-    front = z > 1e-6
-    col = np.floor((model.fx * local[front, 0] / z[front] + model.cx) / CELL_PX).astype(np.int64)
-    row = np.floor((model.fy * local[front, 1] / z[front] + model.cy) / CELL_PX).astype(np.int64)
-    keep = (col >= 0) & (col < cols) & (row >= 0) & (row < rows)
-    depth = np.full(rows * cols, np.inf, np.float32)
-    np.minimum.at(depth, row[keep] * cols + col[keep], z[front][keep])
+    shell = DepthMap(rotation, centre, model, np.zeros(0, np.float32))
+    depth = kernels.depth_cells(points, rotation, centre, shell.intrinsics(), rows, cols, np.float32(CELL_PX))
     return DepthMap(rotation, centre, model, depth.reshape(rows, cols))
+
+
+@dataclass(frozen=True)
+class CameraArrays:
+    """The depth maps of a frame packed for :func:`baselines.skelshell.kernels.query_rows`:
+    ``rotations (C, 3, 3)``, ``centres (C, 3)``, ``intrinsics (C, 6)``, every map's cells in one
+    ``depths`` array (camera ``c``'s from ``starts[c]``) and ``shapes (C, 2)`` (rows, columns)."""
+
+    rotations: np.ndarray
+    centres: np.ndarray
+    intrinsics: np.ndarray
+    depths: np.ndarray
+    starts: np.ndarray
+    shapes: np.ndarray
+
+    @classmethod
+    def of(cls, maps: tuple[DepthMap, ...]) -> "CameraArrays":
+        sizes = [m.depth.size for m in maps]
+        return cls(np.array([m.rotation for m in maps], np.float32).reshape(-1, 3, 3),
+                   np.array([m.centre for m in maps], np.float32).reshape(-1, 3),
+                   np.array([m.intrinsics() for m in maps], np.float32).reshape(-1, 6),
+                   np.concatenate([m.depth.reshape(-1) for m in maps] or [np.zeros(0, np.float32)]),
+                   np.cumsum([0] + sizes[:-1]).astype(np.int64), np.array([m.depth.shape for m in maps],
+                                                                           np.int64).reshape(-1, 2))
 
 
 @dataclass(frozen=True)
@@ -142,7 +150,8 @@ class FrameState:
     directions ``ab (19, 3)``, ``radii (19,)``, end confidences ``confidence (19,)``, the body
     frame ``frame (3, 3)`` (rows: forward, left, up), per capsule ``fit (19, 5)`` what the
     observed points say of it (mean excess, its direction in the body frame, point share), the
-    observed ``points (S, 3)`` and their ``tree``, and one :class:`DepthMap` per camera."""
+    observed ``points (S, 3)`` and their ``tree``, one :class:`DepthMap` per camera and the
+    same packed for the kernels (``cameras``)."""
 
     a: np.ndarray
     ab: np.ndarray
@@ -153,6 +162,7 @@ class FrameState:
     points: np.ndarray
     tree: KDTree
     depth_maps: tuple[DepthMap, ...]
+    cameras: CameraArrays
 
 
 def capsule_distances(x: np.ndarray, a: np.ndarray, ab: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -210,7 +220,7 @@ def frame_state(obs: Observation) -> FrameState:
     radii = (RADIUS_FRACTIONS * stature(keypoints)).astype(np.float32)
     frame = body_frame(keypoints).astype(np.float32)
     return FrameState(a, ab, radii, np.minimum(confidence[_ENDS[:, 0]], confidence[_ENDS[:, 1]]), frame,
-                      capsule_fit(points, a, ab, radii, frame), points, KDTree(points), maps)
+                      capsule_fit(points, a, ab, radii, frame), points, KDTree(points), maps, CameraArrays.of(maps))
 
 
 def capsule_table(state: FrameState) -> np.ndarray:
@@ -222,35 +232,16 @@ def capsule_table(state: FrameState) -> np.ndarray:
 
 
 def query_features(state: FrameState, points: np.ndarray, k: int) -> QueryFeatures:
-    """The features of ``points (N, 3)`` (metres, world frame) with ``k`` nearest observed points."""
-    x = np.asarray(points, np.float32)
+    """The features of ``points (N, 3)`` (metres, world frame) with ``k`` nearest observed points:
+    the capsule prior here, the rest per point in :func:`baselines.skelshell.kernels.query_rows`."""
+    x = np.ascontiguousarray(points, np.float32)
     n = len(x)
     sdf, j, s1, u, tj = capsule_distances(x, state.a, state.ab, state.radii)
     sdf[np.arange(n), j] = np.inf
-    s2 = sdf.min(1)
     dist, idx = state.tree.query(x, k=k)
     dist, idx = dist.reshape(n, k).astype(np.float32), idx.reshape(n, k).astype(np.int64)
-    near = state.points[idx]
-    offsets = x[:, None, :] - near
-    along = np.einsum("nkd,nd->nk", offsets, u)
-    if k >= 3:
-        e1, e2 = near[:, 1] - near[:, 0], near[:, 2] - near[:, 0]
-        normal = np.stack([e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1], e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2],
-                           e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]], axis=1)
-        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-9)
-        facing = np.einsum("nd,nd->n", normal, u)
-        plane = np.einsum("nd,nd->n", offsets[:, 0], normal) * np.where(facing < 0, -1.0, 1.0).astype(np.float32)
-        tilt = np.abs(facing)
-    else:
-        plane, tilt = along[:, 0], np.zeros(n, np.float32)
-    if state.depth_maps:
-        looks = [m.lookup(x) for m in state.depth_maps]
-        free = np.clip(np.min([d for d, _ in looks], axis=0), -FREE_CLIP, FREE_CLIP)
-        empty = np.any([e for _, e in looks], axis=0).astype(np.float32)
-    else:
-        free = empty = np.zeros(n, np.float32)
-    values = np.concatenate([
-        SCALE * s1[:, None], SCALE * s2[:, None], tj[:, None], u @ state.frame.T,
-        SCALE * dist, SCALE * (offsets.reshape(n * k, 3) @ state.frame.T).reshape(n, 3 * k), SCALE * along,
-        SCALE * plane[:, None], tilt[:, None], SCALE * free[:, None], empty[:, None]], axis=1).astype(np.float32)
-    return QueryFeatures(values, j, dist[:, 0], s1)
+    c = state.cameras
+    values = kernels.query_rows(x, j, s1, sdf.min(1), tj, np.ascontiguousarray(u, np.float32), state.frame,
+                                state.points, idx, dist, c.rotations, c.centres, c.intrinsics, c.depths, c.starts,
+                                c.shapes, np.float32(CELL_PX), np.float32(FREE_CLIP), np.float32(SCALE))
+    return QueryFeatures(values, j, np.ascontiguousarray(dist[:, 0]), s1)

@@ -4,7 +4,8 @@ cameras' free space, blended and corrected per query by a small trained network 
 ``prepare`` builds the frame's capsules, body frame, KD-tree and depth maps
 (:func:`baselines.skelshell.features.frame_state`) and multiplies the per-capsule features into
 the network's first layer once; ``query`` computes each point's features and runs the folded
-network in numpy (:class:`baselines.skelshell.model.FoldedNet`). One checkpoint per observation
+network (:class:`baselines.skelshell.model.FoldedNet`: its matrix products in torch, the rest in
+numpy). One checkpoint per observation
 profile: the registry's ``skelshell`` is trained on ``ideal``, ``skelshell-tof1`` on ``tof-1``,
 ``skelshell-tof2`` on ``tof-2``.
 """

@@ -104,13 +104,15 @@ class FoldedNet:
     @torch.inference_mode()
     def head(self, q: QueryFeatures, bias: torch.Tensor) -> torch.Tensor:
         """``(N, 4)`` the head's outputs ``(m, w, r_a, r_b)`` for queries ``q``."""
-        h = torch.relu(torch.from_numpy(q.values) @ self.query_weight + bias[torch.from_numpy(q.capsule)])
+        h = torch.addmm(bias[torch.from_numpy(q.capsule)], torch.from_numpy(q.values), self.query_weight).relu_()
         for w, b in zip(self.weights[:-1], self.biases[:-1]):
-            h = torch.relu(torch.addmm(b, h, w))
+            h = torch.addmm(b, h, w).relu_()
         return torch.addmm(self.biases[-1], h, self.weights[-1])
 
     def __call__(self, q: QueryFeatures, bias: torch.Tensor) -> np.ndarray:
-        return blend(self.head(q, bias), torch.from_numpy(q.nearest), torch.from_numpy(q.prior)).numpy()
+        """``(N,)`` SDF (metres): the matrix products in torch, the blend of ``N`` rows in numpy
+        (a dozen small operations, each cheaper there than a torch call)."""
+        return blend(self.head(q, bias).numpy(), q.nearest, q.prior)
 
     def with_spread(self, q: QueryFeatures, bias: torch.Tensor, floor: float, per_nearest: float,
                     per_prior: float) -> tuple[np.ndarray, np.ndarray]:
@@ -118,10 +120,10 @@ class FoldedNet:
         per_nearest * d_nearest + per_prior * (1 - gate)``, which grows with the distance to the
         nearest observed point and with the weight the network gives the capsule prior (the side
         no camera sees); one pass of the network for both."""
-        out = self.head(q, bias)
-        sdf = blend(out, torch.from_numpy(q.nearest), torch.from_numpy(q.prior)).numpy()
-        gate = torch.sigmoid(out[:, 1]).numpy()
-        return sdf, (floor + per_nearest * q.nearest + per_prior * (1.0 - gate)).astype(np.float32)
+        out = self.head(q, bias).numpy()
+        gate = 1 / (1 + np.exp(-out[:, 1]))
+        spread = floor + per_nearest * q.nearest + per_prior * (1.0 - gate)
+        return blend(out, q.nearest, q.prior), spread.astype(np.float32)
 
 
 def parameter_count(model: nn.Module) -> int:
