@@ -270,13 +270,12 @@ def depth_view(caster: RayCaster, camera: CameraModel, pose: np.ndarray, rng: np
     directions, per_depth, depth = _window_rays(r0, r1, c0, c1, camera.fx, camera.fy, camera.cx, camera.cy,
                                                 camera.z_max, np.ascontiguousarray(pose, np.float64))
     face, hit_t = caster.pixel_hits(u, v, in_front, window, pose[:3, 3], directions)
-    hit = face >= 0
-    depth[hit] = hit_t[hit] / per_depth[hit]
+    idx = np.flatnonzero(face >= 0)
+    z_true = hit_t[idx] / per_depth[idx]
+    depth[idx] = z_true
     jump, far = _jumps(depth.reshape(r1 - r0, c1 - c0))
-    jump, far = jump.ravel()[hit], far.ravel()[hit]
+    jump, far = jump.ravel()[idx], far.ravel()[idx]
 
-    idx = np.flatnonzero(hit)
-    z_true = depth[idx]
     rows, cols, surface, theta = _hits(idx, r0, c0, c1 - c0, np.ascontiguousarray(pose[:3, 3]), directions, hit_t, face,
                                        caster.normals)
     n = len(idx)
