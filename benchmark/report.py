@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 
 from benchmark.calibration import PRED_BANDS
+from benchmark.timing import UNSTEADY_P90_OVER_MEDIAN, timed_text, unsteady
 from core.intervals import separated
 
 
@@ -100,11 +101,15 @@ def timing_table(records: list[dict]) -> str:
         t = r["timing"]
         speed = (r["speedup"] or {}).get("query", {})
         runs = "/".join(str(t["query"][s]["runs"]) for s in sizes)
-        lines.append(f"{r['method']['name']:<18} {t['prepare']['median_ms']:>11.2f} "
-                     + " ".join(f"{t['query'][s]['median_ms']:>11.2f}" for s in sizes) + " "
+        lines.append(f"{r['method']['name']:<18} {timed_text(t['prepare'], '.2f'):>11} "
+                     + " ".join(f"{timed_text(t['query'][s], '.2f'):>11}" for s in sizes) + " "
                      + " ".join(f"{_f(speed.get(s), '9.1f')}" for s in sizes)
                      + f"   {t['prepare']['runs']}/{runs} ({t['clock']}, {t['device']})")
-    return "\n".join(lines) + "\n(x N: median query time of trimesh-gt / the method's, same run)"
+    legend = "\n(x N: median query time of trimesh-gt / the method's, same run)"
+    if any(unsteady(st) for r in timed for st in (r["timing"]["prepare"], *r["timing"]["query"].values())):
+        legend += (f"\n(!: unsteady, the slowest tenth of the runs took over {UNSTEADY_P90_OVER_MEDIAN:g}x the median: "
+                   "the machine was busy; time again on a quiet one)")
+    return "\n".join(lines) + legend
 
 
 CALIBRATION_COLUMNS = ("method", "observation", "variant", "margin m", "mean margin m", "test violations %",

@@ -55,6 +55,21 @@ def clock_for(device: str):
 
 
 MIN_RUNS = 3
+UNSTEADY_P90_OVER_MEDIAN = 2.0   # (choice) a figure whose slowest tenth of runs took more than this x its median
+
+
+def unsteady(stats: dict) -> bool:
+    """Whether a timed figure (a record's ``{"median_ms", "p90_ms", ...}``) spread widely: its 90th
+    percentile over :data:`UNSTEADY_P90_OVER_MEDIAN` times its median, what a busy machine does
+    to a figure (in the committed records, 1 figure in 20); one slow run alone does not."""
+    return stats["p90_ms"] > UNSTEADY_P90_OVER_MEDIAN * stats["median_ms"]
+
+
+def timed_text(stats: dict | None, fmt: str) -> str:
+    """A figure's median as ``fmt``, with ``!`` after it when it is :func:`unsteady` (``-``: none)."""
+    if stats is None:
+        return "-"
+    return format(stats["median_ms"], fmt) + ("!" if unsteady(stats) else "")
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
 from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
 from benchmark.report import (CALIBRATION_COLUMNS, calibration_rows, ci_text, code_span, markdown_table, plain_text,
                               ranking_marks)
+from benchmark.timing import UNSTEADY_P90_OVER_MEDIAN, timed_text
 from generators.sensors.profiles import PROFILES
 
 TRACKS = ("sensor", "oracle")
@@ -25,6 +26,8 @@ COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign
            "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "margin @ 1% m", "clearance given up m",
            "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
 CALIBRATION_ALPHA = 0.01
+UNSTEADY_NOTE = (f"A time marked `!` is unsteady: the slowest tenth of its runs took over {UNSTEADY_P90_OVER_MEDIAN:g}x "
+                 "its median (a busy machine), and its speed-up is as unsure.")
 
 
 @dataclass(frozen=True)
@@ -201,8 +204,7 @@ def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[s
             _num(m["sign_accuracy"], ".2f", 100), ci_text(m, "sign_accuracy", ".2f", 100),
             _num(s["missed_contact_rate"], ".2f", 100), ci_text(s, "missed_contact_rate", ".2f", 100),
             _num(s["overestimate_p99"], ".4f"), _num(margin, ".4f"), _num(given_up, ".4f"),
-            _num(q.get("1000", {}).get("median_ms"), ".2f"),
-            _num(q.get("20000", {}).get("median_ms"), ".1f"), _num(t.get("prepare", {}).get("median_ms"), ".2f"),
+            timed_text(q.get("1000"), ".2f"), timed_text(q.get("20000"), ".1f"), timed_text(t.get("prepare"), ".2f"),
             _num(speed.get("1000"), ".0f"), checked(record), hardware(record)]
 
 
@@ -310,6 +312,7 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
              "Rendered by `python cli.py leaderboard` from the verified records in `leaderboard/results/` "
              "(metrics recomputed from each record's predictions and its dataset). "
              "`x trimesh`: trimesh-gt's prepare + query time over the method's, same run. "
+             f"{UNSTEADY_NOTE} "
              "`unsafe p99`: 99th percentile of the clearance overestimate within 25 cm of the body. "
              "`margin @ 1%` and `clearance given up`: the method's calibrated safety margin (the variant chosen on "
              "val; its mean over the test points) and the clearance it costs, from its calibration record. "
@@ -377,7 +380,7 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
              "td,th{border:1px solid #ccc;padding:3px 6px;text-align:right}td:first-child,th:first-child{text-align:left}"
              "th{cursor:pointer;background:#f3f3f3}img{max-width:48%;margin:0.5%}</style></head><body>",
              "<h1>HumanSDF Bench leaderboard</h1><p>Verified records only: every metric recomputed from the stored "
-             "predictions and the dataset. Click a column to sort.</p>"]
+             f"predictions and the dataset. Click a column to sort. {e(UNSTEADY_NOTE)}</p>"]
     for g in all_groups:
         parts.append(f"<h2>{e(g.dataset)}</h2><p>Hardware: {e(g.hardware)}</p>")
         for track in TRACKS:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmark.timing import unsteady
 from core.metrics import BANDS
 from pictures.samples import save_figure
 
@@ -25,12 +26,13 @@ def board_plots(records: list[dict], slug: str, out: Path) -> dict[str, str]:
     if timed:
         fig, ax = plt.subplots(figsize=(7, 4.5))
         pts = sorted((r["timing"]["query"][size]["median_ms"], r["metrics"]["overall"]["mae"], r["method"]["name"],
-                      r["method"]["track"]) for r in timed)
-        for x, y, name, track in pts:
-            ax.scatter(x, y, c="tab:blue" if track == "sensor" else "tab:orange", s=25)
-            ax.annotate(name, (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
+                      r["method"]["track"], unsteady(r["timing"]["query"][size])) for r in timed)
+        for x, y, name, track, shaky in pts:
+            colour = "tab:blue" if track == "sensor" else "tab:orange"
+            ax.scatter(x, y, s=25, c="none" if shaky else colour, edgecolors=colour)
+            ax.annotate(name + ("!" if shaky else ""), (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
         frontier, best = [], np.inf
-        for x, y, _, _ in pts:
+        for x, y, *_ in pts:
             if y < best:
                 frontier.append((x, y))
                 best = y
@@ -41,6 +43,8 @@ def board_plots(records: list[dict], slug: str, out: Path) -> dict[str, str]:
         ax.set_ylabel("MAE (m)")
         ax.scatter([], [], c="tab:blue", label="sensor track")
         ax.scatter([], [], c="tab:orange", label="oracle track")
+        if any(p[4] for p in pts):
+            ax.scatter([], [], c="none", edgecolors="0.3", label="unsteady timing (!)")
         ax.legend(fontsize=7)
         ax.set_title("error vs. query time", fontsize=9)
         files["Error vs. query time"] = _save(fig, out / f"{slug}-pareto.png")

@@ -302,3 +302,31 @@ def test_a_truncated_shard_is_one_line_for_verify_and_show(results, small_datase
         assert len(r.stderr.strip().splitlines()) == 1
     built = build_leaderboard(res, [data], tmp_path / "site")
     assert len(built.skipped) == len(METHODS) and all("unreadable" in why for _, why in built.skipped)
+
+
+def test_an_unsteady_timing_is_marked_in_the_tables_and_a_steady_one_is_not(tmp_path):
+    """A figure whose slowest tenth of runs took over twice its median (a busy machine) gets a
+    ``!`` in the leaderboard's row and in evaluate's timing table, with the legend; one slow run
+    among steady ones does not."""
+    import copy
+
+    from benchmark.report import timing_table
+    from benchmark.timing import TimingStats, unsteady
+    from leaderboard.render import COLUMNS, row
+    from pictures.board import board_plots
+
+    steady = TimingStats.of([1.0] * 19 + [9.0], 2, 5).to_dict()             # one slow run: p90 stays at 1
+    busy = TimingStats.of([1.0] * 14 + [3.0] * 6, 2, 5).to_dict()            # 6 runs in 20 at 3x
+    assert not unsteady(steady) and unsteady(busy)
+    record = json.loads((ROOT / "leaderboard/results/heldout20-seed2/1.5.0/tof-1/skelshell-tof1.json").read_text())
+    record["timing"]["prepare"], record["timing"]["query"]["1000"] = steady, steady
+    calm = copy.deepcopy(record)
+    record["timing"]["query"]["1000"] = busy
+    cells = dict(zip(COLUMNS, row(record)))
+    assert cells["query ms 1K"] == "1.00!" and cells["prepare ms"] == "1.00"
+    assert "!" not in dict(zip(COLUMNS, row(calm)))["query ms 1K"]
+    assert "1.00!" in timing_table([record]) and "(!: unsteady" in timing_table([record])
+    assert "!" not in timing_table([calm]).replace("(x N", "")
+    calm["method"] = {**calm["method"], "name": "calm"}
+    files = board_plots([record, calm], "t", tmp_path)              # the Pareto plot draws it hollow, named with !
+    assert (tmp_path / files["Error vs. query time"]).stat().st_size > 0
