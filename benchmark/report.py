@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 
 from benchmark.calibration import PRED_BANDS
-from benchmark.timing import UNSTEADY_P90_OVER_MEDIAN, timed_text, unsteady
+from benchmark.timing import UNSTEADY_MEANING, timed_text, unsteady
 from core.intervals import separated
 
 
@@ -107,8 +107,7 @@ def timing_table(records: list[dict]) -> str:
                      + f"   {t['prepare']['runs']}/{runs} ({t['clock']}, {t['device']})")
     legend = "\n(x N: median query time of trimesh-gt / the method's, same run)"
     if any(unsteady(st) for r in timed for st in (r["timing"]["prepare"], *r["timing"]["query"].values())):
-        legend += (f"\n(!: unsteady, the slowest tenth of the runs took over {UNSTEADY_P90_OVER_MEDIAN:g}x the median: "
-                   "the machine was busy; time again on a quiet one)")
+        legend += f"\n(!: unsteady, {UNSTEADY_MEANING})"
     return "\n".join(lines) + legend
 
 

@@ -153,9 +153,17 @@ def private_kernel_cache() -> Path:
     for module in KERNEL_MODULES:
         target = folder / UserProvidedCacheLocator.get_suitable_cache_subpath(module.__file__)
         target.mkdir(parents=True, exist_ok=True)
-        for f in module.compiled_cache_files():
+        for f in compiled_kernel_files(module):
             shutil.copy2(f, target / f.name)
     return folder
+
+
+def compiled_kernel_files(module) -> list[Path]:
+    """The files of numba's cache of ``module``'s kernels (``__pycache__`` beside it), after its
+    ``warm()`` has made sure they are there."""
+    module.warm()
+    source = Path(module.__file__).resolve()
+    return sorted(p for p in (source.parent / "__pycache__").glob(f"{source.stem}.*") if p.suffix in (".nbi", ".nbc"))
 
 
 class WorkerMethod(SDFMethod):

@@ -65,6 +65,10 @@ def unsteady(stats: dict) -> bool:
     return stats["p90_ms"] > UNSTEADY_P90_OVER_MEDIAN * stats["median_ms"]
 
 
+UNSTEADY_MEANING = (f"the slowest tenth of its runs took over {UNSTEADY_P90_OVER_MEDIAN:g}x its median (a busy "
+                    "machine): time it again on a quiet one")
+
+
 def timed_text(stats: dict | None, fmt: str) -> str:
     """A figure's median as ``fmt``, with ``!`` after it when it is :func:`unsteady` (``-``: none)."""
     if stats is None:

@@ -1,14 +1,14 @@
 """A method's own process: ``python -m benchmark.worker IN_FD OUT_FD``, started by
 :class:`benchmark.runner.WorkerMethod`, never by hand.
 
-It builds one method (the first message names it and its parameters), then answers the
-harness's calls (``prepare``, ``query``, ``query_uncertainty``, ``gradient``) over the pipe
+It builds one method (the first message names it and its parameters), then answers the harness's
+calls (``prepare``, ``query``, ``query_uncertainty``, ``gradient``) over the pipe
 (:mod:`benchmark.channel`) until ``close`` or the pipe ends. After a call whose header carries
-``awake_s`` (a timed call) it polls the pipe that long for the next one before it sleeps. It has no path to the dataset: the
-frames arrive as messages, and only the inputs the method declared are in them. Its stdout and
-stderr are the method's log file. A Python audit hook notes every file opened from the build
-on (outside the Python installation), which each answer reports so that the harness can hash
-them (:mod:`benchmark.provenance`).
+``awake_s`` (a timed call) it polls the pipe that long for the next one before it sleeps. It has
+no path to the dataset: the frames arrive as messages, and only the inputs the method declared
+are in them. Its stdout and stderr are the method's log file. A Python audit hook notes every
+file opened from the build on (outside the Python installation), which each answer reports so
+that the harness can hash them (:mod:`benchmark.provenance`).
 
 A build message without a method name builds :class:`Empty`, whose answers cost nothing: the
 harness times it for the channel's own round trip.

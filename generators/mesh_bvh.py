@@ -23,7 +23,6 @@ the same bytes whatever the thread count.
 from __future__ import annotations
 
 from functools import lru_cache
-from pathlib import Path
 
 import numba as nb
 import numpy as np
@@ -872,11 +871,3 @@ def warm() -> None:
     signed_volume(tri)
     unit_normals(tri)
     morton_order(points)
-
-
-def compiled_cache_files() -> list[Path]:
-    """The files of numba's cache of this module's kernels (``__pycache__`` beside it), after
-    :func:`warm` has made sure they are there."""
-    warm()
-    folder = Path(__file__).resolve().parent / "__pycache__"
-    return sorted(p for p in folder.glob(f"{Path(__file__).stem}.*") if p.suffix in (".nbi", ".nbc"))

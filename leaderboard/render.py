@@ -18,7 +18,7 @@ from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
 from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
 from benchmark.report import (CALIBRATION_COLUMNS, calibration_rows, ci_text, code_span, markdown_table, plain_text,
                               ranking_marks)
-from benchmark.timing import UNSTEADY_P90_OVER_MEDIAN, timed_text
+from benchmark.timing import UNSTEADY_MEANING, timed_text
 from generators.sensors.profiles import PROFILES
 
 TRACKS = ("sensor", "oracle")
@@ -26,8 +26,7 @@ COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign
            "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "margin @ 1% m", "clearance given up m",
            "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
 CALIBRATION_ALPHA = 0.01
-UNSTEADY_NOTE = (f"A time marked `!` is unsteady: the slowest tenth of its runs took over {UNSTEADY_P90_OVER_MEDIAN:g}x "
-                 "its median (a busy machine), and its speed-up is as unsure.")
+UNSTEADY_NOTE = f"A time marked `!` is unsteady: {UNSTEADY_MEANING}; its speed-up is as unsure."
 
 
 @dataclass(frozen=True)

@@ -378,7 +378,7 @@ def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them
     the copy."""
     import os
 
-    from benchmark.runner import KERNEL_MODULES, open_method
+    from benchmark.runner import KERNEL_MODULES, compiled_kernel_files, open_method
     from core.types import Mesh, Observation
 
     box = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
@@ -388,7 +388,7 @@ def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them
     try:
         copy = method._kernels
         before = {p.name: p.stat().st_mtime_ns for p in copy.rglob("*") if p.is_file()}
-        assert {p.name for m in KERNEL_MODULES for p in m.compiled_cache_files()} == set(before)
+        assert {p.name for m in KERNEL_MODULES for p in compiled_kernel_files(m)} == set(before)
         method.prepare(Observation(mesh=Mesh(box, faces)))
         d = method.query(None, np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5]]))
         np.testing.assert_allclose(d, [-0.5, 1.0], atol=1e-6)

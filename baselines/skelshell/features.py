@@ -104,10 +104,10 @@ class DepthMap:
     camera: CameraModel
     depth: np.ndarray
 
-    def intrinsics(self) -> np.ndarray:
-        """``(6,)`` float32: fx, fy, cx, cy (pixels), z_min, z_max (metres)."""
-        c = self.camera
-        return np.array([c.fx, c.fy, c.cx, c.cy, c.z_min, c.z_max], np.float32)
+
+def intrinsics(model: CameraModel) -> np.ndarray:
+    """``(6,)`` float32 the kernels' camera: fx, fy, cx, cy (pixels), z_min, z_max (metres)."""
+    return np.array([model.fx, model.fy, model.cx, model.cy, model.z_min, model.z_max], np.float32)
 
 
 def depth_map(points: np.ndarray, pose: np.ndarray, model: CameraModel) -> DepthMap:
@@ -115,8 +115,7 @@ def depth_map(points: np.ndarray, pose: np.ndarray, model: CameraModel) -> Depth
     intrinsics ``model`` sees them."""
     rotation, centre = pose[:3, :3].astype(np.float32), pose[:3, 3].astype(np.float32)
     rows, cols = -(-model.height // CELL_PX), -(-model.width // CELL_PX)
-    shell = DepthMap(rotation, centre, model, np.zeros(0, np.float32))
-    depth = kernels.depth_cells(points, rotation, centre, shell.intrinsics(), rows, cols, np.float32(CELL_PX))
+    depth = kernels.depth_cells(points, rotation, centre, intrinsics(model), rows, cols, np.float32(CELL_PX))
     return DepthMap(rotation, centre, model, depth.reshape(rows, cols))
 
 
@@ -138,7 +137,7 @@ class CameraArrays:
         sizes = [m.depth.size for m in maps]
         return cls(np.array([m.rotation for m in maps], np.float32).reshape(-1, 3, 3),
                    np.array([m.centre for m in maps], np.float32).reshape(-1, 3),
-                   np.array([m.intrinsics() for m in maps], np.float32).reshape(-1, 6),
+                   np.array([intrinsics(m.camera) for m in maps], np.float32).reshape(-1, 6),
                    np.concatenate([m.depth.reshape(-1) for m in maps] or [np.zeros(0, np.float32)]),
                    np.cumsum([0] + sizes[:-1]).astype(np.int64), np.array([m.depth.shape for m in maps],
                                                                            np.int64).reshape(-1, 2))

@@ -3,20 +3,28 @@ and the per-query feature rows (the layout :mod:`baselines.skelshell.features` d
 pass over each point, no ``(N, k, 3)`` temporaries: the numpy expressions they replace spent
 most of their time making those (``python cli.py bench skelshell`` times the stages).
 
-Compiled kernels are cached beside this file (``__pycache__``); :func:`compiled_cache_files`
-lists them for the harness, which copies them into a sandboxed worker
-(:func:`benchmark.runner.private_kernel_cache`).
+Compiled kernels are cached beside this file (``__pycache__``); the harness copies them into a
+sandboxed worker (:func:`benchmark.runner.private_kernel_cache`).
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
-from pathlib import Path
 
 import numba as nb
 import numpy as np
 
 _F = np.float32
+
+
+@nb.njit(inline="always")
+def _in_camera(x0, x1, x2, rotation, centre):
+    """Camera coordinates of the world point ``(x0, x1, x2)`` (``rotation (3, 3)``, ``centre (3,)``:
+    world from camera)."""
+    d0, d1, d2 = x0 - centre[0], x1 - centre[1], x2 - centre[2]
+    return (d0 * rotation[0, 0] + d1 * rotation[1, 0] + d2 * rotation[2, 0],
+            d0 * rotation[0, 1] + d1 * rotation[1, 1] + d2 * rotation[2, 1],
+            d0 * rotation[0, 2] + d1 * rotation[1, 2] + d2 * rotation[2, 2])
 
 
 @nb.njit(inline="always")
@@ -43,10 +51,7 @@ def depth_cells(points, rotation, centre, intrinsics, rows, cols, cell):
     wide = intrinsics.copy()
     wide[4], wide[5] = _F(1e-6), _F(np.inf)
     for i in range(points.shape[0]):
-        d0, d1, d2 = points[i, 0] - centre[0], points[i, 1] - centre[1], points[i, 2] - centre[2]
-        z = d0 * rotation[0, 2] + d1 * rotation[1, 2] + d2 * rotation[2, 2]
-        l0 = d0 * rotation[0, 0] + d1 * rotation[1, 0] + d2 * rotation[2, 0]
-        l1 = d0 * rotation[0, 1] + d1 * rotation[1, 1] + d2 * rotation[2, 1]
+        l0, l1, z = _in_camera(points[i, 0], points[i, 1], points[i, 2], rotation, centre)
         k = _pixel_cell(l0, l1, z, wide, rows, cols, cell)
         if k >= 0 and z < depth[k]:
             depth[k] = z
@@ -100,11 +105,7 @@ def query_rows(x, j, s1, s2, t, u, frame, points, idx, dist, rotations, centres,
             row[7 + 5 * k] = 0.0
         free, empty = _F(np.inf), _F(0.0)
         for c in range(cams):
-            d0, d1, d2 = x0 - centres[c, 0], x1 - centres[c, 1], x2 - centres[c, 2]
-            rot = rotations[c]
-            l0 = d0 * rot[0, 0] + d1 * rot[1, 0] + d2 * rot[2, 0]
-            l1 = d0 * rot[0, 1] + d1 * rot[1, 1] + d2 * rot[2, 1]
-            z = d0 * rot[0, 2] + d1 * rot[1, 2] + d2 * rot[2, 2]
+            l0, l1, z = _in_camera(x0, x1, x2, rotations[c], centres[c])
             q = _pixel_cell(l0, l1, z, intrinsics[c], shapes[c, 0], shapes[c, 1], cell)
             if q >= 0:
                 observed = depths[starts[c] + q]
@@ -129,11 +130,3 @@ def warm() -> None:
     query_rows(x, np.zeros(2, np.int64), one, one, one, x, np.eye(3, dtype=_F), x, np.zeros((2, 3), np.int64),
                np.zeros((2, 3), _F), rot, centre, intr, depth, np.zeros(1, np.int64), np.ones((1, 2), np.int64),
                _F(10.0), _F(0.5), _F(10.0))
-
-
-def compiled_cache_files() -> list[Path]:
-    """The files of numba's cache of this module's kernels (``__pycache__`` beside it), after
-    :func:`warm` has made sure they are there."""
-    warm()
-    folder = Path(__file__).resolve().parent / "__pycache__"
-    return sorted(p for p in folder.glob(f"{Path(__file__).stem}.*") if p.suffix in (".nbi", ".nbc"))
