@@ -3,6 +3,8 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 DEMO_OUT := data
+# The demo's dataset: its directory is named by the protocol version (generators/__init__.py).
+DEMO_DATA := $(DEMO_OUT)/synthetic/1.6.0
 # The demo cuts each timing figure after 1 s (never below 3 timed runs); the leaderboard's records
 # use evaluate's default of 10 s.
 DEMO_TIMING := --time-budget 1
@@ -19,11 +21,11 @@ install: $(PY)
 
 demo: $(PY)
 	$(PY) cli.py generate --dataset synthetic --out $(DEMO_OUT) --workers 2
-	$(PY) cli.py validate --data $(DEMO_OUT)/synthetic/1.5.0
-	$(PY) cli.py show --data $(DEMO_OUT)/synthetic/1.5.0 --out $(DEMO_OUT)/synthetic/1.5.0/samples.png
-	$(PY) cli.py evaluate --method all --data $(DEMO_OUT)/synthetic/1.5.0 --sizes 1000,20000 $(DEMO_TIMING) --out $(DEMO_OUT)/results
-	$(PY) cli.py leaderboard --results $(DEMO_OUT)/results --data $(DEMO_OUT)/synthetic/1.5.0 --out $(DEMO_OUT)/leaderboard
-	@echo "picture: $(DEMO_OUT)/synthetic/1.5.0/samples.png; result records: $(DEMO_OUT)/results/"
+	$(PY) cli.py validate --data $(DEMO_DATA)
+	$(PY) cli.py show --data $(DEMO_DATA) --out $(DEMO_DATA)/samples.png
+	$(PY) cli.py evaluate --method all --data $(DEMO_DATA) --sizes 1000,20000 $(DEMO_TIMING) --out $(DEMO_OUT)/results
+	$(PY) cli.py leaderboard --results $(DEMO_OUT)/results --data $(DEMO_DATA) --out $(DEMO_OUT)/leaderboard
+	@echo "picture: $(DEMO_DATA)/samples.png; result records: $(DEMO_OUT)/results/"
 	@echo "leaderboard: $(DEMO_OUT)/leaderboard/index.html (opens offline) and $(DEMO_OUT)/leaderboard/LEADERBOARD.md"
 
 # pytest exits 5 when it collects no test: that is not a failure of the suite.
@@ -32,7 +34,7 @@ test: $(PY)
 
 bench: $(PY)
 	$(PY) cli.py bench gt --out $(DEMO_OUT)/bench_gt.json
-	$(PY) cli.py bench posefilm --data $(DEMO_OUT)/synthetic/1.5.0 --sizes 1000,20000 --out $(DEMO_OUT)/bench_posefilm.json
+	$(PY) cli.py bench posefilm --data $(DEMO_DATA) --sizes 1000,20000 --out $(DEMO_OUT)/bench_posefilm.json
 
 clean:
 	rm -rf $(VENV) .cache .pytest_cache

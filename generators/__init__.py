@@ -27,8 +27,14 @@ PROTOCOL_HISTORY: tuple[tuple[str, frozenset[str] | None, str], ...] = (
      "27,000 of the test fixture, by up to 0.65 mm), a pixel's first hit by rasterising the pixel centres in float64 "
      "(pixels whose centre lies on a triangle's edge, which Embree's float32 test could miss: 4 of 45 tof-1 views of "
      "the fixture gained or lost up to 44 of some 28,000 pixels); the definitions and the noise model are unchanged"),
+    ("1.6.0", None,
+     "the depth inside overlapping parts is the definition's over every face: a face that shares a vertex with any "
+     "buried face is cut, where 1.5.0 cut only those beside the buried regions it walked from the point's nearest "
+     "triangle (and counted whole a face beside a buried region it never reached): 2 values in 14,700 of the test "
+     "fixture went deeper, by 0.27 and 1.03 mm, each now equal to the brute-force union depth; the search is local "
+     "and nearest first"),
 )
-GENERATOR_VERSION = "0.6.0"
+GENERATOR_VERSION = "0.7.0"
 
 
 def protocol_version(dataset: str) -> str:

@@ -16,8 +16,9 @@ then the *union* of its parts, and its SDF is the distance to the union's bounda
   triangle is buried, it is measured again against the union's boundary only: the exposed
   triangles, and of the triangles around the curve where two parts meet (the buried ones and
   their neighbours), the exposed ones of their sub-triangles (cut 8 x 8), so the depth there
-  is exact to within about 1/8 of a triangle. Only the faces within reach of those points are
-  cut, so the pass costs in proportion to the points it concerns.
+  is exact to within about 1/8 of a triangle. The search is local and nearest first: only the
+  faces nearer to such a point than its nearest whole face are tested or cut, and of those only
+  while one may beat the best found, so the pass costs in proportion to the points it concerns.
 
 See ``docs/ARCHITECTURE.md`` (ground truth) for why these rules and not trimesh's or libigl's.
 
@@ -36,6 +37,7 @@ from generators.mesh_bvh import TriangleBVH, morton_order
 
 BURIED_OFFSET_M = 1e-5   # how far off its outer side a triangle's centroid is tested for being buried
 CROSSING_SUBDIVISION = 8  # a triangle crossed by the curve where two parts meet is cut into 8^2 to find its exposed part
+NEAREST_FIRST_WINDOW = 16  # the faces a point weighs at once in the burial pass, nearest first (then 32, 64...)
 
 
 def _subtriangle_weights(n: int) -> np.ndarray:
@@ -148,6 +150,7 @@ class MeshSDF:
         self._state = np.zeros(len(self.faces), dtype=np.uint8)   # per face: 0 unknown, 1 exposed, 2 buried
         self._anchor_w = np.full(len(self.faces), np.nan)          # per face: w just off its centroid, once tested
         self._exposed_parts: dict[int, np.ndarray] = {}            # face -> its exposed sub-triangles (k, 3, 3)
+        self._near_curve = np.zeros(len(self.faces), dtype=bool)   # per face: it shares a vertex with a face found buried
 
     def unsigned(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` float64 exact distance to the nearest triangle (buried ones included)."""
@@ -178,65 +181,100 @@ class MeshSDF:
         f = self.faces
         return np.flatnonzero(touched[f[:, 0]] | touched[f[:, 1]] | touched[f[:, 2]])
 
-    def _grow_buried(self, seeds: np.ndarray) -> None:
-        """Classify the faces of the buried regions that hold ``seeds`` (and the ring of exposed
-        faces around them), walking from face to neighbouring face while they are buried."""
-        frontier = seeds[self._state[seeds] == 0]
-        while len(frontier):
-            self._state[frontier] = np.where(self.buried(frontier), 2, 1)
-            grown = frontier[self._state[frontier] == 2]
-            ring = self._neighbours(grown) if len(grown) else np.empty(0, dtype=np.int64)
-            frontier = ring[self._state[ring] == 0]
+    def _classify(self, faces: np.ndarray) -> None:
+        """Test those of ``faces`` not yet tested for being buried (:meth:`buried`), once per mesh."""
+        fresh = faces[self._state[faces] == 0]
+        if len(fresh):
+            buried = self.buried(fresh)
+            self._state[fresh] = np.where(buried, 2, 1)
+            if buried.any():
+                self._near_curve[self._neighbours(fresh[buried])] = True
 
-    def _exposed(self, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The exposed part of ``faces`` as triangles ``(k, 3, 3)`` and the face each comes from
-        ``(k,)``: a face whose ``CROSSING_SUBDIVISION``^2 sub-triangles are all exposed is kept
+    def _cut(self, faces: np.ndarray) -> None:
+        """Store the exposed part of each of ``faces`` (classified, near the curve) as triangles
+        ``(k, 3, 3)``: a face whose ``CROSSING_SUBDIVISION``^2 sub-triangles are all exposed is kept
         whole, one that the curve crosses gives its exposed sub-triangles, a buried one nothing.
         Each face is cut and tested once per mesh."""
-        fresh = np.array([int(f) for f in faces if int(f) not in self._exposed_parts], np.int64)
-        if len(fresh):
-            untested = fresh[np.isnan(self._anchor_w[fresh])]          # near the curve, not yet classified
-            if len(untested):
-                self._anchor_w[untested] = self.winding_number(self._anchors(untested))
-            tri = self.vertices[self.faces[fresh]]
-            keep = ~(self.bvh.subtriangle_winding(tri, self._anchor_w[fresh], _SUBTRIANGLES, BURIED_OFFSET_M,
-                                                  self.winding_number.exact) > 0.5)
-            whole, none = keep.all(axis=1), ~keep.any(axis=1)
-            for k, f in enumerate(fresh.tolist()):
-                if whole[k]:
-                    self._exposed_parts[f] = tri[k][None]
-                elif none[k]:
-                    self._exposed_parts[f] = _NOTHING
-                else:
-                    self._exposed_parts[f] = _SUBTRIANGLES[keep[k]] @ tri[k]
-        parts = [self._exposed_parts[int(f)] for f in faces]
-        parent = np.repeat(np.asarray(faces, np.int64), [len(p) for p in parts])
-        return (np.concatenate(parts) if parts else np.empty((0, 3, 3))), parent
+        fresh = np.array([f for f in faces.tolist() if f not in self._exposed_parts], np.int64)
+        if not len(fresh):
+            return
+        tri = self.vertices[self.faces[fresh]]
+        keep = ~(self.bvh.subtriangle_winding(tri, self._anchor_w[fresh], _SUBTRIANGLES, BURIED_OFFSET_M,
+                                              self.winding_number.exact) > 0.5)
+        whole, none = keep.all(axis=1), ~keep.any(axis=1)
+        for k, f in enumerate(fresh.tolist()):
+            if whole[k]:
+                self._exposed_parts[f] = tri[k][None]
+            elif none[k]:
+                self._exposed_parts[f] = _NOTHING
+            else:
+                self._exposed_parts[f] = _SUBTRIANGLES[keep[k]] @ tri[k]
 
-    def _depth_to_union(self, points: np.ndarray, seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Distance from ``points`` (inside, nearest to the buried faces ``seeds``) to the union's
-        boundary, and the nearest point ``(N, 3)`` on it. The boundary is every face but the buried
-        ones and their neighbours (where the curve on which two parts meet runs) whole, and of
-        those, the exposed sub-triangles. Only what the points can reach is built: the buried
-        regions of the seeds, then of any unclassified face found nearest, and the sub-triangles
-        of the faces near the curve that lie nearer to a point than its nearest whole face."""
-        self._grow_buried(seeds)
+    def _depth_to_union(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance ``(N,)`` from ``points (N, 3)`` (inside, their nearest triangle buried) to the
+        union's boundary, and the nearest point ``(N, 3)`` on it. The boundary is every face that
+        shares no vertex with a buried one, whole, and of the faces that do (where the curve on
+        which two parts meet may run), the exposed sub-triangles.
+
+        The search is local, so the pass costs in proportion to the points it concerns: the
+        nearest whole face bounds each point's depth (:meth:`_whole_nearest`); of the faces within
+        that bound, each point weighs its own nearest first (:meth:`_nearest_first`), and only the
+        faces it weighs are tested for burial or cut."""
+        sq, closest = self._whole_nearest(points)
+        pairs = self.bvh.within(points, np.sqrt(sq) * (1.0 + 1e-12))   # every face nearer than that bound
+        point, face = pairs[:, 0], pairs[:, 1]
+        lower, near = mesh_bvh.pairs_nearest(points, point, self.vertices.take(self.faces[face], axis=0))
+        self._nearest_first(points, sq, closest, point, face, lower, near)
+        return np.sqrt(sq), closest
+
+    def _whole_nearest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Squared distance ``(N,)`` and nearest point ``(N, 3)`` of the nearest face of each of
+        ``points (N, 3)`` that shares no vertex with a buried face: a part of the union's boundary,
+        so a bound on the point's depth. Each pass tests the faces around the faces found for
+        burial, and a face found near the curve is left out of the next pass."""
+        sq, closest = np.empty(len(points)), np.empty((len(points), 3))
+        todo = np.arange(len(points))
+        while len(todo):
+            found_sq, face, found = self.bvh.nearest(points[todo], mask=~self._near_curve)
+            if (face < 0).any():
+                raise RuntimeError("no exposed triangle found for a point inside the mesh")
+            self._classify(self._neighbours(np.unique(face)))
+            whole = ~self._near_curve[face]
+            sq[todo[whole]], closest[todo[whole]] = found_sq[whole], found[whole]
+            todo = todo[~whole]
+        return sq, closest
+
+    def _nearest_first(self, points: np.ndarray, sq: np.ndarray, closest: np.ndarray, point: np.ndarray,
+                       face: np.ndarray, lower: np.ndarray, near: np.ndarray) -> None:
+        """Lower ``sq`` / ``closest`` (per point of ``points``, in place) to the union's boundary
+        over the pairs (``point``, ``face``), the whole face ``lower`` (squared m) away at ``near``.
+        Each point's faces are taken nearest first, in windows that double (``NEAREST_FIRST_WINDOW``
+        faces, then twice as many...), while one is nearer than the point's best: only those are
+        tested for burial (with the faces around them) and, where the curve may cross them, cut."""
+        order, rank = mesh_bvh.rank_in_groups(point, lower)            # the pairs come grouped by point
+        point, face, lower, near = point[order], face[order], lower[order], near[order]
+        first, width = 0, NEAREST_FIRST_WINDOW
         while True:
-            near_curve = np.zeros(len(self.faces), dtype=bool)
-            near_curve[self._neighbours(np.flatnonzero(self._state == 2))] = True
-            sq, face, closest = self.bvh.nearest(points, mask=~near_curve)
-            curve = np.flatnonzero(near_curve)
-            reach = curve[np.unique(TriangleBVH(self.vertices[self.faces[curve]]).within(points, np.sqrt(sq))[:, 1])]
-            parts, parent = self._exposed(reach)
-            if len(parts):
-                sub_sq, sub_face, sub_closest = TriangleBVH(parts).nearest(points)
-                better = sub_sq < sq
-                sq, closest = np.where(better, sub_sq, sq), np.where(better[:, None], sub_closest, closest)
-                face = np.where(better, parent[sub_face], face)
-            unknown = np.unique(face[self._state[face] == 0])
-            if not len(unknown):
-                return np.sqrt(sq), closest
-            self._grow_buried(unknown)
+            take = np.flatnonzero((rank >= first) & (rank < first + width) & (lower < sq[point]))
+            if not len(take):
+                return
+            self._classify(self._neighbours(np.unique(face[take])))
+            curve = self._near_curve[face[take]]
+            whole, cut = take[~curve], take[curve]
+            mesh_bvh.keep_nearest(sq, closest, point[whole], lower[whole], near[whole])
+            if len(cut):
+                faces, which = np.unique(face[cut], return_inverse=True)
+                self._cut(faces)
+                parts = [self._exposed_parts[f] for f in faces.tolist()]
+                sizes = np.array([len(p) for p in parts])
+                count = sizes[which]
+                if count.sum():
+                    offset = (np.cumsum(sizes) - sizes)[which]
+                    part = np.repeat(offset - np.cumsum(count) + count, count) + np.arange(count.sum())
+                    owner = np.repeat(point[cut], count)
+                    part_sq, part_near = mesh_bvh.pairs_nearest(points, owner, np.concatenate(parts)[part])
+                    mesh_bvh.keep_nearest(sq, closest, owner, part_sq, part_near)
+            first, width = first + width, 2 * width
 
     def _signed(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Signed distance ``(N,)`` and the nearest point ``(N, 3)`` of the solid's boundary."""
@@ -244,13 +282,10 @@ class MeshSDF:
         d = np.sqrt(sq)
         inside = self.winding_number(p) > 0.5
         if inside.any():
-            nearest = np.unique(face[inside])
-            fresh = nearest[self._state[nearest] == 0]
-            self._state[fresh] = np.where(self.buried(fresh), 2, 1)
-            hit = nearest[self._state[nearest] == 2]
-            redo = np.flatnonzero(inside & np.isin(face, hit))
+            self._classify(np.unique(face[inside]))
+            redo = np.flatnonzero(inside & (self._state[face] == 2))
             if len(redo):
-                d[redo], closest[redo] = self._depth_to_union(p[redo], hit)
+                d[redo], closest[redo] = self._depth_to_union(p[redo])
         return np.where(inside, -d, d), closest
 
     def signed_with_closest(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -13,7 +13,8 @@ a radius, first hit of a ray; and a z-buffer rasteriser for the rays of a camera
   :data:`RAY_EPS` (barycentric) of an edge or starts within it of a face is cast again in
   another direction; a point no direction settles (it lies on the surface) gets libigl's exact
   winding number.
-* :meth:`TriangleBVH.within`: every triangle nearer than a radius to each point.
+* :meth:`TriangleBVH.within`: every triangle nearer than a radius to each point;
+  :func:`pairs_nearest` the distance of given (point, triangle) pairs.
 
 All coordinates are metres, float64; points ``(N, 3)``. Queries run in parallel over the
 points (numba threads) and each point's answer depends on that point alone, so results are
@@ -751,6 +752,69 @@ def _sub_winding(faces, anchor_w, weights, offset, tri, lo, hi, left, start, cou
     return w, settled
 
 
+@nb.njit(parallel=True, cache=True)
+def _pairs_nearest(points, which, tri):
+    n = len(which)
+    sq = np.empty(n)
+    closest = np.empty((n, 3))
+    for k in nb.prange(n):
+        px, py, pz = points[which[k], 0], points[which[k], 1], points[which[k], 2]
+        qx, qy, qz = _closest_on_triangle(px, py, pz, tri[k, 0], tri[k, 1], tri[k, 2])
+        sq[k] = (px - qx) ** 2 + (py - qy) ** 2 + (pz - qz) ** 2
+        closest[k, 0], closest[k, 1], closest[k, 2] = qx, qy, qz
+    return sq, closest
+
+
+def pairs_nearest(points: np.ndarray, which: np.ndarray, triangles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Squared distance ``(k,)`` and nearest point ``(k, 3)`` of each triangle ``triangles (k, 3, 3)``
+    to its point ``points[which]`` (``points (N, 3)``, ``which (k,)``), the same bits as
+    :meth:`TriangleBVH.nearest` gives for that triangle."""
+    return _pairs_nearest(np.ascontiguousarray(points, np.float64), np.ascontiguousarray(which, np.int64),
+                          np.ascontiguousarray(triangles, np.float64).reshape(-1, 3, 3))
+
+
+@nb.njit(cache=True)
+def _keep_nearest(sq, closest, point, pair_sq, pair_closest):
+    for k in range(len(point)):
+        if pair_sq[k] < sq[point[k]]:
+            sq[point[k]] = pair_sq[k]
+            closest[point[k], 0], closest[point[k], 1], closest[point[k], 2] = (pair_closest[k, 0], pair_closest[k, 1],
+                                                                            pair_closest[k, 2])
+
+
+def keep_nearest(sq: np.ndarray, closest: np.ndarray, point: np.ndarray, pair_sq: np.ndarray,
+                 pair_closest: np.ndarray) -> None:
+    """Lower ``sq (N,)`` and ``closest (N, 3)`` in place to each candidate (its point ``point
+    (k,)``, squared distance ``pair_sq (k,)``, nearest point ``pair_closest (k, 3)``) that beats
+    its point's; of equal candidates the first wins."""
+    _keep_nearest(sq, closest, np.ascontiguousarray(point, np.int64), np.ascontiguousarray(pair_sq, np.float64),
+                  np.ascontiguousarray(pair_closest, np.float64).reshape(-1, 3))
+
+
+@nb.njit(cache=True)
+def _rank_in_groups(point, key):
+    order = np.empty(len(point), np.int64)
+    rank = np.empty(len(point), np.int64)
+    first = 0
+    while first < len(point):
+        last = first
+        while last < len(point) and point[last] == point[first]:
+            last += 1
+        inner = np.argsort(key[first:last], kind="mergesort")
+        for k in range(last - first):
+            order[first + k] = first + inner[k]
+            rank[first + k] = k
+        first = last
+    return order, rank
+
+
+def rank_in_groups(point: np.ndarray, key: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For pairs grouped by ``point (k,)`` (equal values adjacent): the order ``(k,)`` that sorts
+    each group by ``key (k,)`` (stable: ``np.lexsort((key, point))`` where ``point`` is sorted),
+    and each pair's rank in its group in that order."""
+    return _rank_in_groups(np.ascontiguousarray(point, np.int64), np.ascontiguousarray(key, np.float64))
+
+
 @nb.njit(cache=True)
 def _within(points, radii, tri, mask, lo, hi, left, start, count):
     """``(pairs, 2)`` (point, sorted triangle) of every masked triangle nearer than the point's radius."""
@@ -863,6 +927,9 @@ def warm() -> None:
     bvh.nearest(points, np.array([True, False, True, True]))
     bvh.winding_number(points, lambda p: np.zeros(len(p)))
     bvh.within(points, np.ones(2))
+    pairs_nearest(points, np.array([0, 1]), tri[:2])
+    keep_nearest(np.full(2, np.inf), np.zeros((2, 3)), np.array([0, 1]), np.ones(2), np.zeros((2, 3)))
+    rank_in_groups(np.array([0, 0, 1]), np.array([2.0, 1.0, 0.0]))
     bvh.subtriangle_winding(tri[:1], np.zeros(1), np.full((1, 3, 3), 1.0 / 3.0), 1e-5, lambda p: np.zeros(len(p)))
     bvh.first_hit(points, np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
     bvh.blocked(points[1], points[:1], 1e-3)

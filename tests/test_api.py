@@ -15,6 +15,7 @@ import torch
 
 from core.errors import UserError
 from dataset.reader import open_dataset
+from generators import protocol_version
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -90,12 +91,12 @@ def _readme_example() -> str:
 
 def test_the_readme_python_example_runs_as_written(small_dataset, tmp_path):
     (tmp_path / "data" / "synthetic").mkdir(parents=True)
-    (tmp_path / "data" / "synthetic" / "1.5.0").symlink_to(small_dataset)
+    (tmp_path / "data" / "synthetic" / protocol_version("synthetic")).symlink_to(small_dataset)
     script = tmp_path / "example.py"
     script.write_text(_readme_example())
     r = subprocess.run([sys.executable, str(script)], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert "Dataset(synthetic 1.5.0, 45 samples" in r.stdout
+    assert f"Dataset(synthetic {protocol_version('synthetic')}, 45 samples" in r.stdout
     mae = float(re.search(r"MAE ([\d.]+) mm", r.stdout).group(1))
     assert 0 < mae < 200
     losses = [float(x) for x in re.findall(r"epoch \d: L1 ([\d.]+) m", r.stdout)]

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from generators import protocol_version
+
 ROOT = Path(__file__).resolve().parent.parent
 
 
@@ -26,7 +28,7 @@ def test_generate_prints_no_backend_banner_unless_verbose(tmp_path):
     assert ("warning: split val and test will be empty: 1 subject split whole by --split-ratios 0.9/0.05/0.05 "
             "(train 5, val 0, test 0 samples); give more --sequences, or --split-by sequence, or other "
             "--split-ratios") in quiet.stderr
-    assert quiet.stdout.strip().splitlines()[-1].endswith("synthetic/1.5.0")       # the dataset path, last
+    assert quiet.stdout.strip().splitlines()[-1].endswith(f"synthetic/{protocol_version('synthetic')}")       # the dataset path, last
     loud = _cli(*args, "--out", str(tmp_path / "b"), "--verbose")
     assert loud.returncode == 0, loud.stderr
     assert "Warp" in loud.stderr and "Warp" not in loud.stdout                     # shown, and off stdout

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from generators import protocol_version
 from leaderboard.bench_report import benchmarks_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -100,3 +101,13 @@ def test_the_readme_starts_where_a_newcomer_starts():
     assert headings[:3] == ["Two commands", "Add your method", "Python API"]
     for link in re.findall(r"\]\(((?:docs/)?[\w./-]+\.md)", text):
         assert (ROOT / link).exists(), f"README links to {link}, which does not exist"
+
+
+def test_the_paths_a_user_generates_name_the_current_protocol():
+    """The demo, the README and the command reference point at the directory ``generate`` writes
+    today (committed records name the version they were measured on, and keep it)."""
+    version = protocol_version("synthetic")
+    assert f"DEMO_DATA := $(DEMO_OUT)/synthetic/{version}" in (ROOT / "Makefile").read_text()
+    for doc in ("README.md", "docs/cli.md", "docs/methods.md"):
+        found = set(re.findall(r"(?:DIR|data)/synthetic/(\d+\.\d+\.\d+)", (ROOT / doc).read_text()))
+        assert found == {version}, f"{doc} names synthetic/{sorted(found)}, generate writes {version}"

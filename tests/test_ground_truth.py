@@ -234,3 +234,38 @@ def test_the_same_values_whatever_the_thread_count(anny_body):
     assert np.array_equal(one, many)
     assert np.array_equal(tree_one.order, tree_many.order)
     assert all(np.array_equal(a, b) for a, b in zip(tree_one._nodes, tree_many._nodes))
+
+
+def test_the_burial_pass_is_local_and_gives_the_brute_force_union_depth(anny_body):
+    """Inside a squat, a point whose nearest triangle is buried gets the distance to the union's
+    boundary as the definition gives it over every face (each face tested for burial, each one
+    beside a buried face cut), whatever other points are asked with it; asked alone, it tests
+    and cuts a fraction of the faces that all such points need."""
+    from generators import mesh_bvh
+    from generators.sampling import SurfaceSampler, sample_queries
+
+    vertices, faces = _posed_overlapping(anny_body), anny_body.faces
+    points, _ = sample_queries(SurfaceSampler(vertices, faces), 3000, np.random.default_rng(2))
+    every = MeshSDF(vertices, faces)
+    sq, nearest, _ = every.bvh.nearest(points)
+    buried = every.buried(np.arange(len(faces)))
+    deep = points[(every.winding_number(points) > 0.5) & buried[nearest]]
+    assert len(deep) >= 20
+    # The definition by brute force: every face whole unless it shares a vertex with a buried one,
+    # those by their exposed sub-triangles.
+    every._classify(np.arange(len(faces)))
+    curve = np.flatnonzero(every._near_curve)
+    every._cut(curve)
+    parts = [every.vertices[every.faces[np.flatnonzero(~every._near_curve)]]] + [every._exposed_parts[f] for f in curve]
+    boundary = np.concatenate(parts)
+    pair_point = np.repeat(np.arange(len(deep)), len(boundary))
+    brute_sq, _ = mesh_bvh.pairs_nearest(deep, pair_point, np.tile(boundary, (len(deep), 1, 1)))
+    brute = -np.sqrt(brute_sq.reshape(len(deep), -1).min(axis=1))
+
+    together = MeshSDF(vertices, faces)
+    np.testing.assert_array_equal(together(deep), brute)
+    alone = MeshSDF(vertices, faces)
+    assert alone(deep[:1])[0] == brute[0]
+    assert (alone._state > 0).sum() < (together._state > 0).sum() / 2
+    assert len(alone._exposed_parts) < len(together._exposed_parts) / 2
+    assert (alone._state > 0).sum() < buried.sum()        # no whole buried region is walked

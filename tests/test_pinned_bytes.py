@@ -11,13 +11,13 @@ import json
 
 import numpy as np
 
-PROTOCOL_CONTENT_HASH = "aef1df09b05c789e8d7555eeb2c83c34f970dd7801136da55143b52c91b37798"
+PROTOCOL_CONTENT_HASH = "7f263af92f871f1d3f67d956cda9cb07807f8676efc38948b60d081bbbedb876"
 # sha256 (first 16 hex digits) of each array over the shards in name order (name, dtype, shape, bytes).
 ARRAY_DIGESTS = {
     "keypoints": "156265ccd5490d00",
     "query_points": "c824bed66f793e52",
     "query_stratum": "acfec3af99eadf11",
-    "sdf": "35c1643e120e3a6d",
+    "sdf": "6a4c1651bf72faac",
     "stereo-1/camera_poses": "655073b2fc0980c0",
     "stereo-1/keypoint_confidence": "fe32720682ca704d",
     "stereo-1/keypoints": "1ffd5251510c2fe5",
