@@ -19,9 +19,12 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-# Bottom first. The contract (``core``: the types a method sees, errors, seeds, files,
-# metrics; ``schemas``: the JSON Schemas) holds up everything; the entry points stand on top.
+# Bottom first. ``runtime`` (an exported SDF run with numpy and ONNX Runtime) stands on nothing
+# of ours, so that it can be copied onto a robot alone. The contract (``core``: the types a method
+# sees, errors, seeds, files, metrics; ``schemas``: the JSON Schemas) holds up everything else;
+# the entry points stand on top.
 FLOORS: tuple[tuple[str, ...], ...] = (
+    ("runtime",),
     ("core",),
     ("schemas",),
     ("generators",),

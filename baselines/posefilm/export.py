@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from baselines.geometry import KEYPOINT_PARENTS, PELVIS
+from baselines.keypoint_graph import fill_missing
 from baselines.posefilm.model import PoseFiLM
 from baselines.posefilm.train import CHECKPOINT_FORMAT, load_checkpoint, model_from_checkpoint
 from baselines.training import save_checkpoint
@@ -34,7 +35,7 @@ def export_weights(checkpoint: Path, out: Path, training: dict | None = None) ->
 class SingleFrameSDF(nn.Module):
     """``forward(keypoints (32, 3), surface (2048, 3), queries (N, 3)) -> sdf (N,)``, metres, world
     frame: what the harness's ``posefilm`` does between observation and SDF, in one call (the
-    missing keypoints filled as :meth:`fill_missing` says, the centring on the pelvis, the
+    missing keypoints filled as :func:`baselines.keypoint_graph.fill_missing` says, the centring on the pelvis, the
     encoding and the decoding). Keypoints an estimator did not give are NaN, as the datasets
     store them."""
 
@@ -43,20 +44,8 @@ class SingleFrameSDF(nn.Module):
         self.model = model.eval()
         self.parents, self.pelvis = list(KEYPOINT_PARENTS), PELVIS   # attributes: TorchScript sees no globals
 
-    def fill_missing(self, keypoints: torch.Tensor) -> torch.Tensor:
-        """:func:`baselines.geometry.fill_missing_keypoints` as a graph: each missing (NaN) joint
-        at its nearest present ancestor, a missing pelvis at the mean of the present joints (NaN
-        everywhere when none is present: there is nothing to place a body by)."""
-        present = torch.isfinite(keypoints).all(dim=1)
-        known = torch.where(present[:, None], keypoints, torch.zeros_like(keypoints))
-        mean = known.sum(dim=0) / present.sum().to(keypoints.dtype)
-        filled = [torch.where(present[self.pelvis], keypoints[self.pelvis], mean)]
-        for i in range(1, len(self.parents)):            # parents come before their children
-            filled.append(torch.where(present[i], keypoints[i], filled[self.parents[i]]))
-        return torch.stack(filled)
-
     def forward(self, keypoints: torch.Tensor, surface: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
-        keypoints = self.fill_missing(keypoints)
+        keypoints = fill_missing(keypoints, self.parents, self.pelvis)
         origin = keypoints[self.pelvis:self.pelvis + 1]
         c, _ = self.model.encode((keypoints - origin)[None], (surface - origin)[None])
         return self.model.decode(c, (queries - origin)[None])[0]
@@ -84,10 +73,6 @@ def export_model(checkpoint: Path, fmt: str, out: Path) -> Path:
         if fmt == "torchscript":
             torch.jit.save(torch.jit.script(module), str(out))
         else:
-            try:
-                import onnx  # noqa: F401
-            except ImportError:
-                raise UserError("ONNX export needs the onnx package: pip install 'humansdf-bench[robot]'") from None
             torch.onnx.export(module, example_inputs(), str(out), input_names=["keypoints", "surface", "queries"],
                               output_names=["sdf"], dynamic_axes={"queries": {0: "n"}, "sdf": {0: "n"}}, dynamo=False)
     return out
