@@ -38,10 +38,9 @@ import numpy as np
 from core import intervals
 from core.errors import UserError
 from core.metrics import SAFETY_RANGE_M
+from runtime.safe_sdf import PRED_BANDS, band_index, point_margins
 
 ALPHAS = (0.01, 0.001)
-# Bands of the predicted distance (metres): pred < 1 cm (touching or inside), 1-5 cm, 5-25 cm, beyond.
-PRED_BANDS = (("lt_1cm", -np.inf, 0.01), ("1_5cm", 0.01, 0.05), ("5_25cm", 0.05, 0.25), ("ge_25cm", 0.25, np.inf))
 VARIANTS = ("global", "per_band", "normalised")
 
 
@@ -53,12 +52,6 @@ def conformal_quantile(scores: np.ndarray, alpha: float) -> float:
     if k > n:
         return math.inf
     return float(np.partition(np.asarray(scores, np.float64), k - 1)[k - 1])
-
-
-def band_index(pred: np.ndarray) -> np.ndarray:
-    """``(N,)`` the :data:`PRED_BANDS` band of each predicted distance."""
-    edges = np.array([hi for _, _, hi in PRED_BANDS[:-1]])
-    return np.searchsorted(edges, pred, side="right")
 
 
 def fit_margins(pred: np.ndarray, gt: np.ndarray, alpha: float, spread: np.ndarray | None = None) -> dict:
@@ -90,16 +83,6 @@ def band_margins(scores: np.ndarray, bands: np.ndarray, alpha: float) -> dict[st
             margin = conformal_quantile(scores, alpha)
         out[name] = max(0.0, margin)
     return out
-
-
-def point_margins(variant: str, fitted: dict, pred: np.ndarray, spread: np.ndarray | None = None) -> np.ndarray:
-    """``(N,)`` the margin (metres) each prediction gets under ``variant`` of ``fitted`` (:func:`fit_margins`)."""
-    if variant == "global":
-        return np.full(len(pred), fitted["global"])
-    if variant == "per_band":
-        per = np.array([fitted["per_band"][name] for name, _, _ in PRED_BANDS])
-        return per[band_index(np.asarray(pred, np.float64))]
-    return fitted["normalised"] * np.asarray(spread, np.float64)
 
 
 def outcome(pred: np.ndarray, gt: np.ndarray, margin: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> dict:
@@ -156,11 +139,3 @@ def calibrate(val: dict, test: dict, alphas=ALPHAS, seed: int = 0) -> dict:
             }
         out[f"{alpha:g}"] = block
     return out
-
-
-def best_variant(results: dict, alpha: float) -> str:
-    """The variant that gives up the least clearance on the calibration split at ``alpha``
-    (chosen on val, so that the test figures stay honest)."""
-    block = results[f"{alpha:g}"]
-    given = {v: b["calibration"]["clearance_given_up_m"] for v, b in block.items()}
-    return min(given, key=lambda v: math.inf if given[v] is None else given[v])

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import re
 
-from benchmark.calibration import PRED_BANDS
 from benchmark.timing import UNSTEADY_MEANING, timed_text, unsteady
 from core.intervals import separated
+from runtime.safe_sdf import PRED_BANDS, best_variant, misses_alpha, thin_val_warning
 
 
 def plain_text(text) -> str:
@@ -125,15 +125,20 @@ def margin_text(variant: str, block: dict) -> str:
 
 
 def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
-    """One row of :data:`CALIBRATION_COLUMNS` per record and variant at ``alpha``, test-split figures."""
+    """One row of :data:`CALIBRATION_COLUMNS` per record and variant at ``alpha``, test-split
+    figures: the variant val chose is marked ``*`` (the one a planner and ``SafeSDF`` take), a test
+    violation rate above ``alpha`` ``!``."""
     rows = []
     for r in records:
-        for variant, block in r["results"].get(f"{alpha:g}", {}).items():
+        results = r["results"].get(f"{alpha:g}", {})
+        chosen = best_variant(r["results"], alpha) if results else None
+        for variant, block in results.items():
             t = block["test"]
             ci = t["violation_rate_ci95"]
             given = t["clearance_given_up_ci95"]
-            rows.append([r["method"]["name"], r["dataset"]["observation"], variant, margin_text(variant, block),
-                         _f(t["mean_margin_m"], ".4f"), _f(t["violation_rate"], ".2f", 100),
+            rows.append([r["method"]["name"], r["dataset"]["observation"], f"{variant} *" if variant == chosen else variant,
+                         margin_text(variant, block), _f(t["mean_margin_m"], ".4f"),
+                         _f(t["violation_rate"], ".2f", 100) + (" !" if misses_alpha(block, alpha) else ""),
                          "-" if ci is None else f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]",
                          _f(t["clearance_given_up_m"], ".4f"),
                          "-" if given is None else f"[{given[0]:.4f}, {given[1]:.4f}]",
@@ -141,8 +146,23 @@ def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
     return rows
 
 
+CALIBRATION_MARKS = "*: the variant val chose (a planner and SafeSDF take it); !: test violations above alpha"
+
+
+def calibration_warnings(records: list[dict], alpha: float) -> list[str]:
+    """One line per record whose val split is too thin for ``alpha`` (:func:`runtime.safe_sdf.too_few_points`)."""
+    out = []
+    for r in records:
+        results = r["results"].get(f"{alpha:g}", {})
+        if results:
+            chosen = best_variant(r["results"], alpha)
+            thin = thin_val_warning(results[chosen], alpha)
+            out += [f"warning: {r['method']['name']} under {r['dataset']['observation']}: {thin}"] if thin else []
+    return out
+
+
 def calibration_table(records: list[dict], alpha: float) -> str:
-    """Markdown table of :func:`calibration_rows`."""
-    lines = markdown_table(CALIBRATION_COLUMNS, calibration_rows(records, alpha))
+    """Markdown table of :func:`calibration_rows`, its marks and :func:`calibration_warnings`."""
+    lines = markdown_table(CALIBRATION_COLUMNS, calibration_rows(records, alpha)) + calibration_warnings(records, alpha)
     return "\n".join(lines) + (f"\n(alpha = {alpha:g}; margins fitted on val, figures on test within 0.25 m of the body; "
-                               "per_band margins: predicted < 1 cm / 1-5 / 5-25 / >= 25 cm)")
+                               f"per_band margins: predicted < 1 cm / 1-5 / 5-25 / >= 25 cm; {CALIBRATION_MARKS})")

@@ -6,8 +6,8 @@ handler), ``run(args) -> int`` (the exit code) and, where an interrupted run kee
 runs, so ``--help`` and every other command start without loading torch or the body models.
 """
 
-from commands import (bench, calibrate, curves, doctor, evaluate, export, generate, gradients, leaderboard, plan, show,
-                      show_motion, train, validate, verify)
+from commands import (bench, calibrate, curves, doctor, evaluate, export, export_queries, generate, gradients,
+                      leaderboard, plan, show, show_motion, train, validate, verify)
 
 COMMANDS = (generate, doctor, validate, show, show_motion, bench, plan, calibrate, gradients, verify, leaderboard,
-            train, curves, export, evaluate)
+            train, curves, export, export_queries, evaluate)

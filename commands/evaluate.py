@@ -43,11 +43,21 @@ def add_arguments(parser) -> None:
     parser.add_argument("--fresh-sequences", type=int, default=8, help="sequences of the fresh draw (default 8)")
     parser.add_argument("--fresh-dir", default="data/fresh",
                         help="where the fresh draw's dataset is kept, as FRESH_DIR/seed-S/ (default data/fresh)")
+    parser.add_argument("--predictions",
+                        help="score SDF values computed outside the suite: a .npy (frames, queries) in the order of "
+                             "--queries-file (python cli.py export-queries writes it); --method names the method; "
+                             "the record is marked offline: untimed, self-reported")
+    parser.add_argument("--queries-file", help="with --predictions: the queries file the values answer")
+    parser.add_argument("--inputs", default="keypoints,surface_points,cameras",
+                        help="with --predictions: what the method used of the queries file (default "
+                             "keypoints,surface_points,cameras)")
     isolation_options(parser)
     method_options(parser)
 
 
 def run(args) -> int:
+    if args.predictions or args.queries_file:
+        return _offline(args)
     from benchmark.evaluate import EvalConfig, evaluate_methods
     from benchmark.records import write_result
     from benchmark.report import accuracy_table, timing_table
@@ -131,3 +141,43 @@ def _fresh_draw(args) -> tuple[str, dict]:
     print(f"fresh draw: generating {config.sequences} sequences from seed {seed}", file=sys.stderr)
     report = generate(config, Path(args.fresh_dir) / f"seed-{seed}", workers=1, progress=not args.quiet)
     return str(report.path), draw_block(seed, public)
+
+
+def _offline(args) -> int:
+    """``--predictions``: score values computed elsewhere on the frames of ``--queries-file``."""
+    from benchmark.evaluate import EvalConfig
+    from benchmark.offline import offline_block, read_offline_predictions, read_queries_meta
+    from benchmark.records import new_record, write_result
+    from benchmark.report import accuracy_table
+    from core.files import file_sha256
+    from core.metrics import evaluate_predictions
+    from core.types import INPUTS
+    from dataset.frames import load_eval_set
+    from dataset.reader import read_card
+
+    if not (args.predictions and args.queries_file):
+        raise UserError("--predictions and --queries-file go together: the values and the queries file they answer")
+    if "," in args.method or args.method in BUILTIN or args.method in ("all", "sensor"):
+        raise UserError(f"--method {args.method}: with --predictions it names your one method, not a registered one")
+    inputs = [i for i in args.inputs.split(",") if i]
+    if not inputs or set(inputs) - set(INPUTS):
+        raise UserError(f"--inputs {args.inputs}: a comma list of {', '.join(sorted(INPUTS))}")
+    meta = read_queries_meta(Path(args.queries_file))
+    card = read_card(Path(args.data))
+    if card["content_hash"] != meta["dataset"]["content_hash"]:
+        raise UserError(f"--queries-file {args.queries_file} comes from {meta['dataset']['name']} "
+                        f"{meta['dataset']['version']} ({meta['dataset']['content_hash'][:12]}), --data {args.data} is "
+                        f"{card['name']} {card['version']} ({card['content_hash'][:12]})")
+    data = load_eval_set(Path(args.data), split=meta["dataset"]["split"], frames=meta["frames"],
+                         queries=meta["queries_per_frame"], seed=meta["seed"], observation=meta["dataset"]["observation"])
+    pred, digest = read_offline_predictions(Path(args.predictions), data.sdf.shape)
+    record = new_record(args.method, data, EvalConfig(seed=meta["seed"], timing=False).protocol())
+    record["method"], record["offline"] = offline_block(args.method, inputs, digest, file_sha256(Path(args.queries_file)))
+    record["metrics"] = evaluate_predictions(pred, data.sdf, data.stratum, data.groups(), meta["seed"])
+    record["status"] = "ok"
+    out = Path(args.out)
+    write_result(out, record, pred, data)
+    print(f"{out}: offline (untimed, self-reported) record of {args.method} on {data.dataset['name']} "
+          f"{data.dataset['version']} {data.dataset['split']}, observed by {data.dataset['observation']}")
+    print(accuracy_table([record]))
+    return 0

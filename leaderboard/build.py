@@ -102,7 +102,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
             built.rendered.append(path)
             continue
         d = record["dataset"]
-        if kind is None and isolation_of(record) == "none" and not allow_unisolated:
+        if kind is None and isolation_of(record) == "none" and not record.get("offline") and not allow_unisolated:
             built.skipped.append((path, "its method ran in the harness's process (isolation none): evaluate it "
                                         "again isolated, or render with --allow-unisolated"))
             continue
@@ -118,7 +118,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
                 record, problems = checked.record, checked.problems
         except UserError as exc:                 # its dataset cannot be read as the record needs: this record alone
             problems = [str(exc)]
-        if not problems and kind is None and rerun:
+        if not problems and kind is None and rerun and not record.get("offline"):   # offline: nothing to run
             again = rerun_record(path, record, by_hash[d["content_hash"]])
             problems, record = again.problems, {**record, "rerun": {"frames": again.frames, "speedup": again.speedup}}
         if problems:

@@ -13,15 +13,17 @@ import html
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmark.calibration import best_variant
 from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
 from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
-from benchmark.report import (CALIBRATION_COLUMNS, calibration_rows, ci_text, code_span, markdown_table, plain_text,
-                              ranking_marks)
+from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibration_rows, calibration_warnings, ci_text,
+                              code_span, markdown_table, plain_text, ranking_marks)
 from benchmark.timing import UNSTEADY_MEANING, timed_text
 from generators.sensors.profiles import PROFILES
+from runtime.safe_sdf import best_variant
 
-TRACKS = ("sensor", "oracle")
+TRACKS = ("sensor", "oracle", "offline")
+TRACK_HEADINGS = {"sensor": "sensor track", "oracle": "oracle track",
+                  "offline": "offline: untimed, self-reported (values computed outside the suite, scored here)"}
 COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign %", "sign % 95% CI",
            "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "margin @ 1% m", "clearance given up m",
            "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
@@ -70,13 +72,19 @@ def dataset_label(record: dict) -> str:
     return f"{split_label(record)}, observed by {observation_of(record)}"
 
 
+def track_of(record: dict) -> str:
+    """The table a record goes in: its method's track, or ``offline`` for values computed outside
+    the suite (``evaluate --predictions``), which stay apart from what the suite ran and timed."""
+    return "offline" if record.get("offline") else record["method"]["track"]
+
+
 def robustness(records: list[dict]) -> list[tuple[str, list[str], list[list[str]]]]:
     """Per dataset split with sensor records under more than one profile: ``(split label,
     profiles, rows)``, one row per sensor method: its name, then MAE m / sign % / missed contact
     % under each profile (``-`` where it was not measured), ordered by its ``ideal`` MAE."""
     by_split: dict[str, dict[str, dict[str, dict]]] = {}
     for r in records:
-        if r["method"]["track"] == "sensor":
+        if track_of(r) == "sensor":
             by_split.setdefault(split_label(r), {}).setdefault(r["method"]["name"], {})[observation_of(r)] = r
     out = []
     for label, methods in sorted(by_split.items()):
@@ -212,6 +220,8 @@ def checked(record: dict) -> str:
     ``none``: in the harness's process, as every record from before the isolated runner),
     ``re-run`` when ``leaderboard --rerun`` reproduced it here, else ``self-reported``, and
     ``training data undeclared`` for a learned method with no training record bound to its checkpoint."""
+    if record.get("offline"):
+        return "offline, self-reported"
     parts = [(record.get("isolation") or {}).get("mode", "none"), "re-run" if "rerun" in record else "self-reported"]
     training = (record.get("provenance") or {}).get("training")
     if training == "undeclared" or (training is None and record["method"].get("parameter_count") is not None
@@ -293,7 +303,8 @@ def calibration_sections(records: list[dict]) -> list[Section]:
                 f"margin > gt within {p['safety_range_m']} m of the body; the clearance given up is the mean of gt - "
                 "(pred - margin) there; 95 % CIs over test sequences. Every figure recomputed from the predictions "
                 f"stored beside the record. Reproduce: `python cli.py calibrate --method NAME --data DIR "
-                f"--observation {observation} --out DIR/calibration`.",
+                f"--observation {observation} --out DIR/calibration`. {CALIBRATION_MARKS}."
+                + "".join(f" {w}." for w in calibration_warnings(rs, alpha)),
                 CALIBRATION_COLUMNS, calibration_rows(rs, alpha)))
     return out
 
@@ -323,10 +334,10 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
              ""]
     for g in all_groups:
         for track in TRACKS:
-            rs = [r for r in g.records if r["method"]["track"] == track]
+            rs = [r for r in g.records if track_of(r) == track]
             if not rs:
                 continue
-            lines += [f"## {plain_text(g.dataset)}: {track} track", "", f"Hardware: {plain_text(g.hardware)}", ""]
+            lines += [f"## {plain_text(g.dataset)}: {TRACK_HEADINGS[track]}", "", f"Hardware: {plain_text(g.hardware)}", ""]
             lines += markdown_table(COLUMNS[:-1], [row(r, mark, by_key.get(calibration_key(r)))[:-1]
                                                    for r, mark in zip(rs, ranking_marks(rs))], code_first=True)
             lines.append("")
@@ -383,10 +394,10 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
     for g in all_groups:
         parts.append(f"<h2>{e(g.dataset)}</h2><p>Hardware: {e(g.hardware)}</p>")
         for track in TRACKS:
-            rs = [r for r in g.records if r["method"]["track"] == track]
+            rs = [r for r in g.records if track_of(r) == track]
             if not rs:
                 continue
-            parts.append(f"<h3>{track} track</h3>" + _html_table(COLUMNS[:-1], [
+            parts.append(f"<h3>{e(TRACK_HEADINGS[track])}</h3>" + _html_table(COLUMNS[:-1], [
                 row(r, mark, by_key.get(calibration_key(r)))[:-1] for r, mark in zip(rs, ranking_marks(rs))]))
         parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):

@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from benchmark.calibration import (PRED_BANDS, band_index, best_variant, calibrate, conformal_quantile, fit_margins,
-                                   point_margins)
+from benchmark.calibration import calibrate, conformal_quantile, fit_margins
+from runtime.safe_sdf import PRED_BANDS, band_index, best_variant, point_margins
 
 
 def test_the_quantile_takes_the_finite_sample_rank():
@@ -98,7 +98,9 @@ def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_data
     assert main(["calibrate", "--method", "capsules19,skelshell-tof1", "--data", str(small_dataset), "--observation",
                  "tof-1", "--queries", "300", "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
-    assert "| skelshell-tof1 | tof-1 | normalised |" in printed and "| capsules19 | tof-1 | per_band |" in printed
+    assert "| skelshell-tof1 | tof-1 | normalised" in printed and "| capsules19 | tof-1 | per_band" in printed
+    chosen = [line.split(" | ")[0].strip("| ") for line in printed.splitlines() if " * | " in line]
+    assert sorted(chosen) == ["capsules19", "skelshell-tof1"]          # val's choice named, once per method
     record = json.loads((out / "skelshell-tof1.json").read_text())
     assert validation_errors(record) == [] and record["uncertainty"] is True
     assert set(record["results"]) == {"0.01", "0.001"}
@@ -122,7 +124,7 @@ def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_data
     built = build_leaderboard(out, [small_dataset], tmp_path / "site")
     assert not built.skipped and len(built.rendered) == 2
     text = built.markdown.read_text()
-    assert "## Safety margins at alpha = 1 %" in text and "| skelshell-tof1 | tof-1 | normalised |" in text
+    assert "## Safety margins at alpha = 1 %" in text and "| skelshell-tof1 | tof-1 | normalised" in text
     people = record["dataset"]["people"]
     assert f"val frames ({people['val']['sequences']} sequences of {people['val']['subjects']} subjects)" in text
 

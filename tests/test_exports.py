@@ -26,6 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 SKELSHELL_OF = {"ideal": "skelshell", "tof-1": "skelshell-tof1", "tof-2": "skelshell-tof2", "stereo-1": "skelshell-tof1",
                 "tof-1-mono": "skelshell-tof1"}
 CHECKPOINT_OF = {"skelshell": "skelshell-ideal", "skelshell-tof1": "skelshell-tof1", "skelshell-tof2": "skelshell-tof2"}
+TOF1_CALIBRATION = ROOT / "leaderboard/results/heldout20-seed2/1.5.0/tof-1/calibration/skelshell-tof1.json"
 MISSING = ((18, 21), (0, 18, 21))     # an elbow and a wrist; and the pelvis too (beside what the estimator dropped)
 
 
@@ -126,9 +127,13 @@ def test_the_readme_robot_example_runs_as_written(small_dataset, tmp_path):
                            "onnx", "--out", "skelshell-tof1.onnx"], cwd=tmp_path, capture_output=True, text=True,
                           timeout=600)
     assert done.returncode == 0, done.stderr
-    shutil.copy(ROOT / "runtime" / "onnx_sdf.py", tmp_path)
+    for name in ("onnx_sdf.py", "safe_sdf.py"):
+        shutil.copy(ROOT / "runtime" / name, tmp_path)
+    shutil.copy(TOF1_CALIBRATION, tmp_path / "skelshell-tof1.calibration.json")
     (tmp_path / "example.py").write_text(block.group(1))
     run = subprocess.run([sys.executable, "example.py"], cwd=tmp_path, capture_output=True, text=True, timeout=600,
                          env={**os.environ, "PYTHONPATH": str(ROOT)})
     assert run.returncode == 0, run.stderr
-    assert 0 < float(re.search(r"\d+ keypoints missing; MAE ([\d.]+) mm", run.stdout).group(1)) < 100
+    mae, claimed = re.search(r"\d+ keypoints missing; MAE ([\d.]+) mm; ([\d.]+) % of points", run.stdout).groups()
+    assert 0 < float(mae) < 100 and float(claimed) < 10
+    assert "SafeSDF(skelshell-tof1 under tof-1, per_band margin at alpha 0.01" in run.stdout

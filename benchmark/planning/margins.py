@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.calibration import VARIANTS, best_variant, point_margins
+from benchmark.calibration import VARIANTS
 from core.errors import UserError
 from core.types import Observation
+from runtime.safe_sdf import best_variant, fitted_margins, point_margins
 
 
 @dataclass(frozen=True)
@@ -66,9 +67,7 @@ def calibrated_margin(name: str, directory: Path, observation: str, alpha: float
     chosen = best_variant(record["results"], alpha) if variant == "best" else variant
     if chosen not in results:
         raise UserError(f"--margin-variant {chosen}: {path} holds {', '.join(results)} (one of {', '.join(VARIANTS)})")
-    fitted = {"global": results["global"]["margin_m"], "per_band": results["per_band"]["band_margins_m"],
-              "normalised": results.get("normalised", {}).get("spread_scale")}
-    return Margin("calibrated", results[chosen]["margin_m"], chosen, alpha, fitted, str(path))
+    return Margin("calibrated", results[chosen]["margin_m"], chosen, alpha, fitted_margins(results), str(path))
 
 
 class MarginedMethod(SDFMethod):

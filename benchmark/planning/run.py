@@ -19,7 +19,6 @@ import numpy as np
 
 from baselines.mesh_gt import ExactGT
 from baselines.registry import make_method
-from benchmark.calibration import PRED_BANDS
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
 from benchmark.planning.margins import Margin, MarginedMethod
@@ -30,6 +29,7 @@ from benchmark.records import environment, method_block, write_checked
 from benchmark.report import markdown_table
 from core.types import IDEAL
 from generators.bodies import load_body_model
+from runtime.safe_sdf import PRED_BANDS
 from schemas import schema_errors
 
 UNSOLVABLE = ("start_in_collision", "goal_in_collision")
