@@ -56,14 +56,18 @@ def queries_meta(data: EvalSet, seed: int) -> dict:
             "queries_per_frame": int(data.query_points.shape[1]), "seed": seed}
 
 
-def write_queries(path: Path, data: EvalSet, seed: int) -> str:
-    """Write the inputs of ``data`` (chosen with ``seed``) to ``path``; returns its sha256."""
+def queries_arrays(data: EvalSet, seed: int) -> dict[str, np.ndarray]:
+    """The arrays of the queries file of ``data`` (chosen with ``seed``): its inputs, no answer."""
     poses, intrinsics = camera_arrays(data)
-    return write_npz(Path(path), {
-        "sample_ids": np.array(data.sample_ids), "query_points": data.query_points, "keypoints": data.keypoints,
-        "keypoint_confidence": data.keypoint_confidence, "surface_points": data.surface_points,
-        "camera_poses": poses, "camera_intrinsics": intrinsics,
-        "meta": np.array([json.dumps(queries_meta(data, seed), sort_keys=True)])})
+    return {"sample_ids": np.array(data.sample_ids), "query_points": data.query_points, "keypoints": data.keypoints,
+            "keypoint_confidence": data.keypoint_confidence, "surface_points": data.surface_points,
+            "camera_poses": poses, "camera_intrinsics": intrinsics,
+            "meta": np.array([json.dumps(queries_meta(data, seed), sort_keys=True)])}
+
+
+def write_queries(path: Path, arrays: dict[str, np.ndarray]) -> str:
+    """Write :func:`queries_arrays` to ``path`` (atomically); returns its sha256."""
+    return write_npz(Path(path), arrays)
 
 
 def read_queries_meta(path: Path) -> dict:

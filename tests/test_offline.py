@@ -94,3 +94,59 @@ def test_bad_predictions_are_refused_in_one_line(small_dataset, queries, tmp_pat
     other = _cli("evaluate", "--predictions", tmp_path / "p0.npy", "--method", "sphere", "--data", small_dataset,
                  "--out", tmp_path / "r.json")
     assert other.returncode == 2 and "--predictions and --queries-file go together" in other.stderr
+
+
+def test_a_ros2_bag_round_trips_and_its_answers_are_scored(small_dataset, tmp_path):
+    """``export-queries --bag``: the rosbags reader finds every topic once per frame, the clouds,
+    keypoints and camera poses of the queries file, the frames of a take stamped at the frame rate
+    and played in time order; a node that answers the bag's queries (here the README's
+    SphereCloud on the bag's points), its rows put in the queries file's order by sample id, is
+    scored."""
+    from benchmark.ros_bag import TOPICS, read_bag
+
+    queries, bag = tmp_path / "q.npz", tmp_path / "bag"
+    done = _cli("export-queries", "--data", small_dataset, "--observation", "tof-2", "--frames", "20", "--queries", "200",
+                "--out", queries, "--bag", bag, "--fps", "30")
+    assert done.returncode == 0, done.stderr
+    messages = read_bag(bag)
+    with np.load(queries) as z:
+        stored = {k: z[k] for k in z.files}
+    frames = len(stored["sample_ids"])
+    assert all(len(messages[t]) == frames for t in TOPICS)
+    row = {s: f for f, s in enumerate(stored["sample_ids"])}
+    played = [row[s] for _, s in messages["/humansdf/sample"]]
+    assert sorted(played) == list(range(frames))
+    for m, f in enumerate(played):
+        np.testing.assert_array_equal(messages["/humansdf/queries"][m][1], stored["query_points"][f])
+        np.testing.assert_array_equal(messages["/humansdf/points"][m][1], stored["surface_points"][f])
+        kp = messages["/humansdf/keypoints"][m][1]
+        np.testing.assert_array_equal(kp[:, :3], stored["keypoints"][f])
+        np.testing.assert_array_equal(kp[:, 3], stored["keypoint_confidence"][f])
+        poses = messages["/tf"][m][1]
+        assert sorted(poses) == ["camera_0", "camera_1"]
+        for k in range(2):
+            np.testing.assert_allclose(poses[f"camera_{k}"], stored["camera_poses"][f, k], atol=1e-6)
+    stamps = [t for t, _ in messages["/humansdf/queries"]]
+    assert stamps == sorted(stamps) and len(set(stamps)) == frames     # one instant per frame, played in order
+    answers = np.zeros((frames, 200), np.float32)
+    for (_, points), (_, asked), f in zip(messages["/humansdf/points"], messages["/humansdf/queries"], played):
+        answers[f] = cKDTree(points).query(asked)[0] - 0.04
+    np.save(tmp_path / "pred.npy", answers)
+    scored = _cli("evaluate", "--predictions", tmp_path / "pred.npy", "--queries-file", queries, "--method", "ros-node",
+                  "--inputs", "surface_points", "--data", small_dataset, "--out", tmp_path / "ros-node.json")
+    assert scored.returncode == 0, scored.stderr
+    assert json.loads((tmp_path / "ros-node.json").read_text())["offline"]["self_reported"] is True
+
+
+def test_a_take_s_frames_are_stamped_at_its_frame_rate_and_takes_follow_each_other():
+    """Frames of two takes interleaved (as a split stores them: frame by frame, variant by variant):
+    within a take the stamps are ``frame_index / fps`` apart; the second take starts after the first
+    ends, :data:`benchmark.ros_bag.SEQUENCE_GAP_S` later."""
+    from benchmark.ros_bag import SEQUENCE_GAP_S, frame_times
+
+    takes = ["a v0", "a v1", "a v0", "a v1", "a v0"]
+    t = frame_times(takes, [0, 0, 42, 42, 84], 30.0)
+    assert t[2] - t[0] == pytest.approx(42 / 30) and t[4] - t[0] == pytest.approx(84 / 30)
+    assert t[3] - t[1] == pytest.approx(42 / 30)
+    assert t[1] == pytest.approx(t[0] + 84 / 30 + SEQUENCE_GAP_S)          # after take a v0's last frame
+    assert len(set(t)) == 5
