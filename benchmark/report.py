@@ -146,7 +146,8 @@ def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
     return rows
 
 
-CALIBRATION_MARKS = "*: the variant val chose (a planner and SafeSDF take it); !: test violations above alpha"
+CALIBRATION_MARKS = ("*: the variant val chose (a planner and SafeSDF take it); !: test violations above alpha, their "
+                     "whole 95 % interval")
 
 
 def calibration_warnings(records: list[dict], alpha: float) -> list[str]:

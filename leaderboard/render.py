@@ -19,7 +19,7 @@ from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibratio
                               code_span, markdown_table, plain_text, ranking_marks)
 from benchmark.timing import UNSTEADY_MEANING, timed_text
 from generators.sensors.profiles import PROFILES
-from runtime.safe_sdf import best_variant
+from runtime.safe_sdf import best_variant, misses_alpha
 
 TRACKS = ("sensor", "oracle", "offline")
 TRACK_HEADINGS = {"sensor": "sensor track", "oracle": "oracle track",
@@ -70,6 +70,12 @@ def people_text(counts: dict) -> str:
 
 def dataset_label(record: dict) -> str:
     return f"{split_label(record)}, observed by {observation_of(record)}"
+
+
+def filled(columns: tuple[str, ...], rows: list[list[str]]) -> tuple[tuple[str, ...], list[list[str]]]:
+    """``columns`` and ``rows`` without the columns no row fills (every cell ``-``)."""
+    keep = [k for k in range(len(columns)) if any(r[k] != "-" for r in rows)]
+    return tuple(columns[k] for k in keep), [[r[k] for k in keep] for r in rows]
 
 
 def track_of(record: dict) -> str:
@@ -195,6 +201,63 @@ def calibrated(record: dict | None, alpha: float = CALIBRATION_ALPHA) -> tuple[f
         return None, None
     test = record["results"][f"{alpha:g}"][best_variant(record["results"], alpha)]["test"]
     return test["mean_margin_m"], test["clearance_given_up_m"]
+
+
+HEADLINE_COLUMNS = ("camera", "use", "clearance given up m", "margin m", "test violations %", "MAE m",
+                    "missed contact %", "query ms 1K", "x trimesh 1K (prep+query)", "planning collisions")
+HEADLINE_NOTE = ("Which method to use with a given camera: of the sensor-track methods calibrated under that profile, "
+                 "the one that gives up the least clearance at alpha = 1 % (its calibration record's variant chosen "
+                 "on val, figures on test) among those with no collision in the calibrated-margin planning run under "
+                 "that profile (all of them where no such run exists, as the last column says). Its MAE, missed "
+                 "contacts and speed are its result record's on the same test split.")
+
+
+def _planning_collisions(planning: list[dict], observation: str) -> dict[str, int] | None:
+    """Per method, the scenes with a collision in the calibrated-margin planning run under
+    ``observation`` (``None`` where there is no such run)."""
+    runs = [r for r in planning if (r["protocol"].get("observation") or "ideal") == observation
+            and r["protocol"]["margin"] == "calibrated"]
+    if not runs:
+        return None
+    return {name: m["summary"]["collision_scenes"] for r in runs for name, m in r["methods"].items()}
+
+
+def headline(records: list[dict], studies: dict) -> list[list[str]]:
+    """One row of :data:`HEADLINE_COLUMNS` per observation profile with calibration records
+    (:data:`HEADLINE_NOTE` says how the method is chosen)."""
+    results = {calibration_key(r): r for r in records}
+    by_profile: dict[str, list[dict]] = {}
+    for c in studies.get("calibration", []):
+        if c["method"].get("track", "sensor") == "sensor" and f"{CALIBRATION_ALPHA:g}" in c["results"]:
+            by_profile.setdefault(c["dataset"]["observation"], []).append(c)
+    rows = []
+    for profile in [p for p in PROFILES if p in by_profile]:
+        collisions = _planning_collisions(studies.get("planning", []), profile)
+        scored = []
+        for c in by_profile[profile]:
+            chosen = c["results"][f"{CALIBRATION_ALPHA:g}"][best_variant(c["results"], CALIBRATION_ALPHA)]
+            hits = None if collisions is None else collisions.get(c["method"]["name"])
+            if chosen["test"]["clearance_given_up_m"] is not None and (collisions is None or hits == 0):
+                scored.append((chosen["test"]["clearance_given_up_m"], c, chosen, hits))
+        if not scored:
+            continue
+        given_up, c, chosen, hits = min(scored, key=lambda x: x[0])
+        test = chosen["test"]
+        r = results.get(calibration_key(c))
+        m, s = (r["metrics"]["overall"], r["metrics"]["safety"]) if r else ({}, {})
+        q = ((r or {}).get("timing") or {}).get("query", {})
+        speed = ((r or {}).get("speedup") or {}).get("prepare_plus_query", {})
+        rows.append([profile, c["method"]["name"], _num(given_up, ".4f"), _num(test["mean_margin_m"], ".4f"),
+                     _num(test["violation_rate"], ".2f", 100) + (" !" if misses_alpha(chosen, CALIBRATION_ALPHA) else ""),
+                     _num(m.get("mae"), ".4f"), _num(s.get("missed_contact_rate"), ".2f", 100),
+                     timed_text(q.get("1000"), ".2f"), _num(speed.get("1000"), ".0f"),
+                     "no calibrated planning run" if collisions is None else f"{hits} of {_scenes(studies, profile)} scenes"])
+    return rows
+
+
+def _scenes(studies: dict, profile: str) -> int:
+    return next(r["protocol"]["scenes"] for r in studies.get("planning", [])
+                if (r["protocol"].get("observation") or "ideal") == profile and r["protocol"]["margin"] == "calibrated")
 
 
 def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[str]:
@@ -332,14 +395,18 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
              "side of the channel; `none`: inside the harness, as every record from before the isolated runner) and "
              "whether `leaderboard --rerun` reproduced the row on this machine (`re-run`) or not (`self-reported`).",
              ""]
+    top = headline([r for g in all_groups for r in g.records], studies)
+    if top:
+        lines += ["## Which method for which camera", "", HEADLINE_NOTE, ""]
+        lines += markdown_table(HEADLINE_COLUMNS, top, code_first=False) + [""]
     for g in all_groups:
         for track in TRACKS:
             rs = [r for r in g.records if track_of(r) == track]
             if not rs:
                 continue
             lines += [f"## {plain_text(g.dataset)}: {TRACK_HEADINGS[track]}", "", f"Hardware: {plain_text(g.hardware)}", ""]
-            lines += markdown_table(COLUMNS[:-1], [row(r, mark, by_key.get(calibration_key(r)))[:-1]
-                                                   for r, mark in zip(rs, ranking_marks(rs))], code_first=True)
+            lines += markdown_table(*filled(COLUMNS[:-1], [row(r, mark, by_key.get(calibration_key(r)))[:-1]
+                                                           for r, mark in zip(rs, ranking_marks(rs))]), code_first=True)
             lines.append("")
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
         lines += [f"## Robustness: {plain_text(label)}", "", ROBUSTNESS_NOTE, ""]
@@ -391,15 +458,19 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
              "th{cursor:pointer;background:#f3f3f3}img{max-width:48%;margin:0.5%}</style></head><body>",
              "<h1>HumanSDF Bench leaderboard</h1><p>Verified records only: every metric recomputed from the stored "
              f"predictions and the dataset. Click a column to sort. {e(UNSTEADY_NOTE)}</p>"]
+    top = headline([r for g in all_groups for r in g.records], studies)
+    if top:
+        parts.append(f"<h2>Which method for which camera</h2><p>{e(HEADLINE_NOTE)}</p>" + _html_table(HEADLINE_COLUMNS, top))
     for g in all_groups:
         parts.append(f"<h2>{e(g.dataset)}</h2><p>Hardware: {e(g.hardware)}</p>")
         for track in TRACKS:
             rs = [r for r in g.records if track_of(r) == track]
             if not rs:
                 continue
-            parts.append(f"<h3>{e(TRACK_HEADINGS[track])}</h3>" + _html_table(COLUMNS[:-1], [
-                row(r, mark, by_key.get(calibration_key(r)))[:-1] for r, mark in zip(rs, ranking_marks(rs))]))
-        parts += [f'<img src="{e(f)}" alt="{e(title)}">' for title, f in plot_files[g.slug].items()]
+            parts.append(f"<h3>{e(TRACK_HEADINGS[track])}</h3>" + _html_table(*filled(COLUMNS[:-1], [
+                row(r, mark, by_key.get(calibration_key(r)))[:-1] for r, mark in zip(rs, ranking_marks(rs))])))
+        parts += [f'<a href="{e(f)}" title="{e(title)}: full size"><img src="{e(f)}" alt="{e(title)}"></a>'
+                  for title, f in plot_files[g.slug].items()]
     for label, profiles, rows in robustness([r for g in all_groups for r in g.records]):
         parts.append(f"<h2>Robustness: {e(label)}</h2><p>{e(ROBUSTNESS_NOTE)}</p>" + _html_table(("method", *profiles), rows))
     for label, columns, rows in generalisation([r for g in all_groups for r in g.records]):

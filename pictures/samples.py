@@ -233,12 +233,15 @@ def frame_axes(ax, centre: np.ndarray) -> None:
     ax.tick_params(labelsize=5)
 
 
-def save_figure(fig, out: Path) -> Path:
+def save_figure(fig, out: Path, layout: bool = True) -> Path:
+    """Write ``fig`` to ``out`` (PNG) and close it; ``layout``: lay it out tightly first (off where
+    the caller placed artists by their drawn positions, which a new layout would move)."""
     import matplotlib.pyplot as plt
 
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
+    if layout:
+        fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out

@@ -63,9 +63,12 @@ def fitted_margins(block: dict) -> dict:
 
 
 def misses_alpha(block: dict, alpha: float) -> bool:
-    """One variant's ``block`` of a calibration record violated more than ``alpha`` on test."""
-    rate = block["test"]["violation_rate"]
-    return rate is not None and rate > alpha
+    """One variant's ``block`` of a calibration record violated more than ``alpha`` on test: its
+    whole 95 % interval over test sequences lies above ``alpha`` (its rate, without an interval)."""
+    rate, ci = block["test"]["violation_rate"], block["test"].get("violation_rate_ci95")
+    if rate is None:
+        return False
+    return ci[0] > alpha if ci else rate > alpha
 
 
 def too_few_points(block: dict, alpha: float) -> bool:
@@ -88,7 +91,7 @@ def margin_warnings(block: dict, alpha: float) -> list[str]:
     out = []
     if misses_alpha(block, alpha):
         out.append(f"misses alpha on test: {100 * block['test']['violation_rate']:.2f} % violations against "
-                   f"{100 * alpha:g} %")
+                   f"{100 * alpha:g} %, its 95 % interval above it")
     thin = thin_val_warning(block, alpha)
     return out + ([thin] if thin else [])
 

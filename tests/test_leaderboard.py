@@ -330,3 +330,40 @@ def test_an_unsteady_timing_is_marked_in_the_tables_and_a_steady_one_is_not(tmp_
     calm["method"] = {**calm["method"], "name": "calm"}
     files = board_plots([record, calm], "t", tmp_path)              # the Pareto plot draws it hollow, named with !
     assert (tmp_path / files["Error vs. query time"]).stat().st_size > 0
+
+
+def test_the_plots_keep_labels_apart_one_colour_per_method_and_a_front_per_track():
+    """Labels of points that sit on each other (capsules19 and capsules19-fit) are placed apart; a
+    built-in method has one colour of its own wherever it is drawn; each track has its own front."""
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from baselines.registry import BUILTIN
+    from pictures.board import method_colour, pareto_front, place_labels
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    rng = np.random.default_rng(0)
+    points = [(0.5, 0.5), (0.5, 0.5), (0.505, 0.5), (0.5, 0.51)] + [tuple(p) for p in rng.uniform(0.2, 0.8, (10, 2))]
+    names = ["capsules19", "capsules19-fit", "aabb", "voxel32"] + [f"method-{k}" for k in range(10)]
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = [a.get_window_extent(renderer) for a in place_labels(ax, points, names)]
+    assert not any(boxes[i].overlaps(boxes[j]) for i in range(len(boxes)) for j in range(i))
+    plt.close(fig)
+    colours = [method_colour(n) for n in BUILTIN]
+    assert len(set(colours)) == len(BUILTIN) and method_colour("skelshell-tof1") == colours[list(BUILTIN).index("skelshell-tof1")]
+    assert pareto_front([(1, 0.5), (2, 0.6), (3, 0.1), (0.5, 0.9)]) == [(0.5, 0.9), (1, 0.5), (3, 0.1)]
+
+
+def test_a_column_no_row_fills_is_not_shown():
+    from leaderboard.render import COLUMNS, filled, row
+
+    record = json.loads((ROOT / "leaderboard/results/heldout20-seed2/1.5.0/tof-1/skelshell-tof1.json").read_text())
+    record["timing"]["query"].pop("20000")
+    columns, rows = filled(COLUMNS[:-1], [row(record)[:-1]])
+    assert "query ms 20K" not in columns and "query ms 1K" in columns and len(rows[0]) == len(columns)

@@ -78,10 +78,10 @@ def test_a_margin_that_missed_alpha_or_rests_on_few_points_is_flagged(frame):
     assert SafeSDF(make_method("skelshell-tof1"), RECORD).warnings == []
     bad = copy.deepcopy(RECORD)
     block = bad["results"]["0.01"]["per_band"]
-    block["test"]["violation_rate"] = 0.026
+    block["test"]["violation_rate"], block["test"]["violation_rate_ci95"] = 0.026, [0.018, 0.034]
     block["calibration"]["points"] = 700
     safe = SafeSDF(make_method("skelshell-tof1"), bad)
-    assert safe.warnings == ["misses alpha on test: 2.60 % violations against 1 %",
+    assert safe.warnings == ["misses alpha on test: 2.60 % violations against 1 %, its 95 % interval above it",
                              "val has 700 points within 0.25 m of the body, too few for alpha = 1 % (fewer than 10 "
                              "beyond the margin); calibrate on more frames"]
     assert "misses alpha" in repr(safe)
@@ -90,6 +90,8 @@ def test_a_margin_that_missed_alpha_or_rests_on_few_points_is_flagged(frame):
     assert "| 2.60 ! |" in row
     assert "warning: skelshell-tof1 under tof-1: val has 700 points" in table
     assert "| global |" in table and "| global * |" not in table and "2.60 !" not in table.replace(row, "")
+    block["test"]["violation_rate_ci95"] = [0.008, 0.044]                   # above alpha, but not clearly
+    assert SafeSDF(make_method("skelshell-tof1"), bad).warnings[0].startswith("val has 700 points")
 
 
 def test_bad_records_and_models_get_clear_errors():
