@@ -15,6 +15,15 @@ from core.types import STRATUM_NAMES
 BANDS = (("lt_1cm", 0.0, 0.01), ("1_5cm", 0.01, 0.05), ("5_25cm", 0.05, 0.25), ("ge_25cm", 0.25, np.inf))
 SAFETY_RANGE_M = 0.25
 RELATIVE_TOLERANCE = 1e-9    # a recomputed figure equals a recorded one within this
+# ISO 13855's approach speeds of a person (m/s): walking, and the hand within 0.5 m of the hazard.
+APPROACH_SPEEDS_M_S = (1.6, 2.0)
+
+
+def separation_cost(margin_m: float, latency_ms: float, speed_m_s: float) -> float:
+    """The separation a method costs (metres): its calibrated safety margin plus the distance a
+    person approaching at ``speed_m_s`` covers while the method answers (``latency_ms``, its
+    prepare + query time), as ISO 13855 prices a protective device's response time."""
+    return margin_m + speed_m_s * latency_ms / 1000.0
 
 
 def accuracy(pred: np.ndarray, gt: np.ndarray) -> dict:

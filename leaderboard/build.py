@@ -13,10 +13,10 @@ from benchmark.records import read_predictions
 from core.errors import UserError
 from core.files import atomic_write
 from dataset.frames import EvalSet, load_eval_set
-from leaderboard.render import groups, markdown, page
+from leaderboard.render import groups, margin_latency, markdown, page
 from leaderboard.rerun import rerun_record
 from leaderboard.verify import read_record, verify_record
-from pictures.board import board_plots
+from pictures.board import board_plots, margin_latency_plot
 from pictures.method_slices import dataset_of, method_slices
 
 SITE_FILES = ("index.html", "LEADERBOARD.md")
@@ -160,6 +160,9 @@ def _stage(all_groups: list, skipped: list, studies: dict, by_hash: dict[str, Pa
         drawn = method_slices(g.records, slices, dataset, staging / f"{g.slug}-slices.png", log) if dataset else None
         if drawn:
             plot_files[g.slug]["Each method's field: a frontal slice through one test body"] = drawn
+        costs = margin_latency(g.records, studies)
+        if costs:
+            plot_files[g.slug]["Margin against latency"] = margin_latency_plot(costs, staging / f"{g.slug}-latency.png")
     text = markdown(all_groups, skipped, studies).encode()
     atomic_write(staging / "LEADERBOARD.md", text)
     atomic_write(staging / "index.html", page(all_groups, plot_files, skipped, studies).encode())

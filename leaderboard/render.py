@@ -18,6 +18,7 @@ from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
 from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibration_rows, calibration_warnings, ci_text,
                               code_span, markdown_table, plain_text, ranking_marks)
 from benchmark.timing import UNSTEADY_MEANING, timed_text
+from core.metrics import APPROACH_SPEEDS_M_S, separation_cost
 from generators.sensors.profiles import PROFILES
 from runtime.safe_sdf import best_variant, misses_alpha
 
@@ -26,7 +27,7 @@ TRACK_HEADINGS = {"sensor": "sensor track", "oracle": "oracle track",
                   "offline": "offline: untimed, self-reported (values computed outside the suite, scored here)"}
 COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign %", "sign % 95% CI",
            "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "margin @ 1% m", "clearance given up m",
-           "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
+           *(f"separation m @ {v:g} m/s" for v in APPROACH_SPEEDS_M_S), "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
 CALIBRATION_ALPHA = 0.01
 UNSTEADY_NOTE = f"A time marked `!` is unsteady: {UNSTEADY_MEANING}; its speed-up is as unsure."
 
@@ -203,8 +204,9 @@ def calibrated(record: dict | None, alpha: float = CALIBRATION_ALPHA) -> tuple[f
     return test["mean_margin_m"], test["clearance_given_up_m"]
 
 
-HEADLINE_COLUMNS = ("camera", "use", "clearance given up m", "margin m", "test violations %", "MAE m",
-                    "missed contact %", "query ms 1K", "x trimesh 1K (prep+query)", "planning collisions")
+HEADLINE_COLUMNS = ("camera", "use", "clearance given up m", "margin m", "test violations %",
+                    f"separation m @ {APPROACH_SPEEDS_M_S[0]:g} m/s", "MAE m", "missed contact %", "query ms 1K",
+                    "x trimesh 1K (prep+query)", "planning collisions")
 HEADLINE_NOTE = ("Which method to use with a given camera: of the sensor-track methods calibrated under that profile, "
                  "the one that gives up the least clearance at alpha = 1 % (its calibration record's variant chosen "
                  "on val, figures on test) among those with no collision in the calibrated-margin planning run under "
@@ -249,6 +251,7 @@ def headline(records: list[dict], studies: dict) -> list[list[str]]:
         speed = ((r or {}).get("speedup") or {}).get("prepare_plus_query", {})
         rows.append([profile, c["method"]["name"], _num(given_up, ".4f"), _num(test["mean_margin_m"], ".4f"),
                      _num(test["violation_rate"], ".2f", 100) + (" !" if misses_alpha(chosen, CALIBRATION_ALPHA) else ""),
+                     _num(None if r is None else separation(r, test["mean_margin_m"], APPROACH_SPEEDS_M_S[0]), ".3f"),
                      _num(m.get("mae"), ".4f"), _num(s.get("missed_contact_rate"), ".2f", 100),
                      timed_text(q.get("1000"), ".2f"), _num(speed.get("1000"), ".0f"),
                      "no calibrated planning run" if collisions is None else f"{hits} of {_scenes(studies, profile)} scenes"])
@@ -258,6 +261,33 @@ def headline(records: list[dict], studies: dict) -> list[list[str]]:
 def _scenes(studies: dict, profile: str) -> int:
     return next(r["protocol"]["scenes"] for r in studies.get("planning", [])
                 if (r["protocol"].get("observation") or "ideal") == profile and r["protocol"]["margin"] == "calibrated")
+
+
+def latency_ms(record: dict) -> float | None:
+    """A frame's answer time (ms): the median prepare plus the median query of 1,000 points."""
+    t = record.get("timing") or {}
+    if not t.get("prepare") or "1000" not in t.get("query", {}):
+        return None
+    return t["prepare"]["median_ms"] + t["query"]["1000"]["median_ms"]
+
+
+def separation(record: dict, margin: float | None, speed: float) -> float | None:
+    """:func:`core.metrics.separation_cost` of a record's method: its calibrated ``margin`` and
+    its :func:`latency_ms`, at ``speed`` (m/s); ``None`` without either."""
+    latency = latency_ms(record)
+    return None if margin is None or latency is None else separation_cost(margin, latency, speed)
+
+
+def margin_latency(records: list[dict], studies: dict) -> list[tuple[str, float, float]]:
+    """(name, :func:`latency_ms`, calibrated margin) of each record with both: the points of the
+    margin-latency picture."""
+    by_key = {calibration_key(c): c for c in studies.get("calibration", [])}
+    out = []
+    for r in records:
+        margin, latency = calibrated(by_key.get(calibration_key(r)))[0], latency_ms(r)
+        if margin is not None and latency is not None:
+            out.append((r["method"]["name"], latency, margin))
+    return out
 
 
 def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[str]:
@@ -274,7 +304,7 @@ def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[s
             _num(m["sign_accuracy"], ".2f", 100), ci_text(m, "sign_accuracy", ".2f", 100),
             _num(s["missed_contact_rate"], ".2f", 100), ci_text(s, "missed_contact_rate", ".2f", 100),
             _num(s["overestimate_p99"], ".4f"), _num(margin, ".4f"), _num(given_up, ".4f"),
-            timed_text(q.get("1000"), ".2f"), timed_text(q.get("20000"), ".1f"), timed_text(t.get("prepare"), ".2f"),
+            *(_num(separation(record, margin, v), ".3f") for v in APPROACH_SPEEDS_M_S), timed_text(q.get("1000"), ".2f"), timed_text(q.get("20000"), ".1f"), timed_text(t.get("prepare"), ".2f"),
             _num(speed.get("1000"), ".0f"), checked(record), hardware(record)]
 
 
@@ -389,6 +419,9 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
              "`unsafe p99`: 99th percentile of the clearance overestimate within 25 cm of the body. "
              "`margin @ 1%` and `clearance given up`: the method's calibrated safety margin (the variant chosen on "
              "val; its mean over the test points) and the clearance it costs, from its calibration record. "
+             "`separation @ v`: what the method costs a robot in separation from a person approaching at v "
+             "(ISO 13855: 1.6 m/s walking, 2.0 m/s for a hand within 0.5 m): that margin plus v times the method's "
+             "answer time for a frame (median prepare + median query of 1,000 points). "
              "95% CI: bootstrap over the test sequences (1,000 replicates); `vs above` is `≈` where the MAE "
              "interval overlaps that of the method ranked above, so the data do not resolve their order. "
              "`checked`: where the method ran (`sandbox` or `process`: a process of its own, timed from the harness's "

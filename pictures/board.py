@@ -12,7 +12,7 @@ import numpy as np
 
 from baselines.registry import BUILTIN
 from benchmark.timing import unsteady
-from core.metrics import BANDS
+from core.metrics import APPROACH_SPEEDS_M_S, BANDS
 from pictures.samples import save_figure
 
 TRACK_MARKERS = {"sensor": "o", "oracle": "s"}
@@ -135,6 +135,37 @@ def board_plots(records: list[dict], slug: str, out: Path) -> dict[str, str]:
         ax.set_title("query time vs. query count", fontsize=9)
         files["Query time vs. query count"] = _save(fig, out / f"{slug}-timing.png")
     return files
+
+
+def margin_latency_plot(points: list[tuple[str, float, float]], path: Path, speed: float = APPROACH_SPEEDS_M_S[0]) -> str:
+    """Calibrated margin (m) against answer time (ms) of ``points`` (name, latency ms, margin m),
+    with lines of equal separation cost (:func:`core.metrics.separation_cost` at ``speed`` m/s):
+    a method left of and below another costs a robot less. Writes ``path``; returns its name."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8.5, 4.8))
+    latency = np.array([p[1] for p in points])
+    margin = np.array([p[2] for p in points])
+    for name, x, y in points:
+        ax.scatter(x, y, s=28, c=[method_colour(name)])
+    ax.set_xscale("log")
+    x_lo, x_hi = latency.min() / 2, latency.max() * 2
+    ax.set_xlim(x_lo, x_hi)
+    ax.set_ylim(0.0, max(margin.max() * 1.15, 0.01))
+    xs = np.geomspace(x_lo, x_hi, 200)
+    for cost in (0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0):
+        ys = cost - speed * xs / 1000.0
+        if (ys > 0).any() and cost - speed * x_lo / 1000 <= ax.get_ylim()[1] * 3:
+            ax.plot(xs[ys > 0], ys[ys > 0], c="0.75", lw=0.7, ls=":")
+            ax.annotate(f"{100 * cost:g} cm", (xs[ys > 0][0], min(ys[ys > 0][0], ax.get_ylim()[1])), fontsize=6,
+                        color="0.5", xytext=(2, -8), textcoords="offset points")
+    ax.set_xlabel("answer time for a frame: prepare + query of 1,000 points (ms, log)")
+    ax.set_ylabel("calibrated margin at alpha = 1 % (m)")
+    ax.set_title(f"margin against latency: dotted lines of equal separation cost at {speed:g} m/s "
+                 "(margin + speed x time)", fontsize=9)
+    fig.tight_layout()
+    place_labels(ax, [(x, y) for _, x, y in points], [name for name, _, _ in points])
+    return save_figure(fig, path, layout=False).name
 
 
 def _save(fig, path: Path) -> str:

@@ -367,3 +367,26 @@ def test_a_column_no_row_fills_is_not_shown():
     record["timing"]["query"].pop("20000")
     columns, rows = filled(COLUMNS[:-1], [row(record)[:-1]])
     assert "query ms 20K" not in columns and "query ms 1K" in columns and len(rows[0]) == len(columns)
+
+
+def test_the_separation_cost_prices_latency_in_metres(tmp_path):
+    """ISO 13855's approach speeds turn a method's answer time into separation: margin + v x
+    (prepare + query 1K), in its row and in the margin-latency picture."""
+    from core.metrics import separation_cost
+    from leaderboard.render import COLUMNS, latency_ms, margin_latency, row
+    from pictures.board import margin_latency_plot
+
+    assert separation_cost(0.02, 10.0, 1.6) == pytest.approx(0.036)
+    base = ROOT / "leaderboard/results/heldout20-seed2/1.5.0/tof-1"
+    record = json.loads((base / "skelshell-tof1.json").read_text())
+    calibration = json.loads((base / "calibration/skelshell-tof1.json").read_text())
+    t = record["timing"]
+    latency = t["prepare"]["median_ms"] + t["query"]["1000"]["median_ms"]
+    assert latency_ms(record) == latency
+    cells = dict(zip(COLUMNS, row(record, calibration=calibration)))
+    margin = float(cells["margin @ 1% m"])
+    for v in (1.6, 2.0):
+        assert float(cells[f"separation m @ {v:g} m/s"]) == pytest.approx(margin + v * latency / 1000, abs=6e-4)
+    points = margin_latency([record], {"calibration": [calibration]})
+    assert [p[0] for p in points] == ["skelshell-tof1"] and points[0][1] == latency
+    assert (tmp_path / margin_latency_plot(points * 2, tmp_path / "m.png")).stat().st_size > 0
