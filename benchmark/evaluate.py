@@ -285,7 +285,8 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
             return refused(leak)
         try:
             predictions = predict(method, data, progress)
-            record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed)
+            record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed,
+                                                     data.seen)
             answers = _probe(method, probe) if probe is not None else None
             if config.timing:
                 record["timing"] = time_method(method, data, config)

@@ -173,7 +173,7 @@ def _offline(args) -> int:
     pred, digest = read_offline_predictions(Path(args.predictions), data.sdf.shape)
     record = new_record(args.method, data, EvalConfig(seed=meta["seed"], timing=False).protocol())
     record["method"], record["offline"] = offline_block(args.method, inputs, digest, file_sha256(Path(args.queries_file)))
-    record["metrics"] = evaluate_predictions(pred, data.sdf, data.stratum, data.groups(), meta["seed"])
+    record["metrics"] = evaluate_predictions(pred, data.sdf, data.stratum, data.groups(), meta["seed"], data.seen)
     record["status"] = "ok"
     out = Path(args.out)
     write_result(out, record, pred, data)

@@ -68,8 +68,11 @@ def safety(pred: np.ndarray, gt: np.ndarray) -> dict:
 
 
 def evaluate_predictions(pred: np.ndarray, gt: np.ndarray, stratum: np.ndarray, groups: np.ndarray | None = None,
-                         seed: int = 0) -> dict:
-    """The ``metrics`` block of a result record: overall, per stratum, per band, safety.
+                         seed: int = 0, seen: np.ndarray | None = None) -> dict:
+    """The ``metrics`` block of a result record: overall, per stratum, per band, safety, and with
+    ``seen`` (bool, same shape as ``gt``: the nearest body surface was in some camera's sight,
+    :func:`generators.visibility.surface_seen`) ``visibility``: the accuracy and missed contacts
+    of the ``observed`` and the ``occluded`` points.
 
     With ``groups`` (the index of each point's test sequence, same shape as ``gt``), every
     block also carries ``ci95``: the 95 % bootstrap interval of each figure over sequences
@@ -90,6 +93,15 @@ def evaluate_predictions(pred: np.ndarray, gt: np.ndarray, stratum: np.ndarray, 
         for (block, name), sel in selections.items():
             out[block][name]["ci95"] = intervals.accuracy_ci(pred64[sel], gt64[sel], g[sel], weights)
         out["safety"]["ci95"] = intervals.safety_ci(pred64, gt64, g, weights, SAFETY_RANGE_M)
+    if seen is not None:
+        seen = np.asarray(seen, bool).ravel()
+        out["visibility"] = {}
+        for name, sel in (("observed", seen), ("occluded", ~seen)):
+            inside = sel & (gt < 0)
+            out["visibility"][name] = {**accuracy(pred[sel], gt[sel]), "missed_contact_rate":
+                                       float(np.mean(pred[inside] > 0)) if inside.any() else None}
+            if groups is not None:
+                out["visibility"][name]["ci95"] = intervals.accuracy_ci(pred64[sel], gt64[sel], g[sel], weights)
     return out
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ from dataset.leakage import identity_of
 from dataset.reader import (camera_models, check_observation, check_split, read_card, read_manifest, require_dataset,
                             require_valid)
 from generators.sampling import SurfaceSampler, sample_queries, stratum_counts
+from generators.visibility import surface_seen
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,16 @@ class EvalSet:
             surface_points=self.surface_points[pick], cameras=tuple(self.cameras[i] for i in pick),
             vertices=None if self.vertices is None else self.vertices[pick], query_points=self.query_points[pick],
             sdf=self.sdf[pick], stratum=self.stratum[pick])
+
+    @cached_property
+    def seen(self) -> np.ndarray | None:
+        """``(F, q)`` bool: the body surface nearest to each query was in some camera's sight in
+        its frame (:func:`generators.visibility.surface_seen`); ``None`` without cameras (``ideal``)
+        or without stored meshes."""
+        if self.vertices is None or not any(self.cameras):
+            return None
+        return read_only(np.stack([surface_seen(self.vertices[f], self.faces, self.query_points[f], self.cameras[f])
+                                   for f in range(len(self.sample_ids))]))
 
     def groups(self) -> np.ndarray:
         """``(F, q)`` int64: the index of each query's sequence among the frames' distinct sequences."""

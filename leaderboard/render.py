@@ -26,7 +26,8 @@ TRACKS = ("sensor", "oracle", "offline")
 TRACK_HEADINGS = {"sensor": "sensor track", "oracle": "oracle track",
                   "offline": "offline: untimed, self-reported (values computed outside the suite, scored here)"}
 COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign %", "sign % 95% CI",
-           "missed contact %", "missed contact % 95% CI", "unsafe p99 m", "margin @ 1% m", "clearance given up m",
+           "missed contact %", "missed contact % 95% CI", "observed MAE m", "occluded MAE m", "occluded missed contact %",
+           "unsafe p99 m", "margin @ 1% m", "clearance given up m",
            *(f"separation m @ {v:g} m/s" for v in APPROACH_SPEEDS_M_S), "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
 CALIBRATION_ALPHA = 0.01
 UNSTEADY_NOTE = f"A time marked `!` is unsteady: {UNSTEADY_MEANING}; its speed-up is as unsure."
@@ -295,6 +296,7 @@ def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[s
     :func:`benchmark.report.ranking_marks` entry, ``calibration`` the method's calibration record
     under the same dataset and observation (if any)."""
     m, s = record["metrics"]["overall"], record["metrics"]["safety"]
+    seen = record["metrics"].get("visibility", {})
     margin, given_up = calibrated(calibration)
     t = record["timing"] or {}
     q = t.get("query", {})
@@ -303,6 +305,8 @@ def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[s
             _num(m["rmse"], ".4f"), _num(m["p95"], ".4f"),
             _num(m["sign_accuracy"], ".2f", 100), ci_text(m, "sign_accuracy", ".2f", 100),
             _num(s["missed_contact_rate"], ".2f", 100), ci_text(s, "missed_contact_rate", ".2f", 100),
+            _num(seen.get("observed", {}).get("mae"), ".4f"), _num(seen.get("occluded", {}).get("mae"), ".4f"),
+            _num(seen.get("occluded", {}).get("missed_contact_rate"), ".2f", 100),
             _num(s["overestimate_p99"], ".4f"), _num(margin, ".4f"), _num(given_up, ".4f"),
             *(_num(separation(record, margin, v), ".3f") for v in APPROACH_SPEEDS_M_S), timed_text(q.get("1000"), ".2f"), timed_text(q.get("20000"), ".1f"), timed_text(t.get("prepare"), ".2f"),
             _num(speed.get("1000"), ".0f"), checked(record), hardware(record)]
@@ -416,6 +420,8 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
              "(metrics recomputed from each record's predictions and its dataset). "
              "`x trimesh`: trimesh-gt's prepare + query time over the method's, same run. "
              f"{UNSTEADY_NOTE} "
+             "`observed` / `occluded`: the points whose nearest body surface some camera of the profile saw in that "
+             "frame, and the rest (generators/visibility.py; in records measured since). "
              "`unsafe p99`: 99th percentile of the clearance overestimate within 25 cm of the body. "
              "`margin @ 1%` and `clearance given up`: the method's calibrated safety margin (the variant chosen on "
              "val; its mean over the test points) and the clearance it costs, from its calibration record. "

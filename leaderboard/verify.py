@@ -97,8 +97,9 @@ def verify_record(path: Path, data_root: Path, load=load_eval_set) -> Checked:
         problems.append(f"the predictions have shape {stored['pred'].shape} ({stored['pred'].dtype}), "
                         f"the protocol's queries {data.sdf.shape} (float)")
     else:
+        seen = data.seen if "visibility" in record["metrics"] else None      # records from before the split lack it
         problems += metric_differences(evaluate_predictions(stored["pred"], data.sdf, data.stratum, data.groups(),
-                                                      record["protocol"]["seed"]), record["metrics"])
+                                                            record["protocol"]["seed"], seen), record["metrics"])
     leak = training_overlap(record["method"].get("training_data"), data.identity)
     if leak:
         problems.append(f"train-on-test: {leak}")
