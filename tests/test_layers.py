@@ -43,7 +43,7 @@ def test_the_checker_reports_each_kind_of_problem(tmp_path):
     problems = check(root)
     kinds = sorted(p.split()[0] for p in problems)
     assert kinds == ["circle", "circle", "hidden", "upward", "upward"], problems
-    assert any("core.types (floor 0) imports baselines.base" in p for p in problems)
+    assert any("core.types (floor 1) imports baselines.base" in p for p in problems)
     assert any("generators <-> dataset" in p or "dataset <-> generators" in p for p in problems)
 
 
