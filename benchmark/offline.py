@@ -30,24 +30,18 @@ import numpy as np
 from core.errors import UserError
 from core.files import write_npz
 from dataset.frames import EvalSet
+from runtime.onnx_sdf import camera_arrays as frame_cameras
 
 QUERIES_FORMAT = "humansdf-queries/1"
-INTRINSICS = ("fx", "fy", "cx", "cy", "z_min", "z_max", "width", "height")
 
 
 def camera_arrays(data: EvalSet) -> tuple[np.ndarray, np.ndarray]:
-    """``(F, C, 4, 4)`` poses and ``(F, C, 8)`` intrinsics (:data:`INTRINSICS`) of every frame's cameras."""
-    count = max((len(c) for c in data.cameras), default=0)
-    poses = np.zeros((len(data.cameras), count, 4, 4), np.float32)
-    intrinsics = np.zeros((len(data.cameras), count, len(INTRINSICS)), np.float32)
-    for f, cameras in enumerate(data.cameras):
-        if len(cameras) != count:
-            raise UserError(f"frame {data.sample_ids[f]} has {len(cameras)} cameras, others {count}: the queries "
-                            "file holds one camera count per profile")
-        for c, camera in enumerate(cameras):
-            poses[f, c] = camera.pose
-            intrinsics[f, c] = [getattr(camera.model, k) for k in INTRINSICS]
-    return poses, intrinsics
+    """``(F, C, 4, 4)`` poses and ``(F, C, 8)`` intrinsics (:data:`runtime.onnx_sdf.INTRINSICS`) of
+    every frame's cameras, as the exported graphs take them."""
+    if len({len(c) for c in data.cameras}) > 1:
+        raise UserError("the frames have different camera counts: the queries file holds one per profile")
+    per_frame = [frame_cameras(c) for c in data.cameras]
+    return np.stack([p for p, _ in per_frame]), np.stack([i for _, i in per_frame])
 
 
 def queries_meta(data: EvalSet, seed: int) -> dict:

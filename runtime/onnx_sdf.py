@@ -23,7 +23,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import onnxruntime
 
 INTRINSICS = ("fx", "fy", "cx", "cy", "z_min", "z_max", "width", "height")
 
@@ -58,6 +57,8 @@ class ExportedSDF:
     """
 
     def __init__(self, path: str | Path, block: int = 1024, threads: int = 0) -> None:
+        import onnxruntime  # here: camera_arrays serves without it
+
         options = onnxruntime.SessionOptions()
         options.intra_op_num_threads = threads
         self.session = onnxruntime.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
