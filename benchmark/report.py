@@ -6,7 +6,7 @@ import re
 
 from benchmark.timing import UNSTEADY_MEANING, timed_text, unsteady
 from core.intervals import separated
-from runtime.safe_sdf import PRED_BANDS, best_variant, misses_alpha, thin_val_warning
+from runtime.safe_sdf import PRED_BANDS, alpha_mark, best_variant, thin_val_warning
 
 
 def plain_text(text) -> str:
@@ -127,7 +127,7 @@ def margin_text(variant: str, block: dict) -> str:
 def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
     """One row of :data:`CALIBRATION_COLUMNS` per record and variant at ``alpha``, test-split
     figures: the variant val chose is marked ``*`` (the one a planner and ``SafeSDF`` take), a test
-    violation rate above ``alpha`` ``!``."""
+    violation rate above ``alpha`` ``!`` or ``!!`` (:func:`runtime.safe_sdf.alpha_mark`)."""
     rows = []
     for r in records:
         results = r["results"].get(f"{alpha:g}", {})
@@ -138,7 +138,7 @@ def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
             given = t["clearance_given_up_ci95"]
             rows.append([r["method"]["name"], r["dataset"]["observation"], f"{variant} *" if variant == chosen else variant,
                          margin_text(variant, block), _f(t["mean_margin_m"], ".4f"),
-                         _f(t["violation_rate"], ".2f", 100) + (" !" if misses_alpha(block, alpha) else ""),
+                         " ".join(filter(None, (_f(t["violation_rate"], ".2f", 100), alpha_mark(block, alpha)))),
                          "-" if ci is None else f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]",
                          _f(t["clearance_given_up_m"], ".4f"),
                          "-" if given is None else f"[{given[0]:.4f}, {given[1]:.4f}]",
@@ -146,8 +146,8 @@ def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
     return rows
 
 
-CALIBRATION_MARKS = ("*: the variant val chose (a planner and SafeSDF take it); !: test violations above alpha, their "
-                     "whole 95 % interval")
+CALIBRATION_MARKS = ("*: the variant val chose (a planner and SafeSDF take it); !: test violations above alpha; !!: "
+                     "their whole 95 % interval above it (the margin misses alpha)")
 
 
 def calibration_warnings(records: list[dict], alpha: float) -> list[str]:

@@ -20,7 +20,7 @@ from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibratio
 from benchmark.timing import UNSTEADY_MEANING, timed_text
 from core.metrics import APPROACH_SPEEDS_M_S, separation_cost
 from generators.sensors.profiles import PROFILES
-from runtime.safe_sdf import best_variant, misses_alpha
+from runtime.safe_sdf import alpha_mark, best_variant
 
 TRACKS = ("sensor", "oracle", "offline")
 TRACK_HEADINGS = {"sensor": "sensor track", "oracle": "oracle track",
@@ -212,7 +212,8 @@ HEADLINE_NOTE = ("Which method to use with a given camera: of the sensor-track m
                  "the one that gives up the least clearance at alpha = 1 % (its calibration record's variant chosen "
                  "on val, figures on test) among those with no collision in the calibrated-margin planning run under "
                  "that profile (all of them where no such run exists, as the last column says). Its MAE, missed "
-                 "contacts and speed are its result record's on the same test split.")
+                 "contacts and speed are its result record's on the same test split. A test violation rate above alpha is marked ! "
+                 "(!! where its whole 95 % interval lies above it).")
 
 
 def _planning_collisions(planning: list[dict], observation: str) -> dict[str, int] | None:
@@ -251,7 +252,7 @@ def headline(records: list[dict], studies: dict) -> list[list[str]]:
         q = ((r or {}).get("timing") or {}).get("query", {})
         speed = ((r or {}).get("speedup") or {}).get("prepare_plus_query", {})
         rows.append([profile, c["method"]["name"], _num(given_up, ".4f"), _num(test["mean_margin_m"], ".4f"),
-                     _num(test["violation_rate"], ".2f", 100) + (" !" if misses_alpha(chosen, CALIBRATION_ALPHA) else ""),
+                     " ".join(filter(None, (_num(test["violation_rate"], ".2f", 100), alpha_mark(chosen, CALIBRATION_ALPHA)))),
                      _num(None if r is None else separation(r, test["mean_margin_m"], APPROACH_SPEEDS_M_S[0]), ".3f"),
                      _num(m.get("mae"), ".4f"), _num(s.get("missed_contact_rate"), ".2f", 100),
                      timed_text(q.get("1000"), ".2f"), _num(speed.get("1000"), ".0f"),

@@ -62,13 +62,14 @@ def fitted_margins(block: dict) -> dict:
             "normalised": block.get("normalised", {}).get("spread_scale")}
 
 
-def misses_alpha(block: dict, alpha: float) -> bool:
-    """One variant's ``block`` of a calibration record violated more than ``alpha`` on test: its
-    whole 95 % interval over test sequences lies above ``alpha`` (its rate, without an interval)."""
+def alpha_mark(block: dict, alpha: float) -> str:
+    """How one variant's ``block`` of a calibration record held ``alpha`` on test: ``""`` (its
+    violation rate at most ``alpha``), ``"!"`` (above, its 95 % interval over test sequences
+    reaching down to ``alpha``), ``"!!"`` (its whole interval above: it misses ``alpha``)."""
     rate, ci = block["test"]["violation_rate"], block["test"].get("violation_rate_ci95")
-    if rate is None:
-        return False
-    return ci[0] > alpha if ci else rate > alpha
+    if rate is None or rate <= alpha:
+        return ""
+    return "!!" if ci is None or ci[0] > alpha else "!"
 
 
 def too_few_points(block: dict, alpha: float) -> bool:
@@ -87,11 +88,13 @@ def thin_val_warning(block: dict, alpha: float) -> str | None:
 
 def margin_warnings(block: dict, alpha: float) -> list[str]:
     """What a robot should know of one variant's ``block`` of a calibration record at ``alpha``
-    (:func:`misses_alpha`, :func:`too_few_points`), one sentence each."""
-    out = []
-    if misses_alpha(block, alpha):
-        out.append(f"misses alpha on test: {100 * block['test']['violation_rate']:.2f} % violations against "
-                   f"{100 * alpha:g} %, its 95 % interval above it")
+    (:func:`alpha_mark`, :func:`too_few_points`), one sentence each."""
+    out, mark, rate = [], alpha_mark(block, alpha), block["test"]["violation_rate"]
+    if mark == "!!":
+        out.append(f"misses alpha on test: {100 * rate:.2f} % violations against {100 * alpha:g} %, its 95 % "
+                   "interval above it")
+    elif mark == "!":
+        out.append(f"test violations {100 * rate:.2f} % above alpha {100 * alpha:g} %, within their 95 % interval")
     thin = thin_val_warning(block, alpha)
     return out + ([thin] if thin else [])
 

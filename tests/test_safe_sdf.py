@@ -87,11 +87,13 @@ def test_a_margin_that_missed_alpha_or_rests_on_few_points_is_flagged(frame):
     assert "misses alpha" in repr(safe)
     table = calibration_table([bad], 0.01)
     row = next(line for line in table.splitlines() if "| per_band * |" in line)
-    assert "| 2.60 ! |" in row
+    assert "| 2.60 !! |" in row
     assert "warning: skelshell-tof1 under tof-1: val has 700 points" in table
     assert "| global |" in table and "| global * |" not in table and "2.60 !" not in table.replace(row, "")
     block["test"]["violation_rate_ci95"] = [0.008, 0.044]                   # above alpha, but not clearly
-    assert SafeSDF(make_method("skelshell-tof1"), bad).warnings[0].startswith("val has 700 points")
+    assert SafeSDF(make_method("skelshell-tof1"), bad).warnings[0] == ("test violations 2.60 % above alpha 1 %, within "
+                                                                       "their 95 % interval")
+    assert "| 2.60 ! |" in calibration_table([bad], 0.01)
 
 
 def test_bad_records_and_models_get_clear_errors():
