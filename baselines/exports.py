@@ -9,14 +9,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import torch
-
 from baselines.posefilm import export as posefilm_export
 from baselines.posefilm.method import WEIGHTS_DIR as POSEFILM_WEIGHTS
 from baselines.posefilm.train import CHECKPOINT_FORMAT as POSEFILM_FORMAT
 from baselines.skelshell.export import export_skelshell
 from baselines.skelshell.method import WEIGHTS_DIR as SKELSHELL_WEIGHTS
 from baselines.skelshell.train import CHECKPOINT_FORMAT as SKELSHELL_FORMAT
+from baselines.training import read_checkpoint, resolve_checkpoint
 from core.errors import UserError
 
 GRAPH_FORMATS = ("torchscript", "onnx")
@@ -25,28 +24,13 @@ EXPORTERS = {POSEFILM_FORMAT: posefilm_export.export_model, SKELSHELL_FORMAT: ex
 
 
 def find_checkpoint(name: str, flag: str = "--checkpoint PATH or a shipped name") -> Path:
-    """A path, or the name of a shipped checkpoint of any method (with or without ``.pt``)."""
-    path = Path(name)
-    for shipped in (d / n for d in WEIGHTS_DIRS for n in (name, f"{name}.pt")):
-        if not path.exists() and shipped.is_file():
-            path = shipped
-    if not path.exists():
-        names = sorted(p.name for d in WEIGHTS_DIRS for p in d.glob("*.pt"))
-        raise UserError(f"checkpoint {name} not found (shipped ones: {', '.join(names)}); pass {flag} "
-                        "(python cli.py train writes RUN_DIR/best.pt)")
-    return path
+    """A path, or the name of a shipped checkpoint of any learned method (with or without ``.pt``)."""
+    return resolve_checkpoint(name, WEIGHTS_DIRS, "learned-method", flag)
 
 
 def checkpoint_format(path: Path) -> str:
-    """The ``format`` a checkpoint declares; a clear error for an unreadable or foreign file."""
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for truncated or foreign files
-        raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc})") from None
-    fmt = ckpt.get("format") if isinstance(ckpt, dict) else None
-    if fmt not in EXPORTERS:
-        raise UserError(f"{path} is not a checkpoint export knows (format {fmt!r}; known: {', '.join(EXPORTERS)})")
-    return fmt
+    """The ``format`` a checkpoint declares, one :data:`EXPORTERS` knows; a clear error otherwise."""
+    return read_checkpoint(path, tuple(EXPORTERS), "learned-method")["format"]
 
 
 def export_graph(checkpoint: Path, fmt: str, out: Path) -> Path:

@@ -32,31 +32,34 @@ def save_checkpoint(path: Path, obj: dict) -> None:
     atomic_write(Path(path), buffer.getvalue())
 
 
-def read_checkpoint(path: Path, fmt: str, kind: str) -> dict:
-    """The checkpoint at ``path`` whose ``format`` is ``fmt``; a clear error for a missing,
-    unreadable or foreign file (``kind`` names the method in it)."""
+def read_checkpoint(path: Path, fmt: str | tuple[str, ...], kind: str) -> dict:
+    """The checkpoint at ``path`` whose ``format`` is ``fmt`` (or one of them); a clear error for a
+    missing, unreadable or foreign file (``kind`` names the method in it)."""
+    formats = (fmt,) if isinstance(fmt, str) else tuple(fmt)
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except FileNotFoundError:
         raise UserError(f"checkpoint {path} does not exist") from None
     except Exception as exc:  # torch raises many types for truncated or foreign files
         raise UserError(f"checkpoint {path} is unreadable ({type(exc).__name__}: {exc}); is it a {kind} checkpoint?") from None
-    if not isinstance(ckpt, dict) or ckpt.get("format") != fmt:
+    if not isinstance(ckpt, dict) or ckpt.get("format") not in formats:
         raise UserError(f"{path} is not a {kind} checkpoint (format {ckpt.get('format') if isinstance(ckpt, dict) else None!r}, "
-                        f"expected {fmt!r})")
+                        f"expected {' or '.join(map(repr, formats))})")
     return ckpt
 
 
-def resolve_checkpoint(name: str, weights_dir: Path, kind: str, flag: str = "--param checkpoint=PATH") -> Path:
-    """A path, or the name of a checkpoint shipped in ``weights_dir`` (with or without ``.pt``);
-    the error names ``flag``, the option that takes it where the user gave it."""
+def resolve_checkpoint(name: str, weights_dir: Path | tuple[Path, ...], kind: str,
+                       flag: str = "--param checkpoint=PATH") -> Path:
+    """A path, or the name of a checkpoint shipped in ``weights_dir`` (or one of several; with or
+    without ``.pt``); the error names ``flag``, the option that takes it where the user gave it."""
+    dirs = (weights_dir,) if isinstance(weights_dir, Path) else tuple(weights_dir)
     path = Path(name)
-    for shipped in (weights_dir / name, weights_dir / f"{name}.pt"):
+    for shipped in (d / n for d in dirs for n in (name, f"{name}.pt")):
         if not path.exists() and shipped.is_file():
             path = shipped
     if not path.exists():
-        raise UserError(f"{kind} checkpoint {name} not found (shipped ones: "
-                        f"{', '.join(p.name for p in sorted(weights_dir.glob('*.pt'))) or 'none'}); "
+        names = sorted(p.name for d in dirs for p in d.glob("*.pt"))
+        raise UserError(f"{kind} checkpoint {name} not found (shipped ones: {', '.join(names) or 'none'}); "
                         f"pass {flag} (python cli.py train writes RUN_DIR/best.pt)")
     return path
 

@@ -21,6 +21,7 @@ run) and self-reported (it cannot rerun it), and the leaderboard shows it in its
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import zipfile
 from pathlib import Path
@@ -84,12 +85,12 @@ def read_offline_predictions(path: Path, shape: tuple[int, int]) -> tuple[np.nda
     that are not finite."""
     path = Path(path)
     try:
-        raw = path.read_bytes()
+        raw = path.read_bytes()                   # read once: the digest and the array are of the same bytes
         if path.suffix == ".npz":
-            with np.load(path, allow_pickle=False) as z:
+            with np.load(io.BytesIO(raw), allow_pickle=False) as z:
                 pred = z["pred"]
         else:
-            pred = np.load(path, allow_pickle=False)
+            pred = np.load(io.BytesIO(raw), allow_pickle=False)
     except FileNotFoundError:
         raise UserError(f"--predictions {path} does not exist") from None
     except (KeyError, ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:

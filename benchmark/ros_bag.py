@@ -23,9 +23,12 @@ variant: one body) at ``frame_index / fps`` from its start, takes one after anot
 
 from __future__ import annotations
 
+import shutil
+import tempfile
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from core.errors import UserError
 
@@ -68,22 +71,12 @@ def _cloud(types, header, columns: dict[str, np.ndarray]):
 
 def _transform(types, header, child: str, pose: np.ndarray):
     """``world`` -> ``child`` from a world-from-camera ``pose (4, 4)``."""
-    r = pose[:3, :3].astype(np.float64)
-    w = np.sqrt(max(1.0 + np.trace(r), 1e-12)) / 2          # rotation matrix -> quaternion (proper rotation)
-    if w > 1e-3:
-        q = np.array([(r[2, 1] - r[1, 2]) / (4 * w), (r[0, 2] - r[2, 0]) / (4 * w), (r[1, 0] - r[0, 1]) / (4 * w), w])
-    else:                                                      # near a half turn: from the largest diagonal entry
-        i = int(np.argmax(np.diag(r)))
-        j, k = (i + 1) % 3, (i + 2) % 3
-        q = np.zeros(4)
-        q[i] = np.sqrt(max(1.0 + r[i, i] - r[j, j] - r[k, k], 1e-12)) / 2
-        q[j], q[k], q[3] = (r[j, i] + r[i, j]) / (4 * q[i]), (r[k, i] + r[i, k]) / (4 * q[i]), (r[k, j] - r[j, k]) / (4 * q[i])
-    q /= np.linalg.norm(q)
+    x, y, z, w = Rotation.from_matrix(pose[:3, :3].astype(np.float64)).as_quat()
     t = pose[:3, 3].astype(np.float64)
     return types["geometry_msgs/msg/TransformStamped"](
         header=header, child_frame_id=child,
         transform=types["geometry_msgs/msg/Transform"](translation=types["geometry_msgs/msg/Vector3"](x=t[0], y=t[1], z=t[2]),
-                                                       rotation=types["geometry_msgs/msg/Quaternion"](x=q[0], y=q[1], z=q[2], w=q[3])))
+                                                       rotation=types["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)))
 
 
 def write_bag(path: Path, arrays: dict[str, np.ndarray], times: np.ndarray) -> Path:
@@ -98,23 +91,30 @@ def write_bag(path: Path, arrays: dict[str, np.ndarray], times: np.ndarray) -> P
     types = store.types
     msgtypes = {"/tf": "tf2_msgs/msg/TFMessage", "/humansdf/sample": "std_msgs/msg/String",
                 **{t: "sensor_msgs/msg/PointCloud2" for t in TOPICS[1:4]}}
-    with Writer(path, version=8) as writer:
-        connections = {t: writer.add_connection(t, msgtypes[t], typestore=store) for t in TOPICS}
-        for f, t in enumerate(times):
-            ns = int(round(t * 1e9))
-            stamp = types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
-            header = types["std_msgs/msg/Header"](stamp=stamp, frame_id="world")
-            kp = arrays["keypoints"][f]
-            messages = {
-                "/tf": types["tf2_msgs/msg/TFMessage"](transforms=[
-                    _transform(types, header, f"camera_{k}", pose) for k, pose in enumerate(arrays["camera_poses"][f])]),
-                "/humansdf/points": _cloud(types, header, dict(zip("xyz", arrays["surface_points"][f].T))),
-                "/humansdf/keypoints": _cloud(types, header, {**dict(zip("xyz", kp.T)),
-                                                              "confidence": arrays["keypoint_confidence"][f]}),
-                "/humansdf/queries": _cloud(types, header, dict(zip("xyz", arrays["query_points"][f].T))),
-                "/humansdf/sample": types["std_msgs/msg/String"](data=str(arrays["sample_ids"][f]))}
-            for topic, message in messages.items():
-                writer.write(connections[topic], ns, store.serialize_cdr(message, msgtypes[topic]))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    scratch = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))   # ours alone, beside the bag
+    staging = scratch / path.name
+    try:
+        with Writer(staging, version=8) as writer:
+            connections = {t: writer.add_connection(t, msgtypes[t], typestore=store) for t in TOPICS}
+            for f, t in enumerate(times):
+                ns = int(round(t * 1e9))
+                stamp = types["builtin_interfaces/msg/Time"](sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+                header = types["std_msgs/msg/Header"](stamp=stamp, frame_id="world")
+                kp = arrays["keypoints"][f]
+                messages = {
+                    "/tf": types["tf2_msgs/msg/TFMessage"](transforms=[
+                        _transform(types, header, f"camera_{k}", pose) for k, pose in enumerate(arrays["camera_poses"][f])]),
+                    "/humansdf/points": _cloud(types, header, dict(zip("xyz", arrays["surface_points"][f].T))),
+                    "/humansdf/keypoints": _cloud(types, header, {**dict(zip("xyz", kp.T)),
+                                                                  "confidence": arrays["keypoint_confidence"][f]}),
+                    "/humansdf/queries": _cloud(types, header, dict(zip("xyz", arrays["query_points"][f].T))),
+                    "/humansdf/sample": types["std_msgs/msg/String"](data=str(arrays["sample_ids"][f]))}
+                for topic, message in messages.items():
+                    writer.write(connections[topic], ns, store.serialize_cdr(message, msgtypes[topic]))
+        staging.rename(path)                         # whole or not at all: an interrupted run leaves no half bag
+    finally:
+        shutil.rmtree(scratch, ignore_errors=True)
     return path
 
 
@@ -133,11 +133,8 @@ def read_bag(path: Path) -> dict[str, list]:
                 poses = {}
                 for tr in msg.transforms:
                     q, p = tr.transform.rotation, tr.transform.translation
-                    x, y, z, w = q.x, q.y, q.z, q.w
                     pose = np.eye(4)
-                    pose[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-                                    [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-                                    [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+                    pose[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
                     pose[:3, 3] = [p.x, p.y, p.z]
                     poses[tr.child_frame_id] = pose
                 out["/tf"].append((ns / 1e9, poses))

@@ -35,20 +35,17 @@ def run(args) -> int:
         raise UserError(f"--out {out}: the queries file is an .npz")
     data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
                          observation=args.observation)
-    if args.bag and Path(args.bag).exists():
-        raise UserError(f"--bag {args.bag} exists: a bag is written into a new directory")
     arrays = queries_arrays(data, args.seed)
-    write_queries(out, arrays)
-    if args.bag:
-        from benchmark.ros_bag import frame_times, write_bag
+    if args.bag:                                  # first: a bag that cannot be written stops before any file
+        from benchmark.ros_bag import TOPICS, frame_times, write_bag
 
         rows = read_manifest(Path(args.data), ["sample_id", "sequence_id", "shape_variant", "frame_index"])
         take = {s: i for i, s in enumerate(rows["sample_id"])}
         at = [take[s] for s in data.sample_ids]
         people = [f"{rows['sequence_id'][i]} v{rows['shape_variant'][i]}" for i in at]    # one body, one take
         write_bag(Path(args.bag), arrays, frame_times(people, [int(rows["frame_index"][i]) for i in at], args.fps))
-        print(f"{args.bag}: the same frames as a ROS 2 bag (topics /tf, /humansdf/points, /humansdf/keypoints, "
-              "/humansdf/queries)")
+        print(f"{args.bag}: the same frames as a ROS 2 bag (topics {', '.join(TOPICS)})")
+    write_queries(out, arrays)
     print(f"{out}: {len(data.sample_ids)} frames x {data.query_points.shape[1]} queries of {data.dataset['name']} "
           f"{data.dataset['version']} {data.dataset['split']}, observed by {data.dataset['observation']}; score "
           f"predictions (frames, queries) with: python cli.py evaluate --predictions PRED.npy --queries-file {out} "

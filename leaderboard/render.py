@@ -216,14 +216,10 @@ HEADLINE_NOTE = ("Which method to use with a given camera: of the sensor-track m
                  "(!! where its whole 95 % interval lies above it).")
 
 
-def _planning_collisions(planning: list[dict], observation: str) -> dict[str, int] | None:
-    """Per method, the scenes with a collision in the calibrated-margin planning run under
-    ``observation`` (``None`` where there is no such run)."""
-    runs = [r for r in planning if (r["protocol"].get("observation") or "ideal") == observation
+def _calibrated_runs(planning: list[dict], observation: str) -> list[dict]:
+    """The planning records under ``observation`` whose methods kept their calibrated margins."""
+    return [r for r in planning if (r["protocol"].get("observation") or "ideal") == observation
             and r["protocol"]["margin"] == "calibrated"]
-    if not runs:
-        return None
-    return {name: m["summary"]["collision_scenes"] for r in runs for name, m in r["methods"].items()}
 
 
 def headline(records: list[dict], studies: dict) -> list[list[str]]:
@@ -236,7 +232,9 @@ def headline(records: list[dict], studies: dict) -> list[list[str]]:
             by_profile.setdefault(c["dataset"]["observation"], []).append(c)
     rows = []
     for profile in [p for p in PROFILES if p in by_profile]:
-        collisions = _planning_collisions(studies.get("planning", []), profile)
+        runs = _calibrated_runs(studies.get("planning", []), profile)
+        collisions = {name: m["summary"]["collision_scenes"] for r in runs for name, m in r["methods"].items()} \
+            if runs else None
         scored = []
         for c in by_profile[profile]:
             chosen = c["results"][f"{CALIBRATION_ALPHA:g}"][best_variant(c["results"], CALIBRATION_ALPHA)]
@@ -256,13 +254,8 @@ def headline(records: list[dict], studies: dict) -> list[list[str]]:
                      _num(None if r is None else separation(r, test["mean_margin_m"], APPROACH_SPEEDS_M_S[0]), ".3f"),
                      _num(m.get("mae"), ".4f"), _num(s.get("missed_contact_rate"), ".2f", 100),
                      timed_text(q.get("1000"), ".2f"), _num(speed.get("1000"), ".0f"),
-                     "no calibrated planning run" if collisions is None else f"{hits} of {_scenes(studies, profile)} scenes"])
+                     "no calibrated planning run" if collisions is None else f"{hits} of {runs[0]['protocol']['scenes']} scenes"])
     return rows
-
-
-def _scenes(studies: dict, profile: str) -> int:
-    return next(r["protocol"]["scenes"] for r in studies.get("planning", [])
-                if (r["protocol"].get("observation") or "ideal") == profile and r["protocol"]["margin"] == "calibrated")
 
 
 def latency_ms(record: dict) -> float | None:

@@ -55,6 +55,18 @@ def best_variant(results: dict, alpha: float) -> str:
     return min(given, key=lambda v: math.inf if given[v] is None else given[v])
 
 
+def chosen_margin(record: dict, alpha: float, variant: str = "best") -> tuple[str, dict]:
+    """The variant of a calibration ``record`` at ``alpha`` (``best``: :func:`best_variant`) and
+    the record's block of every variant there; ``ValueError`` naming what the record holds."""
+    block = record["results"].get(f"{alpha:g}")
+    if block is None:
+        raise ValueError(f"the record holds no alpha {alpha:g} (it holds {', '.join(record['results'])})")
+    chosen = best_variant(record["results"], alpha) if variant == "best" else variant
+    if chosen not in block:
+        raise ValueError(f"variant {chosen!r}: the record holds {', '.join(block)}")
+    return chosen, block
+
+
 def fitted_margins(block: dict) -> dict:
     """The fitted margins of every variant of a record's ``block`` at one alpha, as
     :func:`point_margins` takes them."""
@@ -114,12 +126,7 @@ class SafeSDF:
         record = calibration if isinstance(calibration, dict) else json.loads(Path(calibration).read_text())
         if record.get("kind") != "calibration":
             raise ValueError(f"{calibration} is not a calibration record (python cli.py calibrate writes them)")
-        block = record["results"].get(f"{alpha:g}")
-        if block is None:
-            raise ValueError(f"the record holds no alpha {alpha:g} (it holds {', '.join(record['results'])})")
-        self.variant = best_variant(record["results"], alpha) if variant == "best" else variant
-        if self.variant not in block:
-            raise ValueError(f"variant {self.variant!r}: the record holds {', '.join(block)}")
+        self.variant, block = chosen_margin(record, alpha, variant)
         self.model, self.alpha, self.method = model, alpha, record["method"]["name"]
         self.observation = record["dataset"]["observation"]
         self.fitted = fitted_margins(block)
@@ -143,6 +150,8 @@ class SafeSDF:
             state = self.model.prepare(observation)
             if self.variant == "normalised":
                 pred, spread = self.model.query_with_uncertainty(state, q)
+                if spread is None:
+                    raise ValueError(f"{self.method} gave no uncertainty, which its normalised margin scales")
                 return np.asarray(pred, np.float64), np.asarray(spread, np.float64)
             return np.asarray(self.model.query(state, q), np.float64), None
         return np.asarray(self.model(q, **arrays), np.float64), None

@@ -390,3 +390,23 @@ def test_the_separation_cost_prices_latency_in_metres(tmp_path):
     points = margin_latency([record], {"calibration": [calibration]})
     assert [p[0] for p in points] == ["skelshell-tof1"] and points[0][1] == latency
     assert (tmp_path / margin_latency_plot(points * 2, tmp_path / "m.png")).stat().st_size > 0
+
+
+def test_the_headline_takes_the_least_clearance_given_up_among_methods_that_never_collided():
+    """Under a profile the headline names the calibrated method that gives up the least clearance,
+    unless the calibrated planning run saw it collide; without such a run every method may win."""
+    import copy
+
+    from leaderboard.render import headline
+
+    base = ROOT / "leaderboard/results/heldout20-seed2/1.5.0/tof-1"
+    calibrations = [json.loads((base / f"calibration/{n}.json").read_text()) for n in ("skelshell-tof1", "capsules19")]
+    records = [json.loads((base / f"{n}.json").read_text()) for n in ("skelshell-tof1", "capsules19")]
+    planning = json.loads((ROOT / "leaderboard/results/planning/irb120-seed0-tof1-calibrated.json").read_text())
+    rows = headline(records, {"calibration": calibrations, "planning": [planning]})
+    assert [r[:2] for r in rows] == [["tof-1", "skelshell-tof1"]] and rows[0][-1] == "0 of 50 scenes"
+    crashed = copy.deepcopy(planning)
+    crashed["methods"]["skelshell-tof1"]["summary"]["collision_scenes"] = 2
+    assert headline(records, {"calibration": calibrations, "planning": [crashed]})[0][1] == "capsules19"
+    unplanned = headline(records, {"calibration": calibrations})[0]
+    assert (unplanned[1], unplanned[-1]) == ("skelshell-tof1", "no calibrated planning run")

@@ -71,6 +71,11 @@ def test_the_gradient_is_the_margined_field_s(frame):
     plain = SafeSDF(sk, RECORD, alpha=0.01, variant="global").gradient(queries, observation=obs)
     spread = SafeSDF(sk, RECORD, alpha=0.01, variant="normalised").gradient(queries, observation=obs)
     assert plain.shape == spread.shape == (len(queries), 3) and not np.allclose(plain, spread)
+    state, q = sk.prepare(obs), RECORD["results"]["0.01"]["normalised"]["spread_scale"]
+    steps = np.concatenate([np.eye(3), -np.eye(3)]) * 1e-3
+    sigma = np.stack([sk.uncertainty(state, queries + d) for d in steps]).astype(np.float64)
+    spread_gradient = ((sigma[:3] - sigma[3:]) / 2e-3).T
+    np.testing.assert_allclose(spread, plain - q * spread_gradient, atol=2e-3)   # the field's less q x the spread's
 
 
 def test_a_margin_that_missed_alpha_or_rests_on_few_points_is_flagged(frame):

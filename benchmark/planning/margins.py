@@ -20,7 +20,7 @@ from baselines.base import SDFMethod
 from benchmark.calibration import VARIANTS
 from core.errors import UserError
 from core.types import Observation
-from runtime.safe_sdf import best_variant, fitted_margins, point_margins
+from runtime.safe_sdf import chosen_margin, fitted_margins, point_margins
 
 
 @dataclass(frozen=True)
@@ -61,12 +61,11 @@ def calibrated_margin(name: str, directory: Path, observation: str, alpha: float
     if record["dataset"]["observation"] != observation:
         raise UserError(f"--margin calibrated: {path} was calibrated under {record['dataset']['observation']!r}, "
                         f"the robot sees {observation!r}")
-    results = record["results"].get(f"{alpha:g}")
-    if results is None:
-        raise UserError(f"--margin calibrated: {path} holds no alpha {alpha:g} (it holds {', '.join(record['results'])})")
-    chosen = best_variant(record["results"], alpha) if variant == "best" else variant
-    if chosen not in results:
-        raise UserError(f"--margin-variant {chosen}: {path} holds {', '.join(results)} (one of {', '.join(VARIANTS)})")
+    try:
+        chosen, results = chosen_margin(record, alpha, variant)
+    except ValueError as exc:
+        raise UserError(f"--margin calibrated: {path}: {exc} (--margin-variant: best or one of "
+                        f"{', '.join(VARIANTS)})") from None
     return Margin("calibrated", results[chosen]["margin_m"], chosen, alpha, fitted_margins(results), str(path))
 
 
