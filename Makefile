@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 DEMO_OUT := data
 # The demo's dataset: its directory is named by the protocol version (generators/__init__.py).
-DEMO_DATA := $(DEMO_OUT)/synthetic/1.6.0
+DEMO_DATA := $(DEMO_OUT)/synthetic/1.7.0
 # The demo cuts each timing figure after 1 s (never below 3 timed runs); the leaderboard's records
 # use evaluate's default of 10 s.
 DEMO_TIMING := --time-budget 1

@@ -25,6 +25,13 @@ A new method in ten minutes::
 Parameters are the keyword arguments of ``__init__``, stored under the same names (as in
 scikit-learn); ``--param radius=0.3`` sets one from the command line.
 
+A stream (``docs/streaming.md``): the streaming harness replays a take in time order through
+:meth:`SDFMethod.reset` (a new take begins) and :meth:`SDFMethod.update` (the frame at ``t``
+seconds, which returns the state :meth:`query` reads, as ``prepare`` does). By default a
+method remembers nothing: ``update`` is ``prepare`` on the latest frame, so every method runs
+on a stream unchanged. A method that remembers overrides both, keeping what it carries
+between frames on ``self`` and clearing it in ``reset``.
+
 Two queries are optional. :meth:`SDFMethod.gradient` (the field's spatial gradient, what a
 trajectory optimiser follows) defaults to central differences through ``query``; a method
 overrides it where it has the gradient analytically or by autograd. :meth:`SDFMethod.uncertainty`
@@ -92,6 +99,16 @@ class SDFMethod(ABC):
     @abstractmethod
     def prepare(self, obs: Observation) -> Any:
         """Per-frame preprocessing; returns the state :meth:`query` reads."""
+
+    def reset(self) -> None:
+        """Forget every frame seen: a new take (another person, or the same after a cut) begins.
+        Default: nothing to forget."""
+
+    def update(self, obs: Observation, t: float) -> Any:
+        """The next frame of a take, observed at ``t`` seconds (increasing within a take);
+        returns the state :meth:`query` reads, which may draw on the frames before. Default:
+        :meth:`prepare` of ``obs`` alone."""
+        return self.prepare(obs)
 
     @abstractmethod
     def query(self, state: Any, points: np.ndarray) -> np.ndarray:

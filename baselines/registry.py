@@ -27,6 +27,7 @@ class MethodSpec:
     name: str
     target: str                     # "module:Class"
     defaults: dict = field(default_factory=dict)
+    parent: str | None = None       # the per-frame method this one extends (the streaming track compares the two)
 
 
 BUILTIN = {s.name: s for s in (
@@ -53,6 +54,12 @@ BUILTIN = {s.name: s for s in (
     MethodSpec("skelshell", "baselines.skelshell.method:SkelShell", {"checkpoint": "skelshell-ideal.pt"}),
     MethodSpec("skelshell-tof1", "baselines.skelshell.method:SkelShell", {"checkpoint": "skelshell-tof1.pt"}),
     MethodSpec("skelshell-tof2", "baselines.skelshell.method:SkelShell", {"checkpoint": "skelshell-tof2.pt"}),
+    # the streaming track (docs/streaming.md): the stacks' fusion baseline, and SkelShell that remembers
+    MethodSpec("tsdf-fusion", "baselines.tsdf:TSDFFusion"),
+    MethodSpec("skelshell-temporal-tof1", "baselines.skelshell.temporal:TemporalSkelShell",
+               {"checkpoint": "skelshell-temporal-tof1.pt"}, parent="skelshell-tof1"),
+    MethodSpec("skelshell-temporal-tof2", "baselines.skelshell.temporal:TemporalSkelShell",
+               {"checkpoint": "skelshell-temporal-tof2.pt"}, parent="skelshell-tof2"),
 )}
 
 

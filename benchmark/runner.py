@@ -36,6 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
+from baselines import camera_kernels, tsdf_kernels
 from baselines.base import SDFMethod
 from baselines.registry import find_method, make_method
 from baselines.skelshell import kernels as skelshell_kernels
@@ -138,7 +139,7 @@ def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writ
     return command + ["--chdir", str(REPO)]
 
 
-KERNEL_MODULES = (mesh_bvh, skelshell_kernels)     # the modules whose numba kernels a worker may run
+KERNEL_MODULES = (mesh_bvh, camera_kernels, skelshell_kernels, tsdf_kernels)     # the modules whose numba kernels a worker may run
 
 
 def private_kernel_cache() -> Path:
@@ -298,6 +299,14 @@ class WorkerMethod(SDFMethod):
     def prepare(self, obs: Observation):
         header, arrays = encode_observation(obs)
         self._call({"op": "prepare", **header}, arrays, self.isolation.call_timeout_s, "prepare")
+        return None
+
+    def reset(self) -> None:
+        self._call({"op": "reset"}, {}, self.isolation.call_timeout_s, "reset")
+
+    def update(self, obs: Observation, t: float):
+        header, arrays = encode_observation(obs)
+        self._call({"op": "update", "t": float(t), **header}, arrays, self.isolation.call_timeout_s, "update")
         return None
 
     def _points_call(self, op: str, points: np.ndarray, what: str) -> dict:

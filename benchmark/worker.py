@@ -127,6 +127,13 @@ def _answer(method: SDFMethod, op: str, header: dict, arrays: dict, state):
         state = method.prepare(decode_observation(header, arrays))
         _synchronise(method)
         return {}, {}, state
+    if op == "update":
+        state = method.update(decode_observation(header, arrays), float(header["t"]))
+        _synchronise(method)
+        return {}, {}, state
+    if op == "reset":
+        method.reset()
+        return {}, {}, None
     points = arrays["points"]
     points.setflags(write=False)
     if op == "query":

@@ -7,7 +7,7 @@ runs, so ``--help`` and every other command start without loading torch or the b
 """
 
 from commands import (bench, calibrate, curves, doctor, evaluate, export, export_queries, generate, gradients,
-                      leaderboard, plan, show, show_motion, train, validate, verify)
+                      leaderboard, plan, show, show_motion, stream, train, validate, verify)
 
 COMMANDS = (generate, doctor, validate, show, show_motion, bench, plan, calibrate, gradients, verify, leaderboard,
-            train, curves, export, export_queries, evaluate)
+            train, curves, export, export_queries, evaluate, stream)

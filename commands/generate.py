@@ -29,6 +29,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--total-frames", type=int, default=None,
                         help="frames over the whole set, spread evenly over its sequences (default for grab, humaneva, "
                              "hdm05, hdm05-mocap: 2000, as in the paper)")
+    parser.add_argument("--stream-frames", type=int, default=None, metavar="N",
+                        help="a contiguous set for the streaming track: N consecutive frames per sequence at 30 Hz, "
+                             "each of the --variants shapes fixed for its take (replaces --frames-per-sequence)")
+    parser.add_argument("--variants", type=int, default=d.variants,
+                        help=f"shape variants per frame (default {d.variants}); with --stream-frames, per take")
     parser.add_argument("--queries", type=int, default=d.queries, help="query points per sample (Q)")
     parser.add_argument("--seed", type=int, default=d.seed)
     parser.add_argument("--split-ratios", "--split", dest="split_ratios", type=parse_ratios, default=None, metavar="TRAIN/VAL/TEST",
@@ -63,8 +68,12 @@ def run(args) -> int:
     if args.frames_per_sequence is not None or args.total_frames is not None:
         frames = {"frames_per_sequence": d.frames_per_sequence if args.frames_per_sequence is None
                   else args.frames_per_sequence, "total_frames": args.total_frames}
+    if args.stream_frames is not None and args.total_frames is None:
+        frames = {"frames_per_sequence": d.frames_per_sequence, "stream_frames": args.stream_frames}
+    elif args.stream_frames is not None:
+        frames = {**frames, "stream_frames": args.stream_frames}
     config = GenerateConfig(dataset=args.dataset, body=args.body, sequences=args.sequences, **frames,
-                            queries=args.queries, seed=args.seed,
+                            variants=args.variants, queries=args.queries, seed=args.seed,
                             split_ratios=args.split_ratios or default_split(args.dataset), split_by=args.split_by,
                             train_vertices=args.train_vertices, observations=args.observations,
                             shard_size=args.shard_size,

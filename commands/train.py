@@ -9,7 +9,7 @@ from pathlib import Path
 from commands.options import read_config
 
 NAME = "train"
-HELP = ("train PoseFiLM or SkelShell (\"method\": \"skelshell\" in the config; resumable: "
+HELP = ("train PoseFiLM or SkelShell (\"method\": \"skelshell\" or \"skelshell-temporal\" in the config; resumable: "
         "best.pt, last.pt, log.csv, training.json)")
 ON_INTERRUPT = "RUN_DIR/last.pt holds the last finished epoch; rerun with --resume"
 
@@ -26,7 +26,7 @@ def run(args) -> int:
     from baselines.posefilm.train import TrainConfig, train
 
     raw = read_config(Path(args.config)) if args.config else {}
-    if isinstance(raw, dict) and raw.get("method") == "skelshell":
+    if isinstance(raw, dict) and raw.get("method") in ("skelshell", "skelshell-temporal"):
         return _train_skelshell(args, raw)
     config = TrainConfig.from_dict(raw)
     record = train(Path(args.data), Path(args.out), config, resume=args.resume, progress=not args.quiet,
@@ -42,10 +42,15 @@ def run(args) -> int:
 
 
 def _train_skelshell(args, raw: dict) -> int:
+    from baselines.skelshell.temporal_train import TemporalConfig, train_temporal
     from baselines.skelshell.train import SkelShellConfig, train
 
-    record = train(Path(args.data), Path(args.out), SkelShellConfig.from_dict(raw), resume=args.resume,
-                   log=lambda msg: None if args.quiet else print(msg, file=sys.stderr))
+    log = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
+    if raw["method"] == "skelshell-temporal":
+        record = train_temporal(Path(args.data), Path(args.out), TemporalConfig.from_dict(raw), resume=args.resume,
+                                log=log)
+    else:
+        record = train(Path(args.data), Path(args.out), SkelShellConfig.from_dict(raw), resume=args.resume, log=log)
     best = record["best"] or {}
     print(f"{record['epochs']} epochs, {record['steps']} steps in {record['seconds'] / 60:.1f} min; best epoch "
           f"{best.get('epoch')}: val MAE {best.get('val_mae', float('nan')):.4f} m, sign "

@@ -25,7 +25,8 @@ def replicate_weights(groups: np.ndarray, seed: int = 0, replicates: int = REPLI
     return rng.multinomial(count, np.full(count, 1.0 / max(count, 1)), size=replicates).astype(np.float64)
 
 
-def _range(values: np.ndarray) -> list[float] | None:
+def interval(values: np.ndarray) -> list[float] | None:
+    """The 95 % interval ``[lo, hi]`` of the finite replicate ``values`` (None: none is finite)."""
     values = values[np.isfinite(values)]
     if values.size == 0:
         return None
@@ -44,7 +45,7 @@ def weighted_means(x: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> np
 
 def mean_ci(x: np.ndarray, groups: np.ndarray, weights: np.ndarray) -> list[float] | None:
     """The 95 % interval ``[lo, hi]`` of the mean of ``x`` (N,) over the replicates (None: no point)."""
-    return _range(weighted_means(x, groups, weights))
+    return interval(weighted_means(x, groups, weights))
 
 
 def weighted_percentiles(x: np.ndarray, groups: np.ndarray, weights: np.ndarray, q: float) -> np.ndarray:
@@ -85,10 +86,10 @@ def accuracy_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: n
     mae = weighted_means(err, groups, weights)
     mse = weighted_means(err ** 2, groups, weights)
     return {
-        "mae": _range(mae),
-        "rmse": _range(np.sqrt(mse)),
-        "std": _range(np.sqrt(np.maximum(mse - mae ** 2, 0.0))),
-        "p95": _range(weighted_percentiles(err, groups, weights, 95)),
+        "mae": interval(mae),
+        "rmse": interval(np.sqrt(mse)),
+        "std": interval(np.sqrt(np.maximum(mse - mae ** 2, 0.0))),
+        "p95": interval(weighted_percentiles(err, groups, weights, 95)),
         "sign_accuracy": mean_ci(((pred > 0) == (gt > 0)).astype(np.float64), groups, weights),
     }
 
@@ -100,8 +101,8 @@ def safety_ci(pred: np.ndarray, gt: np.ndarray, groups: np.ndarray, weights: np.
     over = np.maximum(0.0, pred[near] - gt[near])
     return {
         "missed_contact_rate": mean_ci((pred[inside] > 0).astype(np.float64), groups[inside], weights),
-        "overestimate_p99": _range(weighted_percentiles(over, groups[near], weights, 99)),
-        "overestimate_p999": _range(weighted_percentiles(over, groups[near], weights, 99.9)),
+        "overestimate_p99": interval(weighted_percentiles(over, groups[near], weights, 99)),
+        "overestimate_p999": interval(weighted_percentiles(over, groups[near], weights, 99.9)),
         "conservativeness": mean_ci(np.maximum(0.0, gt[near] - pred[near]), groups[near], weights),
     }
 

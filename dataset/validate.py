@@ -158,6 +158,9 @@ def _check_manifest(manifest, card: dict) -> list[str]:
             problems.append(f"manifest.parquet: column {name!r} is missing")
         elif types[name] != wanted:
             problems.append(f"manifest.parquet: column {name!r} is {types[name]}, expected {wanted}")
+    for name, wanted in schema["optional_columns"].items():
+        if name in types and types[name] != wanted:
+            problems.append(f"manifest.parquet: column {name!r} is {types[name]}, expected {wanted}")
     if problems:
         return problems
     rows = manifest.to_pydict()

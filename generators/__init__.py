@@ -33,8 +33,13 @@ PROTOCOL_HISTORY: tuple[tuple[str, frozenset[str] | None, str], ...] = (
      "triangle (and counted whole a face beside a buried region it never reached): 2 values in 14,700 of the test "
      "fixture went deeper, by 0.27 and 1.03 mm, each now equal to the brute-force union depth; the search is local "
      "and nearest first"),
+    ("1.7.0", None,
+     "the manifest gives each sample's instant (time_s, seconds: frame_index / the motion's frame rate), and "
+     "--stream-frames N makes a contiguous set for the streaming track (N consecutive frames per sequence at 30 Hz, "
+     "each shape variant fixed for its take, queries drawn per frame); the stored arrays of a set without it are "
+     "unchanged"),
 )
-GENERATOR_VERSION = "0.7.0"
+GENERATOR_VERSION = "0.8.0"
 
 
 def protocol_version(dataset: str) -> str:

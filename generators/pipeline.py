@@ -135,6 +135,7 @@ def _manifest(plan: Plan, body_params: dict[str, np.ndarray]):
         "subject": pa.array([x.subject for x in s], pa.string()),
         "motion": pa.array([x.motion for x in s], pa.string()),
         "frame_index": pa.array([x.frame_index for x in s], pa.int32()),
+        "time_s": pa.array([x.time_s for x in s], pa.float64()),
         "shape_variant": pa.array([x.shape_variant for x in s], pa.int8()),
         "shard": pa.array([x.shard for x in s], pa.string()),
         "row": pa.array([x.row for x in s], pa.int32()),

@@ -65,6 +65,10 @@ class GenerateConfig:
     :func:`default_split_by`); with ``subject`` the ratios count subjects.
     ``observations`` are the observation profiles written into every split's shards
     (:data:`generators.sensors.profiles.PROFILES`; ``ideal`` is always there).
+    ``stream_frames``, when set, makes the set contiguous (the streaming track): per sequence,
+    that many consecutive frames at :data:`STREAM_FPS` (the whole clip if it is shorter) from a
+    seeded start, each of the ``variants`` shape variants fixed for the whole take, queries
+    drawn per frame; it replaces ``frames_per_sequence`` and ``total_frames``.
     """
 
     dataset: str = "synthetic"
@@ -84,6 +88,7 @@ class GenerateConfig:
     total_frames: int | None = None
     split_by: str | None = None
     observations: tuple[str, ...] = tuple(PROFILES)
+    stream_frames: int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "observations", parse_profiles(self.observations))
@@ -112,6 +117,10 @@ class GenerateConfig:
         for name in ("sequences", "frames_per_sequence", "queries", "surface_points", "variants", "shard_size"):
             if getattr(self, name) < 1:
                 raise UserError(f"--{name.replace('_', '-')} must be at least 1, got {getattr(self, name)}")
+        if self.stream_frames is not None and self.stream_frames < 2:
+            raise UserError(f"--stream-frames must be at least 2 (a stream of one frame has no motion), got {self.stream_frames}")
+        if self.stream_frames is not None and self.total_frames is not None:
+            raise UserError("--stream-frames takes consecutive frames per sequence: drop --total-frames")
         if self.total_frames is not None and self.total_frames < 1:
             raise UserError(f"--total-frames must be at least 1, got {self.total_frames}")
         if self.seed < 0:
@@ -124,7 +133,7 @@ class GenerateConfig:
         d = asdict(self)
         d["split_ratios"] = list(self.split_ratios)
         d["observations"] = list(self.observations)
-        for key in ("mocap_dir", "amass_dir", "smplh_dir", "total_frames"):   # unset: the same config (and card) as before these sources
+        for key in ("mocap_dir", "amass_dir", "smplh_dir", "total_frames", "stream_frames"):   # unset: the same config (and card) as before these sources
             if d[key] is None:
                 del d[key]
         return d
@@ -169,6 +178,21 @@ def select_frames(num_frames: int, count: int, rng: np.random.Generator) -> np.n
     return bounds[:-1] + np.floor(rng.random(count) * np.diff(bounds)).astype(int)
 
 
+STREAM_FPS = 30.0        # the frame rate of a contiguous (streaming) set, Hz: a depth camera's
+
+
+def contiguous_frames(num_frames: int, fps: float, count: int, rng: np.random.Generator) -> np.ndarray:
+    """``count`` consecutive frames of a clip of ``num_frames`` at ``fps``, resampled to
+    :data:`STREAM_FPS` (each the clip's frame nearest to its instant), from a start drawn
+    uniformly among those that fit (all of the clip's instants if it is shorter)."""
+    instants = np.unique(np.round(np.arange(0.0, num_frames / fps, 1.0 / STREAM_FPS) * fps).astype(int))
+    instants = instants[instants < num_frames]
+    if len(instants) <= count:
+        return instants
+    start = int(rng.integers(0, len(instants) - count + 1))
+    return instants[start:start + count]
+
+
 @dataclass(frozen=True)
 class SampleSpec:
     sample_id: str
@@ -178,6 +202,7 @@ class SampleSpec:
     subject: str
     motion: str
     frame_index: int
+    time_s: float
     shape_variant: int
     shape: tuple[float, ...]
     shard: str = ""
@@ -239,15 +264,22 @@ def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
         key = motion.sequence_id if body.uses_motion_shape else motion.subject_id
         if key not in subject_shapes:
             subject_shapes[key] = body.subject_shape(rng_for(config.seed, "subject", motion.subject_id), motion)
-        frames = select_frames(motion.num_frames, per_sequence, rng_for(config.seed, "frames", motion.sequence_id))
+        frame_rng = rng_for(config.seed, "frames", motion.sequence_id)
+        if config.stream_frames is None:
+            frames = select_frames(motion.num_frames, per_sequence, frame_rng)
+        else:
+            frames = contiguous_frames(motion.num_frames, motion.fps, config.stream_frames, frame_rng)
+            take_shapes = body.shape_variants(subject_shapes[key], rng_for(config.seed, "variants", motion.sequence_id,
+                                                                           "stream"), config.variants)
         for frame in frames:
-            shapes = body.shape_variants(subject_shapes[key],
-                                         rng_for(config.seed, "variants", motion.sequence_id, int(frame)), config.variants)
+            shapes = take_shapes if config.stream_frames is not None else body.shape_variants(
+                subject_shapes[key], rng_for(config.seed, "variants", motion.sequence_id, int(frame)), config.variants)
             for variant, shape in enumerate(shapes):
                 by_split[splits[motion.sequence_id]].append(SampleSpec(
                     sample_id=f"{motion.sequence_id}-f{int(frame):04d}-v{variant}",
                     split=splits[motion.sequence_id], sequence_index=index, sequence_id=motion.sequence_id,
                     subject=motion.subject_id, motion=motion.label, frame_index=int(frame),
+                    time_s=float(frame) / float(motion.fps),
                     shape_variant=variant, shape=tuple(float(x) for x in shape)))
     plan = Plan(config, motions, skipped=skipped)
     for split in SPLITS:

@@ -137,19 +137,21 @@ def board_plots(records: list[dict], slug: str, out: Path) -> dict[str, str]:
     return files
 
 
-def margin_latency_plot(points: list[tuple[str, float, float]], path: Path, speed: float = APPROACH_SPEEDS_M_S[0]) -> str:
+def margin_latency_plot(points: list[tuple[str, float, float]], path: Path, speed: float = APPROACH_SPEEDS_M_S[0],
+                        latency: str = "prepare + query of 1,000 points") -> str:
     """Calibrated margin (m) against answer time (ms) of ``points`` (name, latency ms, margin m),
     with lines of equal separation cost (:func:`core.metrics.separation_cost` at ``speed`` m/s):
-    a method left of and below another costs a robot less. Writes ``path``; returns its name."""
+    a method left of and below another costs a robot less; ``latency`` says what the time is.
+    Writes ``path``; returns its name."""
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8.5, 4.8))
-    latency = np.array([p[1] for p in points])
+    times = np.array([p[1] for p in points])
     margin = np.array([p[2] for p in points])
     for name, x, y in points:
         ax.scatter(x, y, s=28, c=[method_colour(name)])
     ax.set_xscale("log")
-    x_lo, x_hi = latency.min() / 2, latency.max() * 2
+    x_lo, x_hi = times.min() / 2, times.max() * 2
     ax.set_xlim(x_lo, x_hi)
     ax.set_ylim(0.0, max(margin.max() * 1.15, 0.01))
     xs = np.geomspace(x_lo, x_hi, 200)
@@ -159,7 +161,7 @@ def margin_latency_plot(points: list[tuple[str, float, float]], path: Path, spee
             ax.plot(xs[ys > 0], ys[ys > 0], c="0.75", lw=0.7, ls=":")
             ax.annotate(f"{100 * cost:g} cm", (xs[ys > 0][0], min(ys[ys > 0][0], ax.get_ylim()[1])), fontsize=6,
                         color="0.5", xytext=(2, -8), textcoords="offset points")
-    ax.set_xlabel("answer time for a frame: prepare + query of 1,000 points (ms, log)")
+    ax.set_xlabel(f"answer time for a frame: {latency} (ms, log)")
     ax.set_ylabel("calibrated margin at alpha = 1 % (m)")
     ax.set_title(f"margin against latency: dotted lines of equal separation cost at {speed:g} m/s "
                  "(margin + speed x time)", fontsize=9)

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 
-PROTOCOL_CONTENT_HASH = "7f263af92f871f1d3f67d956cda9cb07807f8676efc38948b60d081bbbedb876"
+PROTOCOL_CONTENT_HASH = "3fb0bce157e866c6b413bdcb4b4a064c8d3ad47ecc9d4355537031f8462f4b3b"
 # sha256 (first 16 hex digits) of each array over the shards in name order (name, dtype, shape, bytes).
 ARRAY_DIGESTS = {
     "keypoints": "156265ccd5490d00",

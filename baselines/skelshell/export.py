@@ -31,6 +31,7 @@ from baselines.keypoint_graph import fill_missing
 from baselines.skelshell.features import CAPSULES, CELL_PX, FIT_CLIP, FIT_STRIDE, FREE_CLIP, SCALE
 from baselines.skelshell.model import FoldedNet, SkelShellNet
 from baselines.skelshell.train import load_checkpoint, model_from_checkpoint
+from core.errors import UserError
 
 INPUT_NAMES = ("keypoints", "confidence", "surface", "camera_poses", "camera_intrinsics", "queries")
 CANDIDATES = 4           # nearest-point candidates beyond k ranked by the fast distance, then ranked exactly
@@ -111,7 +112,7 @@ class SkelShellSDF(nn.Module):
     def _cells(self, world: torch.Tensor, rotation: torch.Tensor, centre: torch.Tensor, intrinsics: torch.Tensor,
                z_min: torch.Tensor, z_max: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor):
         """Per camera (``C``) and point: depth along the optical axis and the cell (row-major), and
-        whether it falls in the view and range (``kernels._pixel_cell``)."""
+        whether it falls in the view and range (``camera_kernels.pixel_cell``)."""
         local = torch.matmul(world[None, :, :] - centre[:, None, :], rotation)            # (C, M, 3)
         z = local[..., 2]
         fx, fy, cx, cy = (intrinsics[:, c:c + 1] for c in range(4))
@@ -140,7 +141,7 @@ class SkelShellSDF(nn.Module):
         table = torch.cat([torch.eye(self.capsules), self.scale * radii[:, None], torch.minimum(conf[self.starts], conf[self.ends])[:, None],
                            self.scale * fit[:, :4], fit[:, 4:], cams], dim=1)
         bias = table @ self.capsule_weight + self.first_bias
-        # The cameras: each point's cell of each camera's coarse depth map (kernels.depth_cells).
+        # The cameras: each point's cell of each camera's coarse depth map (camera_kernels.depth_cells).
         rotation, centre = camera_poses[:, :3, :3].to(torch.float32), camera_poses[:, :3, 3].to(torch.float32)
         intr = camera_intrinsics.to(torch.float32)
         rows, cols = torch.ceil(intr[:, 7] / self.cell), torch.ceil(intr[:, 6] / self.cell)
@@ -197,7 +198,12 @@ def example_inputs(queries: int = 1000, cameras: int = 1, seed: int = 0) -> tupl
 def export_skelshell(checkpoint: Path, fmt: str, out: Path) -> Path:
     """Write the SkelShell ``checkpoint`` as a TorchScript (``torch.jit.load``) or ONNX file with
     the inputs :data:`INPUT_NAMES` and one output, ``sdf``."""
-    module = SkelShellSDF(model_from_checkpoint(load_checkpoint(checkpoint))).eval().requires_grad_(False)
+    model = model_from_checkpoint(load_checkpoint(checkpoint))
+    if model.config.memory_features:
+        raise UserError(f"{checkpoint} is a temporal SkelShell's: its answer rests on the points it remembers across "
+                        "frames, which one graph of a frame's inputs does not hold; export its per-frame parent "
+                        "(docs/streaming.md)")
+    module = SkelShellSDF(model).eval().requires_grad_(False)
     out.parent.mkdir(parents=True, exist_ok=True)
     with torch.no_grad():
         if fmt == "torchscript":

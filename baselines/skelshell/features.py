@@ -36,6 +36,7 @@ import numpy as np
 import pykdtree
 from pykdtree.kdtree import KDTree
 
+from baselines.camera_kernels import depth_cells
 from baselines.capsules import RADIUS_FRACTIONS
 from baselines.geometry import BODY_SEGMENTS, L_HIP, NECK, PELVIS, R_HIP, fill_missing_keypoints, skeleton, stature
 from baselines.skelshell import kernels
@@ -115,7 +116,7 @@ def depth_map(points: np.ndarray, pose: np.ndarray, model: CameraModel) -> Depth
     intrinsics ``model`` sees them."""
     rotation, centre = pose[:3, :3].astype(np.float32), pose[:3, 3].astype(np.float32)
     rows, cols = -(-model.height // CELL_PX), -(-model.width // CELL_PX)
-    depth = kernels.depth_cells(points, rotation, centre, intrinsics(model), rows, cols, np.float32(CELL_PX))
+    depth = depth_cells(points, rotation, centre, intrinsics(model), rows, cols, np.float32(CELL_PX))
     return DepthMap(rotation, centre, model, depth.reshape(rows, cols))
 
 
@@ -205,19 +206,35 @@ def body_frame(keypoints: np.ndarray) -> np.ndarray:
     return np.stack([np.cross(left, up), left, up])
 
 
+@dataclass(frozen=True)
+class Skeleton:
+    """The capsules of a frame's keypoints (metres, world, float32): starts ``a (19, 3)``,
+    directions ``ab (19, 3)``, ``radii (19,)`` from the stature, and the body ``frame (3, 3)``."""
+
+    a: np.ndarray
+    ab: np.ndarray
+    radii: np.ndarray
+    frame: np.ndarray
+
+    @classmethod
+    def of(cls, keypoints: np.ndarray) -> "Skeleton":
+        """Of ``keypoints (32, 3)``, missing ones (NaN) put at their nearest present ancestor."""
+        filled = fill_missing_keypoints(keypoints)
+        a, b = skeleton(filled)
+        return cls(a.astype(np.float32), (b - a).astype(np.float32),
+                   (RADIUS_FRACTIONS * stature(filled)).astype(np.float32), body_frame(filled).astype(np.float32))
+
+
 def frame_state(obs: Observation) -> FrameState:
     """Once per frame: the capsules, body frame, KD-tree and depth maps of ``obs`` (its
     keypoints, confidences, surface points and cameras; missing keypoints are put at their
     nearest present ancestor)."""
-    keypoints = fill_missing_keypoints(obs.keypoints)
-    a, b = skeleton(keypoints)
-    confidence = np.ones(len(keypoints), np.float32) if obs.keypoint_confidence is None \
+    bones = Skeleton.of(obs.keypoints)
+    confidence = np.ones(len(obs.keypoints), np.float32) if obs.keypoint_confidence is None \
         else np.asarray(obs.keypoint_confidence, np.float32)
     points = np.ascontiguousarray(obs.surface_points, dtype=np.float32)
     maps = tuple(depth_map(points, c.pose, c.model) for c in (obs.cameras or ()))
-    a, ab = a.astype(np.float32), (b - a).astype(np.float32)
-    radii = (RADIUS_FRACTIONS * stature(keypoints)).astype(np.float32)
-    frame = body_frame(keypoints).astype(np.float32)
+    a, ab, radii, frame = bones.a, bones.ab, bones.radii, bones.frame
     return FrameState(a, ab, radii, np.minimum(confidence[_ENDS[:, 0]], confidence[_ENDS[:, 1]]), frame,
                       capsule_fit(points, a, ab, radii, frame), points, KDTree(points), maps, CameraArrays.of(maps))
 

@@ -14,48 +14,9 @@ from functools import lru_cache
 import numba as nb
 import numpy as np
 
+from baselines.camera_kernels import depth_cells, in_camera, pixel_cell
+
 _F = np.float32
-
-
-@nb.njit(inline="always")
-def _in_camera(x0, x1, x2, rotation, centre):
-    """Camera coordinates of the world point ``(x0, x1, x2)`` (``rotation (3, 3)``, ``centre (3,)``:
-    world from camera)."""
-    d0, d1, d2 = x0 - centre[0], x1 - centre[1], x2 - centre[2]
-    return (d0 * rotation[0, 0] + d1 * rotation[1, 0] + d2 * rotation[2, 0],
-            d0 * rotation[0, 1] + d1 * rotation[1, 1] + d2 * rotation[2, 1],
-            d0 * rotation[0, 2] + d1 * rotation[1, 2] + d2 * rotation[2, 2])
-
-
-@nb.njit(inline="always")
-def _pixel_cell(l0, l1, z, intrinsics, rows, cols, cell):
-    """The depth-map cell (row-major index) of a point at camera coordinates ``l0, l1, z``, or -1
-    outside the view or the range (``intrinsics``: fx, fy, cx, cy, z_min, z_max; ``cell``: the
-    cell's side in pixels, a float32 so that the arithmetic stays float32)."""
-    if not (z > intrinsics[4] and z < intrinsics[5]):
-        return -1
-    col = np.floor((intrinsics[0] * l0 / z + intrinsics[2]) / cell)
-    row = np.floor((intrinsics[1] * l1 / z + intrinsics[3]) / cell)
-    if col >= 0 and col < cols and row >= 0 and row < rows:
-        return int(row) * cols + int(col)
-    return -1
-
-
-@nb.njit(cache=True)
-def depth_cells(points, rotation, centre, intrinsics, rows, cols, cell):
-    """``(rows * cols,)`` the nearest depth (metres along the optical axis) of ``points (N, 3)``
-    per ``cell`` x ``cell`` pixel cell of a camera at ``rotation (3, 3)``, ``centre (3,)`` (world
-    from camera), ``inf`` where none falls; any point in front of the camera counts, whatever
-    its range."""
-    depth = np.full(rows * cols, np.inf, _F)
-    wide = intrinsics.copy()
-    wide[4], wide[5] = _F(1e-6), _F(np.inf)
-    for i in range(points.shape[0]):
-        l0, l1, z = _in_camera(points[i, 0], points[i, 1], points[i, 2], rotation, centre)
-        k = _pixel_cell(l0, l1, z, wide, rows, cols, cell)
-        if k >= 0 and z < depth[k]:
-            depth[k] = z
-    return depth
 
 
 @nb.njit(cache=True)
@@ -105,8 +66,8 @@ def query_rows(x, j, s1, s2, t, u, frame, points, idx, dist, rotations, centres,
             row[7 + 5 * k] = 0.0
         free, empty = _F(np.inf), _F(0.0)
         for c in range(cams):
-            l0, l1, z = _in_camera(x0, x1, x2, rotations[c], centres[c])
-            q = _pixel_cell(l0, l1, z, intrinsics[c], shapes[c, 0], shapes[c, 1], cell)
+            l0, l1, z = in_camera(x0, x1, x2, rotations[c], centres[c])
+            q = pixel_cell(l0, l1, z, intrinsics[c], shapes[c, 0], shapes[c, 1], cell)
             if q >= 0:
                 observed = depths[starts[c] + q]
                 free = min(free, z - observed)

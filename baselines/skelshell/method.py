@@ -39,7 +39,10 @@ class SkelShell(SDFMethod):
         self.checkpoint = checkpoint
         ckpt = load_checkpoint(resolve_checkpoint(checkpoint, WEIGHTS_DIR, "SkelShell"))
         model = model_from_checkpoint(ckpt)
-        self.neighbours = model.config.neighbours
+        self.neighbours, self._memory_inputs = model.config.neighbours, model.config.memory_features
+        if self._memory_inputs and type(self) is SkelShell:
+            raise ValueError(f"checkpoint {checkpoint} is a temporal SkelShell's (it reads remembered points): "
+                             "run it as skelshell-temporal")
         self._net, self._parameters, self._training_data = FoldedNet(model), parameter_count(model), ckpt["dataset"]
         single_threaded_kdtree()
 
@@ -57,8 +60,8 @@ class SkelShell(SDFMethod):
     def query(self, state, points: np.ndarray) -> np.ndarray:
         """Blocks of :data:`CHUNK` points: each block's per-query arrays stay in the CPU's caches
         (measured: 20K queries in 46 ms instead of 108 ms; the same values)."""
-        frame, bias = state
-        return np.concatenate([self._net(q, bias) for q in self._blocks(frame, points)] or [np.zeros(0, np.float32)])
+        bias = state[1]
+        return np.concatenate([self._net(q, bias) for q in self._blocks(state, points)] or [np.zeros(0, np.float32)])
 
     def uncertainty(self, state, points: np.ndarray) -> np.ndarray:
         """A spread ``calibrate`` scales into per-point margins (:meth:`FoldedNet.with_spread`, with
@@ -68,14 +71,15 @@ class SkelShell(SDFMethod):
 
     def query_with_uncertainty(self, state, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Both from one pass of the features and the network."""
-        frame, bias = state
-        pairs = [self._net.with_spread(q, bias, *SPREAD) for q in self._blocks(frame, points)]
+        bias = state[1]
+        pairs = [self._net.with_spread(q, bias, *SPREAD) for q in self._blocks(state, points)]
         if not pairs:
             return np.zeros(0, np.float32), np.zeros(0, np.float32)
         return np.concatenate([p[0] for p in pairs]), np.concatenate([p[1] for p in pairs])
 
-    def _blocks(self, frame, points: np.ndarray):
-        """The features of ``points`` in blocks of :data:`CHUNK`."""
+    def _blocks(self, state, points: np.ndarray):
+        """The features of ``points`` in blocks of :data:`CHUNK` (``state``: what ``prepare`` returned)."""
+        frame = state[0]
         points = np.asarray(points, np.float32)
         for b in range(0, len(points), CHUNK):
             yield query_features(frame, points[b:b + CHUNK], self.neighbours)

@@ -29,10 +29,23 @@ from baselines.skelshell.features import SCALE, QueryFeatures, feature_count, qu
 
 @dataclass(frozen=True)
 class NetConfig:
-    """``neighbours`` k of the features, ``hidden`` widths of the MLP's layers."""
+    """``neighbours`` k of the features, ``hidden`` widths of the MLP's layers, ``memory_features``
+    the per-query features of remembered points that follow the query features (0 but for
+    :mod:`baselines.skelshell.temporal`)."""
 
     neighbours: int = 4
     hidden: tuple[int, ...] = (64, 64)
+    memory_features: int = 0
+
+    @property
+    def query_inputs(self) -> int:
+        """The per-query inputs: :func:`query_feature_count` and the memory's."""
+        return query_feature_count(self.neighbours) + self.memory_features
+
+    @property
+    def inputs(self) -> int:
+        """Every input: :func:`feature_count` and the memory's."""
+        return feature_count(self.neighbours) + self.memory_features
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "hidden", tuple(self.hidden))
@@ -49,7 +62,7 @@ class SkelShellNet(nn.Module):
     def __init__(self, config: NetConfig) -> None:
         super().__init__()
         self.config = config
-        sizes = [feature_count(config.neighbours), *config.hidden]
+        sizes = [config.inputs, *config.hidden]
         layers: list[nn.Module] = []
         for a, b in zip(sizes, sizes[1:]):
             layers += [nn.Linear(a, b), nn.ReLU()]
@@ -91,7 +104,7 @@ class FoldedNet:
         w = [l.weight.detach().T.float().contiguous() for l in layers]
         b = [l.bias.detach().float() for l in layers]
         first = model.scale.float()[:, None] * w[0]
-        nq = query_feature_count(model.config.neighbours)
+        nq = model.config.query_inputs
         self.query_weight, self.capsule_weight = first[:nq].contiguous(), first[nq:].contiguous()
         self.first_bias = b[0] - model.mean.float() @ first
         self.weights, self.biases = w[1:], b[1:]

@@ -151,12 +151,20 @@ def train(data_root: Path, run: Path, config: SkelShellConfig, resume: bool = Fa
     torch.manual_seed(config.seed)
     model = SkelShellNet(config.net)
     model.set_normalisation(torch.from_numpy(table.features[::7]))
+    return fit(model, table, val, config, files, feature_seconds, resume, log)
+
+
+def fit(model: SkelShellNet, table: FeatureTable, val: FeatureTable, config: SkelShellConfig, files: TrainingRun,
+        feature_seconds: float, resume: bool = False, log: Callable[[str], None] = lambda _: None) -> dict:
+    """Fit ``model`` to the train ``table`` with AdamW and the cosine schedule, validating on
+    ``val`` every epoch, in the run ``files`` keeps (resumed from its last epoch with
+    ``resume``); returns the training record."""
     model.to(config.device)
     optimiser = torch.optim.AdamW(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     if resume:
         files.resume(model, optimiser, log)
-    state, architecture = files.state, {"net_config": config.net.to_dict()}
-    run.mkdir(parents=True, exist_ok=True)
+    state, architecture = files.state, {"net_config": model.config.to_dict()}
+    files.run.mkdir(parents=True, exist_ok=True)
     rows, steps_per_epoch = len(table.sdf), len(table.sdf) // config.batch_size
     tensors = [torch.from_numpy(a).to(config.device) for a in (table.features, table.nearest, table.capsule, table.sdf)]
     clock = files.clock()
