@@ -15,7 +15,8 @@ COLUMNS = ("method", "MAE m [95 % CI]", "observed / occluded MAE m", "missed con
            "jitter mm", f"separation @ {APPROACH_SPEEDS_M_S[0]:g} m/s m", "clearance given up m [95 % CI]",
            "update + query ms")
 PAIRED_COLUMNS = ("camera", "method", "parent", "MAE difference m [95 % CI]", "within 25 cm m [95 % CI]",
-                  "ghost difference L [95 % CI]", "clearance given up m: method / parent")
+                  "ghost difference L [95 % CI]", "clearance given up m [95 % CI]: method / parent",
+                  "missed contacts % [95 % CI]: method / parent")
 
 
 def read_stream_records(root: Path) -> list[dict]:
@@ -109,8 +110,17 @@ def streaming_markdown(records: list[dict]) -> str:
                       f"({pictures[profile]})", ""]
     paired = [r for r in records if r["status"] == "ok" and r.get("against_parent")]
     if paired:
-        given = {(r["dataset"]["observation"], r["method"]["name"]): r["calibration"]["clearance_given_up_m"]
-                 for r in records if r["status"] == "ok"}
+        done = {(r["dataset"]["observation"], r["method"]["name"]): r for r in records if r["status"] == "ok"}
+
+        def given(key) -> str:
+            c = done[key]["calibration"] if key in done else None
+            return "-" if c is None else f"{c['clearance_given_up_m']:.4f}{_ci(c['clearance_given_up_ci95'], '.4f')}"
+
+        def missed(key) -> str:
+            s = done[key]["metrics"]["safety"] if key in done else None
+            ci = (s or {}).get("ci95", {}).get("missed_contact_rate")
+            return "-" if s is None else f"{100 * s['missed_contact_rate']:.2f}" + (
+                f" [{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]" if ci else "")
         rows = []
         for r in sorted(paired, key=lambda r: (_profile_order(r["dataset"]["observation"]), r["method"]["name"])):
             p, obs = r["against_parent"], r["dataset"]["observation"]
@@ -118,8 +128,10 @@ def streaming_markdown(records: list[dict]) -> str:
                          f"{p['mae_difference_m']:+.4f}{_ci(p['mae_difference_ci95'], '+.4f')}",
                          f"{p['near_mae_difference_m']:+.4f}{_ci(p['near_mae_difference_ci95'], '+.4f')}",
                          f"{_num(p['ghost_difference_l'], '+.2f')}{_ci(p['ghost_difference_ci95'], '+.2f')}",
-                         f"{_num(given[(obs, r['method']['name'])], '.4f')} / {_num(given.get((obs, p['parent'])), '.4f')}"])
+                         f"{given((obs, r['method']['name']))} / {given((obs, p['parent']))}",
+                         f"{missed((obs, r['method']['name']))} / {missed((obs, p['parent']))}"])
         lines += ["## Remembering against the per-frame parent", "",
                   "Paired over the same takes: the method's figure less its parent's (negative: the method is better), "
-                  "with the 95 % interval of the difference over takes.", ""] + _table(PAIRED_COLUMNS, rows) + [""]
+                  "with the 95 % interval of the difference over takes; then both methods' clearance given up and "
+                  "missed contacts, each with its own interval.", ""] + _table(PAIRED_COLUMNS, rows) + [""]
     return "\n".join(lines)
