@@ -37,7 +37,7 @@ from baselines.base import SDFMethod
 from benchmark.calibration import calibrate
 from benchmark.evaluate import call_method, checked, trust_of
 from benchmark.records import method_block, new_record
-from benchmark.runner import MethodFailure, WorkerMethod, close_method, open_method
+from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, open_method
 from benchmark.stream_truth import LAG_SHIFTS, SPEED_BANDS, MotionTruth
 from benchmark.timing import PerfCounterClock, TimingStats, clock_for
 from core import intervals
@@ -210,11 +210,12 @@ def timing_block(answers: Answers, clock, isolated: bool, frames: int) -> dict:
 
 @dataclass(frozen=True)
 class StreamConfig:
-    """How a streaming run measures: ``seed`` (intervals), ``device``, and the isolation."""
+    """How a streaming run measures: ``seed`` (the queries and the intervals), ``device``, and
+    where each method runs (``isolation``)."""
 
     seed: int
     device: str
-    isolation: object
+    isolation: Isolation
 
 
 def stream_method(name: str, params: dict | None, test: Stream, val: Stream, truth: MotionTruth,

@@ -349,15 +349,16 @@ def test_the_leaderboard_imports_no_code_and_refuses_unisolated_records(timed_re
     assert not marker.exists()
 
 
-def test_every_registered_method_runs_on_one_frame_through_the_isolated_runner(eval_set):
-    """All of them, every shipped checkpoint loaded (the ablations and posefilm-fast included)."""
-    one = eval_set.subset([0])
+def test_every_registered_method_runs_on_one_frame_through_the_isolated_runner(small_dataset):
+    """All of them, every shipped checkpoint loaded (the ablations, posefilm-fast and the temporal
+    SkelShells included), on a frame seen by a camera (the TSDF fusion reads one)."""
+    one = load_eval_set(small_dataset, split="test", frames=1, queries=200, seed=0, observation="tof-1")
     results = evaluate_methods(list(BUILTIN), one, EvalConfig(timing=False, jobs=2))   # two workers at a time
     failed = {r.name: r.record["error"] for r in results if not r.ok}
     assert not failed, failed
     assert all(r.record["isolation"]["mode"] in ("sandbox", "process") for r in results)
     learned = [r for r in results if r.record["method"]["parameter_count"] is not None]
-    assert len(learned) == 10 and all(r.record["provenance"]["training"] == "bound" for r in learned)
+    assert len(learned) == 12 and all(r.record["provenance"]["training"] == "bound" for r in learned)
 
 
 def test_the_sandbox_refuses_to_hide_the_code_it_runs(tmp_path):
