@@ -131,12 +131,17 @@ def lag_block(pred: np.ndarray, shifted: np.ndarray, fps: float) -> dict:
             "mae_gain_m": mae[LAG_SHIFTS.index(0)] - mae[best]}
 
 
+def ghost_litres(answers: Answers, truth: MotionTruth) -> tuple[list[int], np.ndarray]:
+    """The frames with vacated space, and per frame the litres of it the method calls inside."""
+    rows = [r for r, p in enumerate(truth.ghosts) if p is not None]
+    return rows, np.array([truth.ghosts[r].cell_l * float(np.sum(answers.ghost[r] < 0)) if answers.ghost[r] is not None
+                           else 0.0 for r in rows])
+
+
 def ghost_block(answers: Answers, truth: MotionTruth, groups: np.ndarray, weights: np.ndarray) -> dict:
     """Per frame with vacated space, the litres the method still calls inside; their mean (and
     interval over takes), the vacated litres, and the share of the vacated space called inside."""
-    rows = [r for r, p in enumerate(truth.ghosts) if p is not None]
-    ghost = np.array([truth.ghosts[r].cell_l * float(np.sum(answers.ghost[r] < 0)) if answers.ghost[r] is not None
-                      else 0.0 for r in rows])
+    rows, ghost = ghost_litres(answers, truth)
     vacated = np.array([truth.ghosts[r].cell_l * len(truth.ghosts[r].points) for r in rows])
     g = groups[rows]
     return {"frames": len(rows), "ghost_volume_l": float(ghost.mean()) if rows else None,
@@ -268,12 +273,8 @@ def paired_block(ours: Answers, parent: Answers, parent_name: str, stream: Strea
     per_point = np.repeat(groups[:, None], gt.shape[1], axis=1)
     diff = np.abs(ours.pred - gt) - np.abs(parent.pred - gt)
     near = np.abs(gt) < SAFETY_RANGE_M
-    rows = [r for r, p in enumerate(truth.ghosts) if p is not None]
-
-    def litres(a: Answers, r: int) -> float:
-        return truth.ghosts[r].cell_l * float(np.sum(a.ghost[r] < 0)) if a.ghost[r] is not None else 0.0
-
-    ghost = np.array([litres(ours, r) - litres(parent, r) for r in rows])
+    rows, ours_l = ghost_litres(ours, truth)
+    ghost = ours_l - ghost_litres(parent, truth)[1]
     return {"parent": parent_name,
             "mae_difference_m": float(diff.mean()), "mae_difference_ci95": intervals.mean_ci(diff.ravel(), per_point.ravel(),
                                                                                              weights),

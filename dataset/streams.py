@@ -34,13 +34,6 @@ class Stream:
     takes: tuple[Take, ...]
     fps: float
 
-    def time_of(self) -> np.ndarray:
-        """``(F,)`` seconds of every frame from its take's first frame."""
-        out = np.empty(len(self.data.sample_ids))
-        for take in self.takes:
-            out[list(take.frames)] = take.times
-        return out
-
 
 def load_stream(root: Path, split: str, observation: str, queries: int = 1000, seed: int = 0) -> Stream:
     """Every frame of ``split`` of the contiguous set at ``root``, observed as ``observation``,
