@@ -9,22 +9,30 @@ DEMO_DATA := $(DEMO_OUT)/synthetic/1.7.0
 # use evaluate's default of 10 s.
 DEMO_TIMING := --time-budget 1
 
-.PHONY: install demo test bench clean
+.PHONY: install lock demo test bench clean
 
+# Every dependency comes from requirements.lock, each version pinned and each file checked by its sha256 (torch
+# is its CPU build: an unpinned torch pulls a multi-GB CUDA build); then the project itself, with no dependency.
 $(PY):
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	# torch is pinned: an unpinned torch pulls a multi-GB CUDA build.
-	$(PY) -m pip install --quiet torch==2.13.0 -e '.[dev]'
+	$(PY) -m pip install --quiet --require-hashes -r requirements.lock
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 
 install: $(PY)
+
+# requirements.lock again from pyproject.toml and requirements.in (after a dependency changes there).
+lock: $(PY)
+	$(PY) -m pip install --quiet pip-tools==7.7.0
+	$(PY) -m piptools compile --quiet --generate-hashes --allow-unsafe --extra dev --strip-extras --no-emit-index-url \
+		--no-emit-find-links -o requirements.lock pyproject.toml requirements.in
 
 demo: $(PY)
 	$(PY) cli.py generate --dataset synthetic --out $(DEMO_OUT) --workers 2
 	$(PY) cli.py validate --data $(DEMO_DATA)
 	$(PY) cli.py show --data $(DEMO_DATA) --out $(DEMO_DATA)/samples.png
-	$(PY) cli.py evaluate --method all --data $(DEMO_DATA) --sizes 1000,20000 $(DEMO_TIMING) --out $(DEMO_OUT)/results
-	$(PY) cli.py leaderboard --results $(DEMO_OUT)/results --data $(DEMO_DATA) --out $(DEMO_OUT)/leaderboard
+	$(PY) cli.py evaluate --method all --data $(DEMO_DATA) --sizes 1000,20000 $(DEMO_TIMING) --out $(DEMO_OUT)/results \
+		--draw-dir $(DEMO_OUT)/draws --workers 2
+	$(PY) cli.py leaderboard --results $(DEMO_OUT)/results --data $(DEMO_DATA) $(DEMO_OUT)/draws --out $(DEMO_OUT)/leaderboard
 	@echo "picture: $(DEMO_DATA)/samples.png; result records: $(DEMO_OUT)/results/"
 	@echo "leaderboard: $(DEMO_OUT)/leaderboard/index.html (opens offline) and $(DEMO_OUT)/leaderboard/LEADERBOARD.md"
 

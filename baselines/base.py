@@ -60,13 +60,16 @@ class SDFMethod(ABC):
     """A signed distance function of the human body: metres, positive outside.
 
     Class attributes: ``name`` (registry name), ``version`` (bump when results change),
-    ``inputs`` (a subset of :data:`INPUTS`), ``devices`` (those it runs on; the first is the
-    default).
+    ``inputs`` (a subset of :data:`INPUTS`), ``requires`` (those of its inputs it cannot do
+    without: a method that fuses depth cameras requires ``cameras``, which the ``ideal`` profile
+    does not give, so ``--method all`` leaves it out there), ``devices`` (those it runs on; the
+    first is the default).
     """
 
     name: ClassVar[str]
     version: ClassVar[str] = "1"
     inputs: ClassVar[frozenset[str]]
+    requires: ClassVar[frozenset[str]] = frozenset()
     devices: ClassVar[tuple[str, ...]] = ("cpu",)
 
     def __init__(self, device: str = "cpu") -> None:

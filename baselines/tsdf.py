@@ -117,6 +117,7 @@ class TSDFFusion(SDFMethod):
 
     name = "tsdf-fusion"
     inputs = frozenset({"surface_points", "cameras"})
+    requires = frozenset({"cameras"})
 
     def __init__(self, voxel_m: float = 0.02, truncation_m: float = 0.08, half_life_s: float = 0.25,
                  max_weight: float = 4.0, cell_px: int = 4, device: str = "cpu") -> None:

@@ -38,6 +38,10 @@ class ChannelTimeout(Exception):
     """No message within the deadline."""
 
 
+class ReplyTooLarge(Exception):
+    """A message holds more arrays or more bytes than the call's answer may (the reader stops before reading them)."""
+
+
 IOV_MAX = 1024                   # buffers one writev takes at most (Linux)
 READ_BYTES = 1 << 20             # the most one read asks for
 
@@ -118,9 +122,12 @@ def send(fd: int, header: dict, arrays: dict[str, np.ndarray] | None = None, dea
     _write_all(fd, [_LENGTH.pack(len(head)) + head, *(a.reshape(-1).view(np.uint8) for a in arrays.values())], deadline)
 
 
-def receive(reader: Reader, deadline: float | None = None, awake_s: float = 0.0) -> tuple[dict, dict[str, np.ndarray]]:
+def receive(reader: Reader, deadline: float | None = None, awake_s: float = 0.0, max_arrays: int | None = None,
+            max_bytes: int | None = None) -> tuple[dict, dict[str, np.ndarray]]:
     """Read one message: its header and its arrays (each a fresh, writable array); ``awake_s``:
-    seconds to poll for its start before sleeping (:meth:`Reader.take`)."""
+    seconds to poll for its start before sleeping (:meth:`Reader.take`). With ``max_arrays`` /
+    ``max_bytes`` (the harness reading a reply) a message announcing more arrays, or more bytes
+    of header and arrays together, is a :class:`ReplyTooLarge` before any of its arrays is read."""
     (length,) = _LENGTH.unpack(reader.take(_LENGTH.size, deadline, awake_s))
     if length > MAX_HEADER_BYTES:
         raise ChannelClosed(f"a header of {length} bytes (at most {MAX_HEADER_BYTES})")
@@ -130,13 +137,19 @@ def receive(reader: Reader, deadline: float | None = None, awake_s: float = 0.0)
         layout = [(str(name), np.dtype(dtype), tuple(int(n) for n in shape)) for name, dtype, shape in specs]
     except (ValueError, TypeError, KeyError, AttributeError) as exc:
         raise ChannelClosed(f"not a message ({exc})") from None
-    arrays = {}
+    sizes = []
     for name, dtype, shape in layout:
         if dtype.name not in DTYPES or any(n < 0 for n in shape):
             raise ChannelClosed(f"array {name!r}: dtype {dtype} shape {shape} is not carried")
-        size = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-        if size > MAX_ARRAY_BYTES:
-            raise ChannelClosed(f"array {name!r} of {size} bytes (at most {MAX_ARRAY_BYTES})")
+        sizes.append(int(np.prod(shape, dtype=np.int64)) * dtype.itemsize)
+        if sizes[-1] > MAX_ARRAY_BYTES:
+            raise ChannelClosed(f"array {name!r} of {sizes[-1]} bytes (at most {MAX_ARRAY_BYTES})")
+    if max_arrays is not None and len(layout) > max_arrays:
+        raise ReplyTooLarge(f"{len(layout)} arrays where the answer has at most {max_arrays}")
+    if max_bytes is not None and length + sum(sizes) > max_bytes:
+        raise ReplyTooLarge(f"{length + sum(sizes)} bytes where the answer needs at most {max_bytes}")
+    arrays = {}
+    for (name, dtype, shape), size in zip(layout, sizes):
         arrays[name] = np.frombuffer(reader.take(size, deadline), dtype=dtype).reshape(shape)
     return header, arrays
 

@@ -21,6 +21,9 @@ from typing import Callable
 import numpy as np
 
 from baselines.base import SDFMethod
+from benchmark import first_sight
+from benchmark.calls import call_method, checked
+from benchmark.first_sight import Draw
 from benchmark.provenance import provenance_block
 from benchmark.records import method_block, new_record
 from benchmark.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
@@ -97,32 +100,6 @@ class Probe:
     observation: Callable[[frozenset], Observation]
     points: np.ndarray
     info: dict
-
-
-def checked(output, count: int) -> np.ndarray:
-    """``output`` as ``(count,)`` float32, or :class:`MethodFailure` saying what is wrong with it."""
-    try:
-        out = np.asarray(output, dtype=np.float32)
-    except (TypeError, ValueError) as exc:
-        raise MethodFailure(f"query returned {type(output).__name__}, not an array of floats ({exc})") from None
-    if out.shape != (count,):
-        raise MethodFailure(f"query returned shape {out.shape} for {count} points, expected ({count},)")
-    bad = ~np.isfinite(out)
-    if bad.any():
-        raise MethodFailure(f"query returned {int(bad.sum())} NaN/inf values of {count}")
-    return out
-
-
-def call_method(what: str, frame: str, fn: Callable):
-    """``fn()``, a call into a method: whatever it raises becomes a :class:`MethodFailure` that
-    names the frame, so that only the method's own errors are the method's (the harness's
-    code runs outside such calls, and its errors stay errors of the run)."""
-    try:
-        return fn()
-    except MethodFailure as exc:
-        raise MethodFailure(f"frame {frame}: {exc}") from None
-    except Exception as exc:  # a method's own bug: report it, keep the run going
-        raise MethodFailure(f"frame {frame}: {what} raised {type(exc).__name__}: {exc}") from None
 
 
 def predict(method: SDFMethod, data: EvalSet, progress: bool = False, uncertainty: bool = False):
@@ -243,7 +220,7 @@ def trust_of(method: SDFMethod) -> Trust:
     provenance = provenance_block(method.opened, method.source, method.parameter_count() is not None, claimed)
     bound = provenance["training_record"]
     trained_on = bound.pop("dataset") if bound else claimed
-    return Trust(method.isolation.describe(), provenance, trained_on, claimed)
+    return Trust(method.isolation.describe(method.walls), provenance, trained_on, claimed)
 
 
 def _training(method: SDFMethod, record: dict, data: EvalSet) -> str | None:
@@ -258,11 +235,13 @@ def _training(method: SDFMethod, record: dict, data: EvalSet) -> str | None:
 
 def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[str, str] | None = None,
                     strict: bool = True, progress: bool = False, floor: dict | None = None,
-                    probe: Probe | None = None) -> MethodResult:
+                    probe: Probe | None = None, draw: Draw | None = None) -> MethodResult:
     """Build, run and measure one method where ``config.isolation`` says. With ``strict``, a
     method that cannot be built (unknown name, bad parameter) is a :class:`UserError`; otherwise
-    it is a failed record too. ``floor`` (:func:`channel_floor`) goes into the timing; the
-    method's answers on ``probe`` are kept beside its predictions."""
+    it is a failed record too. With timing, accuracy and timing are one pass in which every
+    frame is shown once and every timed answer is checked (:mod:`benchmark.first_sight`, on
+    ``draw``, shared by the methods of one run); ``floor`` (:func:`channel_floor`) goes into the
+    timing; the method's answers on ``probe`` are kept beside its predictions."""
     record = new_record(name, data, config.protocol())
     try:
         method = open_method(name, params, config.device, config.isolation)
@@ -284,14 +263,22 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
         if leak:
             return refused(leak)
         try:
-            predictions = predict(method, data, progress)
+            if config.timing:
+                predictions, timing, errors = first_sight.measure(
+                    method, data, config.sizes, config.warmup, config.runs, config.budget_s, draw or Draw(), call_method)
+            else:
+                predictions = predict(method, data, progress)
             record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed,
                                                      data.seen)
             answers = _probe(method, probe) if probe is not None else None
             if config.timing:
-                record["timing"] = time_method(method, data, config)
-                if floor is not None:
-                    record["timing"]["channel"] = floor
+                timing["check"] = first_sight.check_block(errors, record["metrics"]["overall"]["mae"])
+                record["timing"] = {**timing, "channel": floor} if floor is not None else timing
+                if not timing["check"]["ok"]:
+                    check = timing["check"]
+                    raise MethodFailure(f"its timed answers are worse than its scored ones: MAE {check['mae']:.4f} m on "
+                                        f"{check['points']} checked timed points against {check['scored_mae']:.4f} m "
+                                        f"scored (at most {check['limit']:.4f} m)")
         except (MethodFailure, UserError) as exc:
             return MethodResult(name, {**record, "status": "failed", "error": f"{name}: {exc}"})
         if probe is not None:
@@ -341,7 +328,12 @@ def evaluate_methods(names: list[str], data: EvalSet, config: EvalConfig,
     before it are done, in the order of ``names``); then the speed-ups. ``log`` gets progress
     lines (and, one method at a time, a progress bar). With timing and isolation, the
     channel's floor is measured first (:func:`channel_floor`)."""
+    if config.timing and len(data.sample_ids) < config.warmup + MIN_RUNS:
+        raise UserError(f"timing shows each frame once: it needs at least --warmup + {MIN_RUNS} = "
+                        f"{config.warmup + MIN_RUNS} frames, the run has {len(data.sample_ids)} (evaluate more "
+                        "--frames, lower --warmup, or --no-timing)")
     floor = channel_floor(data, config) if config.timing else None
+    draw = Draw()
     if log and floor:
         log(f"channel floor ({config.isolation.mode}): prepare {floor['prepare']['median_ms']:.3f} ms, query "
             + ", ".join(f"{n}: {t['median_ms']:.3f} ms" for n, t in floor["query"].items()) + " (medians)")
@@ -351,7 +343,7 @@ def evaluate_methods(names: list[str], data: EvalSet, config: EvalConfig,
             log(f"{name}: {len(data.sample_ids)} frames x {data.sdf.shape[1]} queries"
                 + (f", then timing at {', '.join(map(str, config.sizes))} queries" if config.timing else ""))
         return evaluate_method(name, data, config, (params or {}).get(name), strict=len(names) == 1,
-                               progress=log is not None and config.jobs == 1, floor=floor, probe=probe)
+                               progress=log is not None and config.jobs == 1, floor=floor, probe=probe, draw=draw)
 
     results = []
     with ThreadPoolExecutor(max_workers=config.jobs) as pool:   # each thread drives one worker process

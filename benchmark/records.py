@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import SDFMethod
+from benchmark.signature import signed
 from core.files import write_json, write_npz
 from schemas import schema_errors
 
@@ -104,14 +105,17 @@ def validation_errors(record: dict) -> list[str]:
     return schema_errors("result", record)
 
 
-def write_checked(path: Path, record: dict, schema: str) -> None:
-    """Write ``record`` to ``path`` (JSON, atomically) if it obeys ``schemas/<schema>.schema.json``;
-    ``ValueError`` (a bug of the code that built it) otherwise."""
+def write_checked(path: Path, record: dict, schema: str) -> dict:
+    """Write ``record`` to ``path`` (JSON, atomically, signed by this harness:
+    :mod:`benchmark.signature`) if it obeys ``schemas/<schema>.schema.json``; ``ValueError`` (a
+    bug of the code that built it) otherwise. Returns the record as written."""
     errors = schema_errors(schema, record)
     if errors:
         raise ValueError(f"record breaks schemas/{schema}.schema.json: {errors[0]}")
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    write_json(Path(path), json.loads(json.dumps(record)))
+    record = signed(record)
+    write_json(Path(path), record)
+    return record
 
 
 def write_result(path: Path, record: dict, predictions: np.ndarray | None, data,
@@ -127,8 +131,7 @@ def write_result(path: Path, record: dict, predictions: np.ndarray | None, data,
         digest = write_npz(npz, {"sample_ids": np.array(data.sample_ids), "query_points": data.query_points,
                                  "sdf": data.sdf, "pred": predictions, "stratum": data.stratum, **extra})
         record = {**record, "predictions": {"file": npz.name, "sha256": digest}}
-    write_checked(path, record, "result")
-    return record
+    return write_checked(path, record, "result")
 
 
 def read_predictions(npz: Path, keys: tuple[str, ...]) -> tuple[dict | None, str | None]:

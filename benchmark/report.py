@@ -11,9 +11,11 @@ from runtime.safe_sdf import PRED_BANDS, alpha_mark, best_variant, thin_val_warn
 
 def plain_text(text) -> str:
     """``text`` safe on one Markdown line or in a table cell, whatever a record holds: runs of
-    white space (line breaks included) become one space, ``|`` is escaped, and ``&`` and ``<``
-    become entities, so no HTML tag or entity can start (``>`` alone opens nothing)."""
+    white space (line breaks included) become one space, ``|`` is escaped, ``&`` and ``<``
+    become entities, so no HTML tag or entity can start (``>`` alone opens nothing), and no link,
+    image or bare-URL autolink can form (``](``, ``![`` and ``://`` are broken up)."""
     text = " ".join(str(text).split()).replace("&", "&amp;").replace("<", "&lt;")
+    text = text.replace("](", "]\\(").replace("![", "!\\[").replace("://", ":&#47;&#47;").replace("www.", "www&#46;")
     return text.replace("|", "\\|")
 
 

@@ -22,16 +22,17 @@ with the frame named. The worker's stdout and stderr go to the method's log file
 from __future__ import annotations
 
 import fcntl
-import functools
+import json
 import os
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -40,14 +41,17 @@ from baselines import camera_kernels, tsdf_kernels
 from baselines.base import SDFMethod
 from baselines.registry import find_method, make_method
 from baselines.skelshell import kernels as skelshell_kernels
-from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, encode_observation, receive, send
+from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, ReplyTooLarge, encode_observation, receive, send
+from benchmark.sandbox import (LANDLOCK_MIN_ABI, RANKED_ISOLATIONS, REPO, SANDBOX_UID, WALL_ENV, Limits, apply_limits,
+                               bubblewrap, check_named_files, install_hint, landlock_abi, sandbox_command, stated_reads,
+                               wall_rules)
 from core.errors import UserError
+from core.files import file_name
 from core.types import Observation
 from generators import mesh_bvh
 from generators.executors import die_with_parent
 
-ISOLATIONS = ("sandbox", "process", "none")
-REPO = Path(__file__).resolve().parent.parent
+ISOLATIONS = ("sandbox", "landlock", "process", "none")
 CALL_TIMEOUT_S = 120.0
 AWAKE_S = 0.05                   # a timed call's worker polls this long for the next call before it sleeps
 PIPE_BYTES = 1 << 20              # each pipe's buffer (Linux's limit for a user, /proc/sys/fs/pipe-max-size)
@@ -59,84 +63,70 @@ class MethodFailure(Exception):
     """A method raised, returned unusable output, or did not answer in time; the message says on which frame."""
 
 
-@functools.lru_cache(maxsize=1)
 def sandbox_tool() -> str | None:
-    """``"bwrap X.Y.Z"`` when bubblewrap is installed and can make a sandbox here, else ``None``."""
-    bwrap = shutil.which("bwrap")
-    if bwrap is None:
-        return None
-    try:
-        subprocess.run([bwrap, "--ro-bind", "/", "/", "--unshare-all", "true"], check=True, capture_output=True, timeout=20)
-        version = subprocess.run([bwrap, "--version"], capture_output=True, text=True, timeout=20).stdout.split()
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return " ".join(version[:2]) or "bubblewrap"
+    """``"bwrap X.Y.Z"`` when bubblewrap can make a sandbox here (:func:`benchmark.sandbox.bubblewrap`)."""
+    return bubblewrap()
+
+
+def available_isolation() -> str | None:
+    """The strongest wall this machine can build: ``sandbox`` (bubblewrap), ``landlock``, or ``None``."""
+    if bubblewrap():
+        return "sandbox"
+    return "landlock" if landlock_abi() >= LANDLOCK_MIN_ABI else None
 
 
 def default_isolation() -> str:
-    """``sandbox`` where bubblewrap works, else ``process``."""
-    return "sandbox" if sandbox_tool() else "process"
+    """``sandbox`` where bubblewrap works, else ``landlock`` where the kernel has it; with neither,
+    a :class:`UserError` that says how to get one (never a silent step down to a plain process)."""
+    mode = available_isolation()
+    if mode is None:
+        raise UserError(f"no sandbox can be made here: {install_hint()}; or pass --isolation process to run methods "
+                        "unsandboxed (such records are marked and never ranked)")
+    return mode
 
 
 @dataclass(frozen=True)
 class Isolation:
     """How methods are run: ``mode`` (one of :data:`ISOLATIONS`), the seconds one call may take
-    (``call_timeout_s``), the folders a sandbox hides besides home and ``/tmp`` (``hidden``:
-    the dataset's and the results' folders) and where each method's log goes (``log_dir``;
-    ``None``: a temporary folder)."""
+    (``call_timeout_s``), the folders never shown to a worker besides everything off the
+    allow-list (``hidden``: the dataset's and the results' folders, refused as parameters), where
+    each method's log goes (``log_dir``; ``None``: a temporary folder) and the worker's
+    :class:`benchmark.sandbox.Limits`."""
 
     mode: str = "process"
     call_timeout_s: float = CALL_TIMEOUT_S
     hidden: tuple[Path, ...] = ()
     log_dir: Path | None = None
+    limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self) -> None:
         if self.mode not in ISOLATIONS:
             raise UserError(f"--isolation {self.mode}: choose one of {', '.join(ISOLATIONS)}")
         if not (self.call_timeout_s > 0):
             raise UserError(f"--call-timeout must be a positive number of seconds, got {self.call_timeout_s}")
-        if self.mode == "sandbox" and sandbox_tool() is None:
+        if self.mode == "sandbox" and bubblewrap() is None:
             raise UserError("--isolation sandbox needs bubblewrap (Debian: apt-get install bubblewrap) able to make "
-                            "user namespaces here; use --isolation process")
+                            "user namespaces here; use --isolation landlock where the kernel has Landlock")
+        if self.mode == "landlock" and landlock_abi() < LANDLOCK_MIN_ABI:
+            raise UserError(f"--isolation landlock needs Landlock ABI {LANDLOCK_MIN_ABI} (Linux 6.7+) and the landlock "
+                            f"bindings; this machine offers ABI {landlock_abi()}: {install_hint()}")
 
-    def describe(self) -> dict:
-        """The record's ``isolation`` block."""
+    @property
+    def walled(self) -> bool:
+        """Whether the worker is sandboxed (its records can be ranked)."""
+        return self.mode in RANKED_ISOLATIONS
+
+    def describe(self, walls: list[str] | None = None) -> dict:
+        """The record's ``isolation`` block; ``walls``: what the worker reported it stood behind."""
         sandboxed = self.mode == "sandbox"
-        return {"mode": self.mode, "tool": sandbox_tool() if sandboxed else None, "network": not sandboxed,
-                "hidden": ["dataset", "results", "home", "tmp"] if sandboxed else [],
-                "call_timeout_s": self.call_timeout_s}
-
-
-def _visible(path: Path, hidden: list[Path]) -> bool:
-    return not any(path == h or h in path.parents for h in hidden)
-
-
-def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writable: tuple[Path, ...] = ()) -> list[str]:
-    """The ``bwrap`` prefix: read-only root, no network, home, ``/tmp`` and ``hidden`` replaced by
-    empty tmpfs; the repository, the Python installation, the import path and the folders of
-    ``files`` (those the method's parameters name, a checkpoint for one) bound back read-only,
-    and the ``writable`` folders (the worker's own, made for it) bound read-write."""
-    home = Path(os.path.expanduser("~")).resolve()
-    needed = [REPO, Path(sys.prefix), Path(sys.base_prefix), Path(sys.executable).resolve().parent,
-              *(Path(p) for p in sys.path if p and Path(p).is_dir()), *(Path(f).resolve().parent for f in files)]
-    needed = sorted({p.resolve() for p in needed})
-    hide = sorted({Path(h).resolve() for h in hidden if Path(h).exists()})
-    for h in hide:
-        if any(h == n or h in n.parents for n in (REPO, Path(sys.prefix).resolve())):
-            raise UserError(f"{h} holds the code the methods run, so the sandbox cannot hide it: give the dataset "
-                            "and the results folders of their own (e.g. --out results/NAME.json)")
-    command = ["bwrap", "--die-with-parent", "--unshare-all", "--new-session", "--ro-bind", "/", "/",
-               "--dev-bind", "/dev", "/dev", "--proc", "/proc", "--tmpfs", "/tmp"]
-    if home.is_dir() and home != Path("/"):
-        command += ["--tmpfs", str(home)]
-    for p in needed:                         # bound back where home or /tmp covered them
-        if _visible(p, hide) and (p == home or home in p.parents or Path("/tmp") in p.parents):
-            command += ["--ro-bind", str(p), str(p)]
-    for h in hide:
-        command += ["--tmpfs", str(h)]
-    for w in writable:
-        command += ["--bind", str(w), str(w)]
-    return command + ["--chdir", str(REPO)]
+        block = {"mode": self.mode, "tool": bubblewrap() if sandboxed else None,
+                 "network": not self.walled, "call_timeout_s": self.call_timeout_s,
+                 "hidden": ["everything off the allow-list", "dataset", "results"] if self.walled else [],
+                 "limits": self.limits.to_dict() if self.mode != "none" else None}
+        if self.walled:
+            block.update(walls=list(walls or []), uid=SANDBOX_UID if sandboxed else None, capabilities="none",
+                         reads=stated_reads())
+        return block
 
 
 KERNEL_MODULES = (mesh_bvh, camera_kernels, skelshell_kernels, tsdf_kernels)     # the modules whose numba kernels a worker may run
@@ -157,6 +147,24 @@ def private_kernel_cache() -> Path:
         for f in compiled_kernel_files(module):
             shutil.copy2(f, target / f.name)
     return folder
+
+
+def _keep_log(stream, path: Path, limit: int) -> None:
+    """Copy what a worker prints into its log file, the first ``limit`` bytes of it; the rest is
+    read and dropped (one line says so), so that a method printing without end fills no disk and
+    never blocks on a full pipe."""
+    kept, cut = 0, False
+    with open(path, "ab") as log:
+        while chunk := stream.read1(1 << 16):
+            if kept < limit:
+                log.write(chunk[:limit - kept])
+                log.flush()
+            elif not cut:
+                log.write(f"\n[the log is cut here: at most {limit} bytes are kept]\n".encode())
+                log.flush()
+                cut = True
+            kept += len(chunk)
+    stream.close()
 
 
 def compiled_kernel_files(module) -> list[Path]:
@@ -184,15 +192,20 @@ class WorkerMethod(SDFMethod):
         self._param_values = [str(v) for v in (params or {}).values()]
         log_dir = Path(isolation.log_dir) if isolation.log_dir else Path(tempfile.mkdtemp(prefix="humansdf-logs-"))
         log_dir.mkdir(parents=True, exist_ok=True)
-        self.log_path = log_dir / f"{(name or 'channel-floor').replace(':', '_').replace('/', '_')}.log"
+        self.log_path = log_dir / file_name(name or "channel-floor", ".log")
         self._start()
         reply = self._call({"op": "build", "name": name, "params": params or {}, "device": device}, {},
-                           BUILD_TIMEOUT_S, "building it")[0]
+                           BUILD_TIMEOUT_S, "building it", (0, 0))[0]
         block = reply["method"]
-        self.name, self.version, self._params = block["name"], block["version"], block["params"]
+        # the name the user asked for, never the one the method's object gives (a property can say anything)
+        self.name, self.version, self._params = name or "channel-floor", block["version"], block["params"]
         self.inputs, self.device, self.source = frozenset(block["inputs"]), block["device"], block["source"]
+        self.requires = frozenset(block["requires"])
         self._parameter_count, self._training_data = block["parameter_count"], block["training_data"]
         self.gradient_kind = block["gradient"]       # "own" or "central differences", as the class has it
+        self.walls = list(reply.get("walls") or [])   # what the worker stands behind, as it reported after restricting itself
+        if self.isolation.mode == "sandbox":
+            self.walls = [f"bubblewrap ({bubblewrap()})", *self.walls]
 
     def _start(self) -> None:
         worker_reads, harness_writes = os.pipe()
@@ -206,15 +219,30 @@ class WorkerMethod(SDFMethod):
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         env["HOME"] = os.path.expanduser("~")
         command = [sys.executable, "-m", "benchmark.worker", str(worker_reads), str(worker_writes)]
-        if self.isolation.mode == "sandbox":
-            named = tuple(Path(v) for v in self._param_values if Path(v).is_file())
+        self._scratch = None
+        named = check_named_files(tuple(Path(v) for v in self._param_values if Path(v).is_file()), self.isolation.hidden)
+        if self.isolation.walled:
             self._kernels = private_kernel_cache()
-            env["NUMBA_CACHE_DIR"] = str(self._kernels)
-            command = sandbox_command(self.isolation.hidden, named, (self._kernels,)) + command
-        with open(self.log_path, "ab") as log:
-            self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=log, stderr=log, env=env,
-                                             cwd=REPO, pass_fds=(worker_reads, worker_writes), start_new_session=True,
-                                             preexec_fn=lambda parent=os.getpid(): die_with_parent(parent))
+            self._scratch = Path(tempfile.mkdtemp(prefix="humansdf-scratch-"))
+            writable = (self._kernels, self._scratch)
+            env.update(NUMBA_CACHE_DIR=str(self._kernels), TMPDIR=str(self._scratch), HOME=str(self._scratch))
+            env[WALL_ENV] = json.dumps({**wall_rules(self.isolation.hidden, named, writable),
+                                         "required": self.isolation.mode == "landlock"})
+            if self.isolation.mode == "sandbox":
+                command = sandbox_command(self.isolation.hidden, named, writable) + command
+        limits = self.isolation.limits
+
+        def start_up(parent: int = os.getpid()) -> None:
+            die_with_parent(parent)
+            apply_limits(limits)
+
+        self._process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                         stderr=subprocess.STDOUT, env=env, cwd=REPO,
+                                         pass_fds=(worker_reads, worker_writes), start_new_session=True,
+                                         preexec_fn=start_up)
+        self._log = threading.Thread(target=_keep_log, args=(self._process.stdout, self.log_path, limits.log_bytes),
+                                     daemon=True)
+        self._log.start()
         os.close(worker_reads)
         os.close(worker_writes)
         self._out, self._in = harness_writes, harness_reads
@@ -222,7 +250,10 @@ class WorkerMethod(SDFMethod):
             os.set_blocking(fd, False)
         self._reader = Reader(self._in)
 
-    def _call(self, header: dict, arrays: dict, timeout_s: float, what: str) -> tuple[dict, dict]:
+    def _call(self, header: dict, arrays: dict, timeout_s: float, what: str,
+              reply: tuple[int, int] = (0, 0)) -> tuple[dict, dict]:
+        """One call: ``reply`` is the most arrays and array bytes its answer may hold (a reply
+        over them, plus the limits' slack, stops the worker: it fails the call)."""
         if self._stopped:
             raise MethodFailure(self._stopped)
         deadline = time.monotonic() + timeout_s
@@ -230,7 +261,8 @@ class WorkerMethod(SDFMethod):
             header = {**header, "awake_s": self.awake_s}
         try:
             send(self._out, header, arrays, deadline)
-            reply, out = receive(self._reader, deadline)
+            reply, out = receive(self._reader, deadline, max_arrays=reply[0],
+                                 max_bytes=reply[1] + self.isolation.limits.reply_slack_bytes)
         except ChannelTimeout:
             self.close()
             limit = "--call-timeout" if timeout_s == self.isolation.call_timeout_s else "the build limit"
@@ -239,6 +271,10 @@ class WorkerMethod(SDFMethod):
         except ChannelClosed as exc:
             self.close()
             self._stopped = f"the method's process ended during {what} ({exc}; its log: {self.log_path})"
+            raise MethodFailure(self._stopped) from None
+        except ReplyTooLarge as exc:
+            self.close()
+            self._stopped = f"{what} replied beyond its answer ({exc}); the method's process was stopped"
             raise MethodFailure(self._stopped) from None
         self.opened += [p for p in reply.get("opened", []) if isinstance(p, str)]
         if not reply.get("ok"):
@@ -260,24 +296,34 @@ class WorkerMethod(SDFMethod):
             self.awake_s = 0.0
 
     def close(self) -> None:
-        """Stop the worker (asked first, then killed with its process group)."""
+        """Stop the worker: asked first, then its whole process group killed (whatever it
+        started in the background dies with it), its private folders removed."""
         process = getattr(self, "_process", None)
-        if process is None or process.poll() is not None:
+        if process is None or getattr(self, "_closed", False):
             return
+        self._closed = True
         try:
-            send(self._out, {"op": "close"}, None, time.monotonic() + 1.0)
-            process.wait(timeout=2.0)
+            if process.poll() is None:
+                send(self._out, {"op": "close"}, None, time.monotonic() + 1.0)
+                process.wait(timeout=2.0)
         except (ChannelClosed, ChannelTimeout, subprocess.TimeoutExpired):
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
+            pass
         finally:
+            try:
+                os.killpg(process.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+            if process.poll() is None:
+                process.wait()
+            self._log.join(timeout=5.0)
             for fd in (self._out, self._in):
                 try:
                     os.close(fd)
                 except OSError:
                     pass
-            if getattr(self, "_kernels", None):
-                shutil.rmtree(self._kernels, ignore_errors=True)
+            for folder in (getattr(self, "_kernels", None), getattr(self, "_scratch", None)):
+                if folder:
+                    shutil.rmtree(folder, ignore_errors=True)
 
     def __enter__(self) -> "WorkerMethod":
         return self
@@ -310,7 +356,9 @@ class WorkerMethod(SDFMethod):
         return None
 
     def _points_call(self, op: str, points: np.ndarray, what: str) -> dict:
-        return self._call({"op": op}, {"points": np.asarray(points, np.float32)}, self.isolation.call_timeout_s, what)[1]
+        per_point = {"query": (1, 4), "query_uncertainty": (2, 8), "gradient": (1, 12)}[op]
+        return self._call({"op": op}, {"points": np.asarray(points, np.float32)}, self.isolation.call_timeout_s, what,
+                          (per_point[0], per_point[1] * len(points)))[1]
 
     def query(self, state, points: np.ndarray) -> np.ndarray:
         return self._points_call("query", points, "query")["values"]

@@ -28,14 +28,17 @@ import numpy as np
 from baselines.base import SDFMethod
 from baselines.registry import make_method
 from benchmark.channel import ChannelClosed, Reader, decode_observation, receive, send
+from benchmark.sandbox import WALL_ENV, landlock_abi, restrict_self, rules_from_env
 from core.errors import UserError
 
 SENSOR_INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
 # Not the method's files: the Python installation, the system, and the private copy of the
 # compiled kernels the harness gives a sandboxed worker (``NUMBA_CACHE_DIR``, benchmark.runner).
+# Nor what the method writes itself into the scratch folder a walled worker gets (``TMPDIR``).
 _SKIPPED_ROOTS = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix, sys.exec_prefix}) + (
     "/proc/", "/dev/", "/sys/", "/etc/", "/usr/share/") + tuple(
-    os.path.realpath(os.environ[k]) + os.sep for k in ("NUMBA_CACHE_DIR",) if os.environ.get(k))
+    os.path.realpath(os.environ[k]) + os.sep for k in ("NUMBA_CACHE_DIR", "TMPDIR") if os.environ.get(k)
+    and WALL_ENV in os.environ)
 NUMBA_CACHE_SUFFIXES = (".nbi", ".nbc")
 
 
@@ -114,7 +117,8 @@ def _describe(method: SDFMethod) -> dict:
     except TypeError:
         source = None
     block = {"name": method.name, "version": str(method.version), "params": method.get_params(),
-             "track": method.track, "inputs": sorted(method.inputs), "parameter_count": method.parameter_count(),
+             "track": method.track, "inputs": sorted(method.inputs),
+             "requires": sorted(getattr(method, "requires", ())), "parameter_count": method.parameter_count(),
              "device": method.device, "training_data": method.training_data(),
              "source": os.path.realpath(source) if source else None,
              "gradient": "central differences" if type(method).gradient is SDFMethod.gradient else "own"}
@@ -154,10 +158,26 @@ def _answer(method: SDFMethod, op: str, header: dict, arrays: dict, state):
     raise ValueError(f"unknown call {op!r}")
 
 
+def _wall() -> list[str]:
+    """Restrict this process with Landlock as the harness asked (:data:`benchmark.sandbox.WALL_ENV`),
+    before any of the method's code is imported: the walls it now stands behind. Where the
+    harness requires it (``landlock`` isolation) and the kernel cannot, the worker stops."""
+    rules = rules_from_env()
+    if rules is None:
+        return []
+    try:
+        return [f"landlock (ABI {restrict_self(rules)})"]
+    except (OSError, ImportError) as exc:
+        if rules.get("required"):
+            raise SystemExit(f"the worker could not restrict itself with Landlock ({exc})")
+        return [f"no landlock (ABI {landlock_abi()}: {exc})"]
+
+
 def serve(fd_in: int, fd_out: int) -> None:
-    """Build the method the first message names, then answer calls until ``close``."""
+    """Restrict itself, build the method the first message names, then answer calls until ``close``."""
     opened = OpenedFiles()
     os.set_blocking(fd_in, False)
+    walls = _wall()
     reader = Reader(fd_in)
     header, _ = receive(reader)
     try:
@@ -169,7 +189,7 @@ def serve(fd_in: int, fd_out: int) -> None:
         traceback.print_exc()
         send(fd_out, {"ok": False, "error": f"building it raised {type(exc).__name__}: {exc}", "opened": opened.take()})
         return
-    send(fd_out, {"ok": True, "method": _describe(method), "opened": opened.take()})
+    send(fd_out, {"ok": True, "method": _describe(method), "walls": walls, "opened": opened.take()})
     state, awake_s = None, 0.0
     while True:
         try:

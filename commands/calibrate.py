@@ -7,6 +7,7 @@ from pathlib import Path
 
 from commands.options import frame_options, method_names, method_options, parse_params
 from core.errors import UserError
+from core.files import file_name
 from generators.sensors.profiles import PROFILES
 
 NAME = "calibrate"
@@ -31,7 +32,7 @@ def run(args) -> int:
     from benchmark.calibration_record import CalibrationProtocol, load_splits, run_calibration, write_calibration
     from benchmark.report import calibration_table
 
-    names = method_names(args.method)
+    names = method_names(args.method, args.observation)
     params = parse_params(args.param or [], names)
     if not 0 < args.alpha < 1:
         raise UserError(f"--alpha {args.alpha}: give a rate between 0 and 1, e.g. 0.01")
@@ -47,7 +48,7 @@ def run(args) -> int:
             print(f"{name}: {len(val.sample_ids)} val + {len(test.sample_ids)} test frames x {protocol.queries} "
                   f"queries, observed by {args.observation}", file=sys.stderr)
         record, predictions = run_calibration(name, val, test, protocol, params.get(name), progress=not args.quiet)
-        path = out if out.suffix == ".json" else out / f"{name.replace(':', '_').replace('/', '_')}.json"
+        path = out if out.suffix == ".json" else out / file_name(name)
         records.append(write_calibration(path, record, predictions, val, test))
         if not args.quiet:
             print(f"wrote {path}", file=sys.stderr)

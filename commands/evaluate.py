@@ -20,7 +20,11 @@ def add_arguments(parser) -> None:
     parser.add_argument("--method", required=True,
                         help=f"a method name ({', '.join(BUILTIN)} or a plugin's), a comma list, 'all', 'sensor' (every "
                              "sensor-track method), or module:Class")
-    parser.add_argument("--data", required=True, help="dataset directory DIR/<dataset>/<version>")
+    parser.add_argument("--data", help="the public dataset DIR/<dataset>/<version> whose config the withheld draw "
+                                       "takes (default: the default config of 'generate --dataset synthetic')")
+    parser.add_argument("--public-split", action="store_true",
+                        help="score on --data's own split instead of a withheld draw: the records say 'public split' "
+                             "and are never ranked (for development)")
     parser.add_argument("--split", default="test", help="split to evaluate on (default test)")
     parser.add_argument("--observation", default="ideal",
                         help=f"observation profile the methods see, one of: {', '.join(PROFILES)} (default ideal; "
@@ -36,13 +40,14 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-timing", action="store_true", help="accuracy only")
     parser.add_argument("--jobs", type=int, default=1,
                         help="methods evaluated at once, each in its own process (with --no-timing only; default 1)")
-    parser.add_argument("--out", required=True, help="RESULT.json for one method; a directory for several")
-    parser.add_argument("--fresh-seed", action="store_true",
-                        help="score on a test split generated now, from --data's config and a seed drawn now (new "
-                             "procedural subjects and motions; the records name the seed): the generalisation gap")
-    parser.add_argument("--fresh-sequences", type=int, default=8, help="sequences of the fresh draw (default 8)")
-    parser.add_argument("--fresh-dir", default="data/fresh",
-                        help="where the fresh draw's dataset is kept, as FRESH_DIR/seed-S/ (default data/fresh)")
+    parser.add_argument("--out", default="results",
+                        help="a directory (DIR/<method>.json), or RESULT.json for one method (default results)")
+    parser.add_argument("--draw-sequences", type=int, default=8,
+                        help="sequences of a withheld procedural draw (default 8; recorded takes: the public test takes)")
+    parser.add_argument("--workers", type=int, default=1, help="processes generating a withheld draw (default 1)")
+    parser.add_argument("--draw-dir", default="data/draws",
+                        help="where withheld draws are generated, as DRAW_DIR/seed-S/ (default data/draws; no method "
+                             "sees it)")
     parser.add_argument("--predictions",
                         help="score SDF values computed outside the suite: a .npy (frames, queries) in the order of "
                              "--queries-file (python cli.py export-queries writes it); --method names the method; "
@@ -59,14 +64,17 @@ def run(args) -> int:
     if args.predictions or args.queries_file:
         return _offline(args)
     from benchmark.evaluate import EvalConfig, evaluate_methods
+    from benchmark.fresh_draw import public_block, sealed
     from benchmark.records import write_result
     from benchmark.report import accuracy_table, timing_table
     from benchmark.runner import close_method, open_method
+    from benchmark.timing import MIN_RUNS
+    from core.files import file_name
     from dataset.frames import load_eval_set
-    from dataset.reader import Dataset
+    from dataset.reader import Dataset, read_card
     from pictures.method_slices import slice_probe
 
-    names = method_names(args.method)
+    names = method_names(args.method, args.observation)
     params = parse_params(args.param or [], names)
     if args.device == "cuda":
         import torch
@@ -75,49 +83,58 @@ def run(args) -> int:
             raise UserError("--device cuda: no CUDA GPU is visible to torch (torch.cuda.is_available() is False); "
                             "use --device cpu")
     out = Path(args.out)
-    several = len(names) > 1
-    if several and (out.suffix == ".json" or (out.exists() and not out.is_dir())):
-        raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written)")
-    if not several and out.is_dir():
-        raise UserError(f"--out {out} is a directory: with one method --out is the record's file, e.g. {out}/NAME.json")
+    several = len(names) > 1 or out.suffix != ".json"
+    if (len(names) > 1 and out.suffix == ".json") or (out.exists() and not out.is_dir() and out.suffix != ".json"):
+        raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written); "
+                        "RESULT.json names one method's record")
+    if out.suffix == ".json" and out.is_dir():
+        raise UserError(f"--out {out} is a directory: give a record's file (NAME.json) or a folder without .json")
     sizes = parse_sizes(args.sizes)
     results_dir = out if several else out.parent
     results_dir.mkdir(parents=True, exist_ok=True)
-    hidden = (Path(args.data).resolve().parent, results_dir.resolve())
-    if args.fresh_seed:
-        Path(args.fresh_dir).mkdir(parents=True, exist_ok=True)
-        hidden += (Path(args.fresh_dir).resolve(),)
+    draw_dir = Path(args.draw_dir)
+    if args.public_split and not args.data:
+        raise UserError("--public-split scores on a public dataset's split: give it with --data")
+    if args.split != "test" and not args.public_split:
+        raise UserError(f"--split {args.split}: a withheld draw is a test split; add --public-split to score on "
+                        f"--data's {args.split} split (never ranked)")
+    timing = not args.no_timing and bool(sizes)
+    if timing and args.frames < args.warmup + MIN_RUNS:
+        raise UserError(f"timing shows each frame once: it needs at least --warmup + {MIN_RUNS} = "
+                        f"{args.warmup + MIN_RUNS} --frames, got {args.frames} (or --no-timing)")
+    hidden = (results_dir.resolve(), draw_dir.resolve()) + ((Path(args.data).resolve().parent,) if args.data else ())
     isolation = isolation_from(args, hidden=hidden, log_dir=results_dir)
-    if not several:  # one method: a bad name or parameter is the user's error, found before any data is read
-        close_method(open_method(names[0], params.get(names[0]), args.device, isolation))
-    draw = None
-    if args.fresh_seed:
-        args.data, draw = _fresh_draw(args)
+    for name in names:  # every method built before the draw exists; a bad name or parameter stops here
+        close_method(open_method(name, params.get(name), args.device, isolation))
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
-                        budget_s=args.time_budget or None, timing=not args.no_timing and bool(sizes),
-                        isolation=isolation, jobs=args.jobs)
-    data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
+                        budget_s=args.time_budget or None, timing=timing, isolation=isolation, jobs=args.jobs)
+    if args.public_split:
+        data_root, draw, seed = Path(args.data), public_block(read_card(Path(args.data))), None
+    else:
+        data_root, draw, seed = _withheld_draw(args, draw_dir)
+    data = load_eval_set(data_root, split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
                          observation=args.observation)
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    probe = slice_probe(Dataset(Path(args.data)), args.observation)
+    probe = slice_probe(Dataset(data_root), args.observation)
 
     def path_of(name: str) -> Path:
-        return out / f"{name.replace(':', '_').replace('/', '_')}.json" if several else out
+        return out / file_name(name) if several else out
 
-    def save(result) -> None:  # as each method finishes, so an interrupted run keeps what is done
-        if draw is not None:
-            result.record["draw"] = draw
+    def save(result, block: dict) -> None:  # as each method finishes, so an interrupted run keeps what is done
+        result.record["draw"] = block
         write_result(path_of(result.name), result.record, result.predictions, data, result.probe)
 
-    results = evaluate_methods(names, data, config, params, log=log, on_result=save, probe=probe)
+    results = evaluate_methods(names, data, config, params, log=log, on_result=lambda r: save(r, draw), probe=probe)
+    final = sealed(draw, seed) if seed is not None else draw
     for r in results:
-        if r.record["speedup"]:
-            save(r)  # now with the speed-up over trimesh-gt measured in this run
+        save(r, final)  # scoring has finished: the seed is revealed, and the speed-up over trimesh-gt is in
         if log:
             log(f"wrote {path_of(r.name)}")
     records = [r.record for r in results]
-    if draw is not None:
-        print(f"fresh draw: seed {draw['seed']}, kept in {args.data} (verify its records with --data {args.data})")
+    if seed is not None:
+        print(f"withheld draw: seed {seed}, kept in {data_root} (python cli.py verify regenerates it from a record)")
+    else:
+        print("public split: these records are marked so and never ranked")
     print(f"{data.dataset['name']} {data.dataset['version']} {data.dataset['split']}, observed by "
           f"{data.dataset['observation']}: {len(data.sample_ids)} frames x {data.sdf.shape[1]} queries, seed {args.seed}")
     print(accuracy_table(records))
@@ -127,20 +144,20 @@ def run(args) -> int:
     return 0 if all(r.ok for r in results) else 1
 
 
-def _fresh_draw(args) -> tuple[str, dict]:
-    """Generate the fresh test split beside ``--data``; its folder and the records' ``draw``."""
-    from benchmark.fresh_draw import draw_block, fresh_config, fresh_seed
-    from dataset.reader import read_card
+def _withheld_draw(args, draw_dir: Path) -> tuple[Path, dict, int]:
+    """Generate the withheld test draw beside ``--data`` (or the default config): its folder, the
+    records' ``draw`` block (without the seed) and the seed, drawn now from the OS."""
+    from benchmark.fresh_draw import default_public, draw_block, fresh_config, fresh_seed
+    from dataset.reader import read_card, require_valid
     from generators.pipeline import generate
 
-    if args.split != "test":
-        raise UserError("--fresh-seed draws a test split; leave --split at test")
-    public = read_card(Path(args.data))
+    public = read_card(require_valid(Path(args.data))) if args.data else default_public()
     seed = fresh_seed(public["config"]["seed"])
-    config = fresh_config(public, seed, args.fresh_sequences)
-    print(f"fresh draw: generating {config.sequences} sequences from seed {seed}", file=sys.stderr)
-    report = generate(config, Path(args.fresh_dir) / f"seed-{seed}", workers=1, progress=not args.quiet)
-    return str(report.path), draw_block(seed, public)
+    config = fresh_config(public, seed, args.draw_sequences)
+    print(f"withheld draw: generating a test split beside {public['name']} {public['version']} (its seed is revealed "
+          "in the records once scoring has finished)", file=sys.stderr)
+    report = generate(config, draw_dir / f"seed-{seed}", workers=args.workers, progress=not args.quiet)
+    return report.path, draw_block(config, public), seed
 
 
 def _offline(args) -> int:

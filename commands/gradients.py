@@ -27,7 +27,7 @@ def run(args) -> int:
     from benchmark.gradients import GradientConfig, gradient_table, run_gradients, write_gradients
     from dataset.frames import load_eval_set
 
-    names = method_names(args.method)
+    names = method_names(args.method, args.observation)
     params = parse_params(args.param or [], names)
     data = load_eval_set(Path(args.data), split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
                          observation=args.observation)

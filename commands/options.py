@@ -80,29 +80,52 @@ def parse_params(pairs: list[str], names: list[str]) -> dict[str, dict[str, str]
     return out
 
 
-def method_names(text: str) -> list[str]:
+def method_names(text: str, observation: str | None = None) -> list[str]:
     """``--method``: names, comma-separated, where ``all`` stands for every registered method and
-    ``sensor`` for every sensor-track one (each name once, in the order given)."""
+    ``sensor`` for every sensor-track one (each name once, in the order given). With
+    ``observation`` (a profile's name), ``all`` and ``sensor`` stand only for the methods that
+    can run under it (a method that requires cameras cannot under ``ideal``); the others are
+    named in one line on stderr. A method named explicitly is always kept."""
     names: list[str] = []
+    left_out: list[str] = []
+    gives = _profile_gives(observation)
     for item in (n for n in text.split(",") if n):
         if item in ("all", "sensor"):
-            names += [n for n in available() if item == "all" or _track(n) == "sensor"]
+            for n in available():
+                track, requires = _facts(n)
+                if item == "sensor" and track != "sensor":
+                    continue
+                (names if requires <= gives else left_out).append(n)
         else:
             names.append(item)
+    if left_out:
+        print(f"not applicable under {observation}: {', '.join(dict.fromkeys(left_out))} (they need cameras; "
+              "use a camera profile such as --observation tof-1)", file=sys.stderr)
     if not names:
         raise UserError("--method is empty; give a name, a comma list, 'all' or 'sensor'")
     return list(dict.fromkeys(names))
 
 
-def _track(name: str) -> str:
-    """A method's track: a built-in's from its class, a plugin's asked of it in its own process
-    (plugin code is never imported into the harness)."""
+def _profile_gives(observation: str | None) -> frozenset[str]:
+    """The inputs a profile gives (every input when ``None``: nothing is left out)."""
+    from core.types import INPUTS
+    from generators.sensors.profiles import PROFILES
+
+    if observation is None or observation not in PROFILES:
+        return INPUTS
+    return INPUTS if PROFILES[observation].cameras else INPUTS - {"cameras"}
+
+
+def _facts(name: str) -> tuple[str, frozenset[str]]:
+    """A method's track and ``requires``: a built-in's from its class, a plugin's asked of it in
+    its own process (plugin code is never imported into the harness)."""
     if name in BUILTIN:
-        return "oracle" if "mesh" in load_class(BUILTIN[name]).inputs else "sensor"
+        cls = load_class(BUILTIN[name])
+        return ("oracle" if "mesh" in cls.inputs else "sensor"), frozenset(cls.requires)
     from benchmark.runner import Isolation, WorkerMethod, default_isolation
 
     with WorkerMethod(name, None, "cpu", Isolation(default_isolation())) as method:
-        return method.track
+        return method.track, method.requires
 
 
 def isolation_options(parser: argparse.ArgumentParser) -> None:

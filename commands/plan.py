@@ -46,7 +46,7 @@ def run(args) -> int:
     from benchmark.planning.execute import PlanningConfig
     from benchmark.planning.run import planning_table, run_planning, write_record
 
-    names = method_names(args.method)
+    names = method_names(args.method, args.observation)
     if not 0 < args.alpha < 1:
         raise UserError(f"--alpha {args.alpha}: give a violation rate between 0 and 1, e.g. 0.01")
     if args.scenes < 1:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from commands.options import isolation_from, isolation_options, method_names, method_options, parse_params
 from core.errors import UserError
+from core.files import file_name
 from generators.sensors.profiles import PROFILES
 
 NAME = "stream"
@@ -88,4 +89,4 @@ def _run(args, out: Path) -> None:
                                                         args.seed)
             if record["status"] != "ok":
                 log(f"{name}: FAILED: {record['error']}")
-            write_checked(out / profile / f"{name.replace(':', '_').replace('/', '_')}.json", record, "stream_result")
+            write_checked(out / profile / file_name(name), record, "stream_result")

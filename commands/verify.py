@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
+
+from core.errors import UserError
 
 NAME = "verify"
 HELP = "recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)"
@@ -11,10 +14,34 @@ HELP = "recompute a result record's metrics from its predictions and dataset (ex
 
 def add_arguments(parser) -> None:
     parser.add_argument("records", nargs="+", help="result record JSON files")
-    parser.add_argument("--data", required=True, help="the dataset directory DIR/<dataset>/<version> they were measured on")
+    parser.add_argument("--data", nargs="+", default=[],
+                        help="dataset directories DIR/<dataset>/<version> (or folders of draws) the records were "
+                             "measured on; a record's withheld draw not found there is looked for in --draw-dir and "
+                             "otherwise generated again from the record")
+    parser.add_argument("--draw-dir", default="data/draws", help="where withheld draws are kept (default data/draws)")
     parser.add_argument("--rerun", action="store_true",
-                        help="also run each record's method again (in its own sandboxed process) on a sample of its "
-                             "frames, timed next to trimesh-gt here, and flag predictions or speed-ups not reproduced")
+                        help="also run each record's method again (in its own sandboxed process) on a quarter of its "
+                             "frames drawn now, timed next to trimesh-gt here, and flag predictions or speed-ups not "
+                             "reproduced")
+
+
+def dataset_of(record: dict, given: list[Path], draw_dir: Path) -> Path:
+    """The dataset a record was scored on: among ``given`` (by content hash), else its withheld
+    draw in ``draw_dir``, else that draw generated again from the record's ``draw`` block."""
+    from benchmark.fresh_draw import ranked_draw, regenerate
+    from leaderboard.build import datasets_by_hash
+
+    roots = [*given, *([draw_dir] if any(draw_dir.glob("seed-*/*/*/dataset.json")) else [])]
+    found = datasets_by_hash(roots).get(record["dataset"]["content_hash"])
+    if found is not None:
+        return found
+    if ranked_draw(record) and record["draw"].get("config"):
+        seed = record["draw"]["seed"]
+        print(f"generating the withheld draw of seed {seed} again from the record into {draw_dir}", file=sys.stderr)
+        return regenerate(record["draw"], draw_dir / f"seed-{seed}")
+    ds = record["dataset"]
+    raise UserError(f"the dataset of this record, {ds['name']} {ds['version']} ({ds['content_hash'][:12]}), is not "
+                    "among --data and the record names no withheld draw to generate: give it with --data")
 
 
 def run(args) -> int:
@@ -23,9 +50,14 @@ def run(args) -> int:
 
     failed = 0
     for path in args.records:
-        checked = verify_record(Path(path), Path(args.data))
+        try:
+            record = json.loads(Path(path).read_text())
+            data = dataset_of(record, [Path(d) for d in args.data], Path(args.draw_dir))
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise UserError(f"{path}: not a readable result record ({exc})") from None
+        checked = verify_record(Path(path), data)
         if checked.ok and args.rerun:
-            again = rerun_record(Path(path), checked.record, Path(args.data))
+            again = rerun_record(Path(path), checked.record, data)
             checked.problems.extend(again.problems)
             if again.ok:
                 speed = again.speedup or {}
@@ -34,7 +66,7 @@ def run(args) -> int:
                           f", speed-up {speed['measured']:.1f}x (record {speed['claimed']:.1f}x)"
                           if speed.get("measured") else ""))
         if checked.ok:
-            print(f"{path}: verified (every metric recomputed from its predictions and {args.data})")
+            print(f"{path}: verified (every metric recomputed from its predictions and {data})")
         else:
             failed += 1
             print(f"{path}: does not verify", file=sys.stderr)

@@ -60,6 +60,12 @@ def npy_bytes(array: np.ndarray) -> bytes:
     return member.getvalue()
 
 
+def file_name(name: str, suffix: str = ".json") -> str:
+    """The file a method's record (or log) of ``name`` goes to: ``module:Class`` and paths made one
+    safe name (``:`` and ``/`` become ``_``)."""
+    return name.replace(":", "_").replace("/", "_") + suffix
+
+
 def json_bytes(obj: dict) -> bytes:
     """Pretty JSON, keys sorted."""
     return (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode()

@@ -15,7 +15,7 @@ from core.types import IDEAL
 from dataset.leakage import LeakageReport, leakage_report
 from generators.bodies import BODY_LICENCES
 from generators.card import MOTION_LICENCES, QUERY_ARRAYS, query_counts, shard_statistics
-from generators.identity import content_hash
+from generators.identity import content_hash, manifest_digest
 from generators.sensors.profiles import PROFILES
 from schemas import load_schema
 
@@ -76,6 +76,8 @@ def validate_dataset(root: Path) -> list[str]:
         manifest = pq.read_table(manifest_path)
     except Exception as exc:  # pyarrow raises several types for unreadable files
         return problems + [f"manifest.parquet: unreadable ({exc})"]
+    if "manifest_content_sha256" in card and manifest_digest(manifest) != card["manifest_content_sha256"]:
+        problems.append("manifest.parquet: its content differs from the card's manifest_content_sha256 (edited)")
     problems += _check_manifest(manifest, card)
     rows = manifest.to_pydict()
     per_shard: dict[str, int] = {}

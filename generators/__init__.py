@@ -39,7 +39,7 @@ PROTOCOL_HISTORY: tuple[tuple[str, frozenset[str] | None, str], ...] = (
      "each shape variant fixed for its take, queries drawn per frame); the stored arrays of a set without it are "
      "unchanged"),
 )
-GENERATOR_VERSION = "0.8.0"
+GENERATOR_VERSION = "0.9.0"
 
 
 def protocol_version(dataset: str) -> str:

@@ -18,7 +18,7 @@ from core.errors import UserError
 from generators.bodies.anny_body import DEFAULT_CACHE
 from generators.bodies.smplh_body import model_files
 
-INSTALL = "pip install torch==2.13.0 -e '.[dev]'"
+INSTALL = "make install (pip install --require-hashes -r requirements.lock, then pip install --no-deps -e .)"
 
 
 @dataclass(frozen=True)

@@ -12,6 +12,7 @@ whatever the worker count.
 from __future__ import annotations
 
 import errno
+import io
 import json
 import sys
 import time
@@ -21,6 +22,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+import pyarrow.parquet as pq
 
 from core.errors import UserError
 from core.files import json_bytes, npy_bytes, npz_bytes, parquet_bytes
@@ -30,7 +32,7 @@ from generators.bodies import load_body_model
 from generators.card import MOTION_LICENCES, QUERY_ARRAYS, query_counts, shard_statistics
 from generators.executors import Executor, run_tasks
 from generators.ground_truth import check_closed, check_outward
-from generators.identity import content_hash
+from generators.identity import content_hash, manifest_digest
 from generators.plan import GenerateConfig, Plan, SampleSpec, empty_splits, make_plan
 from generators.sensors.profiles import PROFILES
 from generators.shard_builder import build_shard, worker_body
@@ -186,10 +188,11 @@ def generate(config: GenerateConfig, out: Path | str, workers: int = 1, progress
         root.remove_temporaries("shards")             # left by a task whose worker died mid-write
         shard_hashes = {f"shards/{n}.npz": root.sha256(f"shards/{n}.npz") for n in plan.shards}
         params = _pose_parameters(plan)
-        root.write_bytes("manifest.parquet", parquet_bytes(_manifest(plan, params)))
+        manifest = parquet_bytes(_manifest(plan, params))
+        root.write_bytes("manifest.parquet", manifest)
         stats = shard_statistics(query_counts(*Shard(root.read_bytes(f"shards/{n}.npz"), n).arrays(QUERY_ARRAYS).values())
                                  for n in plan.shards)
-        card = _card(config, body, plan, shard_hashes, stats, root)
+        card = _card(config, body, plan, shard_hashes, stats, root, manifest_digest(pq.read_table(io.BytesIO(manifest))))
         root.write_bytes("dataset.json", json_bytes(card))
     except OSError as exc:
         if exc.errno == errno.ENOSPC:
@@ -224,7 +227,7 @@ def _pose_parameters(plan: Plan) -> dict[str, np.ndarray]:
     return {"poses": poses, "trans": trans}
 
 
-def _card(config, body, plan: Plan, shard_hashes: dict, stats: dict, root: Storage) -> dict:
+def _card(config, body, plan: Plan, shard_hashes: dict, stats: dict, root: Storage, manifest_digest_value: str) -> dict:
     counts = {}
     for split in SPLITS:
         specs = [s for s in plan.samples if s.split == split]
@@ -246,6 +249,7 @@ def _card(config, body, plan: Plan, shard_hashes: dict, stats: dict, root: Stora
         "shards": shard_hashes,
         "faces_sha256": root.sha256("faces.npy"),
         "manifest_sha256": root.sha256("manifest.parquet"),
+        "manifest_content_sha256": manifest_digest_value,
         "observations": {name: PROFILES[name].to_dict() for name in config.observations},
         "statistics": stats,
         "conventions": {"units": "metres", "frame": "world, z up, floor at z = 0",

@@ -69,6 +69,9 @@ class GenerateConfig:
     that many consecutive frames at :data:`STREAM_FPS` (the whole clip if it is shorter) from a
     seeded start, each of the ``variants`` shape variants fixed for the whole take, queries
     drawn per frame; it replaces ``frames_per_sequence`` and ``total_frames``.
+    ``split_seed``, when set, assigns the splits in place of ``seed`` (a withheld draw of
+    recorded takes keeps the public dataset's split of its takes and draws everything else
+    anew), and ``only_split``, when set, makes that split's samples alone.
     """
 
     dataset: str = "synthetic"
@@ -89,6 +92,8 @@ class GenerateConfig:
     split_by: str | None = None
     observations: tuple[str, ...] = tuple(PROFILES)
     stream_frames: int | None = None
+    split_seed: int | None = None
+    only_split: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "observations", parse_profiles(self.observations))
@@ -125,6 +130,8 @@ class GenerateConfig:
             raise UserError(f"--total-frames must be at least 1, got {self.total_frames}")
         if self.seed < 0:
             raise UserError(f"--seed must be a non-negative integer, got {self.seed}")
+        if self.only_split not in (None, *SPLITS):
+            raise UserError(f"only_split must be one of {', '.join(SPLITS)}, got {self.only_split!r}")
         ratios = self.split_ratios
         if len(ratios) != 3 or not all(math.isfinite(r) and r >= 0 for r in ratios) or abs(sum(ratios) - 1) > 1e-9:
             raise UserError(f"split ratios must be 3 non-negative numbers adding up to 1, got {self.split_ratios}")
@@ -133,7 +140,8 @@ class GenerateConfig:
         d = asdict(self)
         d["split_ratios"] = list(self.split_ratios)
         d["observations"] = list(self.observations)
-        for key in ("mocap_dir", "amass_dir", "smplh_dir", "total_frames", "stream_frames"):   # unset: the same config (and card) as before these sources
+        for key in ("mocap_dir", "amass_dir", "smplh_dir", "total_frames", "stream_frames", "split_seed",
+                    "only_split"):   # unset: the same config (and card) as before these options
             if d[key] is None:
                 del d[key]
         return d
@@ -254,12 +262,13 @@ def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
     usable = sum(m is not None for m in motions)
     per_sequence = config.frames_per_sequence if config.total_frames is None else -(-config.total_frames // usable)
     used = [m for m in motions if m is not None]
-    splits = assign_splits([m.sequence_id for m in used], config.split_ratios, config.seed,
+    splits = assign_splits([m.sequence_id for m in used], config.split_ratios,
+                           config.seed if config.split_seed is None else config.split_seed,
                            {m.sequence_id: m.subject_id for m in used} if config.split_by == "subject" else None)
     subject_shapes: dict[str, np.ndarray] = {}
     by_split: dict[str, list[SampleSpec]] = {s: [] for s in SPLITS}
     for index, motion in enumerate(motions):
-        if motion is None:
+        if motion is None or config.only_split not in (None, splits[motion.sequence_id]):
             continue
         key = motion.sequence_id if body.uses_motion_shape else motion.subject_id
         if key not in subject_shapes:

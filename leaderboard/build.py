@@ -15,7 +15,7 @@ from core.files import atomic_write
 from dataset.frames import EvalSet, load_eval_set
 from leaderboard.render import groups, margin_latency, markdown, page
 from leaderboard.rerun import rerun_record
-from leaderboard.verify import read_record, verify_record
+from leaderboard.verify import read_record, seal_problems, verify_record
 from pictures.board import board_plots, margin_latency_plot
 from pictures.method_slices import dataset_of, method_slices
 
@@ -50,12 +50,17 @@ def record_files(results: Path) -> list[Path]:
 
 
 def datasets_by_hash(data_dirs: list[Path]) -> dict[str, Path]:
+    """Each dataset given, by content hash: a dataset directory, or a folder of withheld draws
+    (``evaluate --draw-dir``: every ``seed-S/<dataset>/<version>`` in it)."""
     found = {}
     for d in data_dirs:
         card = Path(d) / "dataset.json"
-        if not card.exists():
-            raise UserError(f"--data {d} is not a dataset directory (no dataset.json); give DIR/<dataset>/<version>")
-        found[json.loads(card.read_text())["content_hash"]] = Path(d)
+        cards = [card] if card.exists() else sorted(Path(d).glob("seed-*/*/*/dataset.json"))
+        if not cards:
+            raise UserError(f"--data {d} is not a dataset directory (no dataset.json) nor a folder of draws "
+                            "(seed-S/<dataset>/<version>); give DIR/<dataset>/<version>")
+        for c in cards:
+            found[json.loads(c.read_text())["content_hash"]] = c.parent
     return found
 
 
@@ -97,6 +102,9 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
             built.skipped.append((path, "; ".join(problems[:3])))
             continue
         kind = record.get("kind")
+        if seal_problems(record):
+            built.skipped.append((path, seal_problems(record)[0]))
+            continue
         if kind in ("planning", "gradients"):   # no predictions to recompute: schema-checked, shown as measured
             studies[kind].append(record)
             built.rendered.append(path)

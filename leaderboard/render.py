@@ -13,10 +13,13 @@ import html
 from dataclasses import dataclass
 from pathlib import Path
 
+from benchmark.fresh_draw import DRAW_KINDS, ranked_draw
 from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
 from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
 from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibration_rows, calibration_warnings, ci_text,
                               code_span, markdown_table, plain_text, ranking_marks)
+from benchmark.sandbox import RANKED_ISOLATIONS
+from benchmark.signature import seal_of
 from benchmark.timing import UNSTEADY_MEANING, timed_text
 from core.metrics import APPROACH_SPEEDS_M_S, separation_cost
 from generators.sensors.profiles import PROFILES
@@ -41,6 +44,7 @@ class Group:
     hardware: str
     records: list[dict]
     slug: str             # file-name stem of its plots: "<dataset>-<version>-<hash8>-<k>"
+    ranked: bool = True   # its records are ranked (:func:`not_ranked`), or shown under "Not ranked"
 
 
 def hardware(record: dict) -> str:
@@ -118,15 +122,34 @@ def robustness(records: list[dict]) -> list[tuple[str, list[str], list[list[str]
     return out
 
 
+NOT_RANKED_NOTE = ("Verified, and not ranked: a ranked record was scored on a withheld draw (a test split generated "
+                   "after its methods were built, from a seed drawn then and revealed in the record once scoring had "
+                   "finished), in a sandbox (`sandbox` or `landlock`), and is signed by this harness or was re-run "
+                   "here. Each table below says which of these its records lack.")
+
+
+def not_ranked(record: dict) -> str | None:
+    """Why a verified record is not ranked (``None``: it is): the policy of the board, in one place."""
+    why = []
+    if not ranked_draw(record):
+        why.append("public split" if (record.get("draw") or {}).get("kind") != "withheld" else "draw not sealed")
+    if (record.get("isolation") or {}).get("mode") not in RANKED_ISOLATIONS:
+        why.append("not sandboxed")
+    if seal_of(record) != "signed" and "rerun" not in record:
+        why.append("not signed by this harness nor re-run here")
+    return ", ".join(why) or None
+
+
 def groups(records: list[dict]) -> list[Group]:
-    keyed: dict[tuple[str, str], list[dict]] = {}
+    """The records by dataset and machine, ranked groups first; a group's records all ranked or all not, for one reason."""
+    keyed: dict[tuple, list[dict]] = {}
     for r in records:
-        keyed.setdefault((dataset_label(r), hardware(r)), []).append(r)
+        keyed.setdefault((not_ranked(r) or "", dataset_label(r), hardware(r)), []).append(r)
     out = []
-    for k, ((d, h), rs) in enumerate(sorted(keyed.items())):
+    for k, ((why, d, h), rs) in enumerate(sorted(keyed.items())):
         ds = rs[0]["dataset"]
-        out.append(Group(d, h, sorted(rs, key=lambda r: r["metrics"]["overall"]["mae"]),
-                         f"{ds['name']}-{ds['version']}-{ds['content_hash'][:8]}-{k}"))
+        out.append(Group(f"Not ranked ({why}): {d}" if why else d, h, sorted(rs, key=lambda r: r["metrics"]["overall"]["mae"]),
+                         f"{ds['name']}-{ds['version']}-{ds['content_hash'][:8]}-{k}", not why))
     return out
 
 
@@ -138,8 +161,8 @@ ROBUSTNESS_NOTE = ("Each cell: MAE m / sign accuracy % / missed contacts % of on
 
 
 GENERALISATION_NOTE = ("The generalisation gap: each method's MAE m [95% CI] on the public test split, on a fresh "
-                       "draw (`evaluate --fresh-seed`: a test split generated at evaluation time from a seed that "
-                       "existed nowhere before, new procedural subjects and motions; the seed is in the record) and "
+                       "draw (`evaluate`'s withheld draw: a test split generated after the methods were built from a seed "
+                       "that existed nowhere before, new procedural subjects and motions; the seed is in the record) and "
                        "on recorded human motion (datasets built from the real CMU and HDM05 takes in "
                        "`tests/data/mocap`), under the same observation profile, and the ratio of each to the public "
                        "MAE. A recorded-motion dataset of one take has one sequence, so its interval is that "
@@ -147,21 +170,25 @@ GENERALISATION_NOTE = ("The generalisation gap: each method's MAE m [95% CI] on 
 PUBLIC_DATASET = "synthetic"
 
 
+def _drawn(record: dict) -> bool:
+    return (record.get("draw") or {}).get("kind") in DRAW_KINDS
+
+
 def generalisation(records: list[dict]) -> list[tuple[str, tuple[str, ...], list[list[str]]]]:
     """Per public procedural split and observation profile with a fresh draw or a recorded-motion
     dataset beside it: ``(label, columns, rows)``, one row per method scored on the public split
     and on at least one of the others (see :data:`GENERALISATION_NOTE`)."""
-    fresh = [r for r in records if (r.get("draw") or {}).get("kind") == "fresh"]
+    fresh = [r for r in records if (r.get("draw") or {}).get("kind") in DRAW_KINDS]
     real = [r for r in records if r["dataset"]["name"] != PUBLIC_DATASET]
     real_names = sorted({r["dataset"]["name"] for r in real})
     out = []
     public_keys = sorted({(split_label(r), observation_of(r), r["dataset"]["content_hash"]) for r in records
-                          if "draw" not in r and r["dataset"]["name"] == PUBLIC_DATASET})
+                          if not _drawn(r) and r["dataset"]["name"] == PUBLIC_DATASET})
     for label, profile, content_hash in public_keys:
         def first(rs: list[dict], name: str) -> dict | None:
             return next((r for r in rs if r["method"]["name"] == name and observation_of(r) == profile), None)
 
-        public = [r for r in records if split_label(r) == label and observation_of(r) == profile and "draw" not in r]
+        public = [r for r in records if split_label(r) == label and observation_of(r) == profile and not _drawn(r)]
         beside = [r for r in fresh if r["draw"]["public"]["content_hash"] == content_hash]
         rows = []
         for r in sorted(public, key=lambda r: r["metrics"]["overall"]["mae"]):
@@ -428,11 +455,16 @@ def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: 
              "side of the channel; `none`: inside the harness, as every record from before the isolated runner) and "
              "whether `leaderboard --rerun` reproduced the row on this machine (`re-run`) or not (`self-reported`).",
              ""]
-    top = headline([r for g in all_groups for r in g.records], studies)
+    ranked = [r for g in all_groups if g.ranked for r in g.records]
+    top = headline(ranked, studies) if ranked else []
     if top:
         lines += ["## Which method for which camera", "", HEADLINE_NOTE, ""]
         lines += markdown_table(HEADLINE_COLUMNS, top, code_first=False) + [""]
+    if not any(g.ranked for g in all_groups):
+        lines += ["## Ranked", "", "No record here is ranked yet: every one is listed under Not ranked below.", ""]
     for g in all_groups:
+        if not g.ranked and g is next(x for x in all_groups if not x.ranked):
+            lines += ["## Not ranked", "", NOT_RANKED_NOTE, ""]
         for track in TRACKS:
             rs = [r for r in g.records if track_of(r) == track]
             if not rs:
@@ -491,7 +523,8 @@ def page(all_groups: list[Group], plot_files: dict[str, dict[str, str]], skipped
              "th{cursor:pointer;background:#f3f3f3}img{max-width:48%;margin:0.5%}</style></head><body>",
              "<h1>HumanSDF Bench leaderboard</h1><p>Verified records only: every metric recomputed from the stored "
              f"predictions and the dataset. Click a column to sort. {e(UNSTEADY_NOTE)}</p>"]
-    top = headline([r for g in all_groups for r in g.records], studies)
+    ranked = [r for g in all_groups if g.ranked for r in g.records]
+    top = headline(ranked, studies) if ranked else []
     if top:
         parts.append(f"<h2>Which method for which camera</h2><p>{e(HEADLINE_NOTE)}</p>" + _html_table(HEADLINE_COLUMNS, top))
     for g in all_groups:

@@ -20,6 +20,7 @@ import numpy as np
 
 from benchmark.provenance import bound_dataset, changed_files
 from benchmark.records import people, read_predictions
+from benchmark.signature import seal_of
 from benchmark.timing import MIN_RUNS
 from core.errors import UserError
 from core.files import file_sha256
@@ -57,7 +58,24 @@ def read_record(path: Path) -> tuple[dict | None, list[str]]:
     return record, [f"schema: {e}" for e in schema_errors(SCHEMA_OF_KIND.get(kind, "result"), record)]
 
 
+def seal_problems(record: dict) -> list[str]:
+    """A signed record whose signature does not match this harness's key (:mod:`benchmark.signature`)."""
+    if seal_of(record) != "edited":
+        return []
+    return ["the record is not what the harness wrote: its signature does not match this harness's key (edited by "
+            "hand, or written by another machine's harness: evaluate it again here)"]
+
+
 def verify_record(path: Path, data_root: Path, load=load_eval_set) -> Checked:
+    """Verify the record in ``path`` against the dataset in ``data_root`` (:func:`_checked`),
+    and its signature where it has one (:func:`seal_problems`)."""
+    checked = _checked(path, data_root, load)
+    if checked.record is not None and not any(p.startswith("schema:") for p in checked.problems):
+        checked.problems.extend(seal_problems(checked.record))
+    return checked
+
+
+def _checked(path: Path, data_root: Path, load) -> Checked:
     """Verify the record in ``path`` against the dataset in ``data_root`` (its frames read by
     ``load``, :func:`dataset.frames.load_eval_set` or a caller's memo of it)."""
     path = Path(path)

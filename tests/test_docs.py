@@ -6,12 +6,14 @@ from __future__ import annotations
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
+from baselines.registry import BUILTIN
 from generators import protocol_version
 from leaderboard.bench_report import benchmarks_markdown
 
@@ -89,9 +91,14 @@ def test_the_readme_plugin_runs_as_written(small_dataset, tmp_path):
     record = json.loads((out / "my_sdf_SphereCloud.json").read_text())
     assert record["method"]["name"] == "my_sdf:SphereCloud" and record["method"]["track"] == "sensor"
     assert 0 < record["metrics"]["overall"]["mae"] < 0.5
-    v = subprocess.run([sys.executable, str(ROOT / "cli.py"), "verify", str(out / "my_sdf_SphereCloud.json"),
-                        "--data", str(small_dataset)], env=env, capture_output=True, text=True, timeout=600)
+    assert record["draw"]["kind"] == "withheld" and record["draw"]["seed"]        # scored on a withheld draw
+    v = subprocess.run([sys.executable, str(ROOT / "cli.py"), "verify", str(out / "my_sdf_SphereCloud.json")],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
     assert v.returncode == 0, v.stderr
+    shutil.rmtree(tmp_path / "data" / "draws")                                  # the draw gone: made again from the record
+    v = subprocess.run([sys.executable, str(ROOT / "cli.py"), "verify", str(out / "my_sdf_SphereCloud.json")],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert v.returncode == 0 and "generating the withheld draw of seed" in v.stderr, v.stderr
 
 
 def test_the_readme_starts_where_a_newcomer_starts():
@@ -111,3 +118,35 @@ def test_the_paths_a_user_generates_name_the_current_protocol():
     for doc in ("README.md", "docs/cli.md", "docs/methods.md"):
         found = set(re.findall(r"(?:DIR|data)/synthetic/(\d+\.\d+\.\d+)", (ROOT / doc).read_text()))
         assert found == {version}, f"{doc} names synthetic/{sorted(found)}, generate writes {version}"
+
+
+# What the demo test adds to each of the demo's command lines (later flags win): a tiny set and short timing.
+TINY_DEMO = {"generate": ["--sequences", "9", "--frames-per-sequence", "1", "--variants", "2", "--queries", "600",
+                          "--shard-size", "4", "--observations", "ideal", "--quiet"],
+             "evaluate": ["--frames", "4", "--queries", "200", "--sizes", "200", "--warmup", "0", "--runs", "3",
+                          "--draw-sequences", "2", "--quiet"]}
+
+
+def test_make_demo_runs_as_written_on_a_tiny_set(tmp_path):
+    """The demo's own command lines, read from the Makefile, on a tiny set: each exits 0, every
+    method that can run under the demo's profile is evaluated (the others named in one line), and
+    the leaderboard renders every record."""
+    makefile = (ROOT / "Makefile").read_text()
+    recipe = makefile.split("\ndemo: $(PY)\n")[1].split("\n\n")[0].replace("\\\n", " ")
+    variables = {"$(PY)": sys.executable, "$(DEMO_DATA)": str(tmp_path / "synthetic" / protocol_version("synthetic")),
+                 "$(DEMO_OUT)": str(tmp_path), "$(DEMO_TIMING)": "--time-budget 1"}
+    commands = [line.strip() for line in recipe.splitlines() if line.strip() and not line.strip().startswith("@")]
+    assert [c.split()[2] for c in commands] == ["generate", "validate", "show", "evaluate", "leaderboard"]
+    for command in commands:
+        for name, value in variables.items():
+            command = command.replace(name, value)
+        words = command.split()
+        run = subprocess.run([*words, *TINY_DEMO.get(words[2], [])], cwd=ROOT, capture_output=True, text=True)
+        assert run.returncode == 0, (words[2], run.stderr[-2000:])
+        if words[2] == "evaluate":
+            assert "not applicable under ideal: tsdf-fusion" in run.stderr
+    records = sorted(p.stem for p in (tmp_path / "results").glob("*.json"))
+    assert len(records) == len(BUILTIN) - 1 and "tsdf-fusion" not in records
+    board = (tmp_path / "leaderboard" / "LEADERBOARD.md").read_text()
+    assert "Not rendered" not in board
+    assert all(f"`{name}`" in board for name in records)

@@ -20,14 +20,15 @@ def _evaluate(*args) -> subprocess.CompletedProcess:
 def test_a_fresh_draw_is_a_new_test_split_named_by_its_record_and_shown_beside_the_public_one(small_dataset, tmp_path):
     from leaderboard.build import build_leaderboard
 
-    public = _evaluate("--data", str(small_dataset), "--out", str(tmp_path / "results" / "public"))
+    public = _evaluate("--data", str(small_dataset), "--public-split", "--out", str(tmp_path / "results" / "public"))
     assert public.returncode == 0, public.stderr
-    fresh = _evaluate("--data", str(small_dataset), "--fresh-seed", "--fresh-sequences", "3",
-                      "--fresh-dir", str(tmp_path / "fresh"), "--out", str(tmp_path / "results" / "fresh"))
+    assert json.loads((tmp_path / "results" / "public" / "aabb.json").read_text())["draw"]["kind"] == "public split"
+    fresh = _evaluate("--data", str(small_dataset), "--draw-sequences", "3",
+                      "--draw-dir", str(tmp_path / "fresh"), "--out", str(tmp_path / "results" / "fresh"))
     assert fresh.returncode == 0, fresh.stderr
     record = json.loads((tmp_path / "results" / "fresh" / "capsules19.json").read_text())
     draw, card = record["draw"], read_card(small_dataset)
-    assert draw["kind"] == "fresh" and draw["seed"] != card["config"]["seed"]
+    assert draw["kind"] == "withheld" and draw["seed"] != card["config"]["seed"] and "seed" not in draw["config"]
     assert draw["public"]["content_hash"] == card["content_hash"] != record["dataset"]["content_hash"]
     drawn = tmp_path / "fresh" / f"seed-{draw['seed']}" / "synthetic" / card["version"]
     assert read_card(drawn)["config"]["seed"] == draw["seed"] and f"seed {draw['seed']}" in fresh.stdout
@@ -46,11 +47,11 @@ def test_a_fresh_draw_is_a_new_test_split_named_by_its_record_and_shown_beside_t
     assert cells[3] == f"{record['metrics']['overall']['mae'] / public_mae:.2f}"
 
 
-def test_a_fresh_draw_of_recorded_motion_is_refused(tmp_path):
-    import pytest
-
+def test_a_withheld_draw_of_recorded_takes_keeps_the_public_test_takes_and_draws_the_rest_anew():
+    """Recorded motion: the public split of the takes (its seed), the test split alone, a new seed for the rest."""
     from benchmark.fresh_draw import fresh_config
-    from core.errors import UserError
 
-    with pytest.raises(UserError, match="recorded motion"):
-        fresh_config({"name": "cmu-mocap", "config": {}}, 7)
+    config = fresh_config({"name": "cmu-mocap", "config": {"dataset": "cmu-mocap", "seed": 3, "mocap_dir": "takes",
+                                                          "split_ratios": [0.8, 0.1, 0.1]}},
+                          7)
+    assert (config.seed, config.split_seed, config.only_split, config.split_ratios) == (7, 3, "test", (0.8, 0.1, 0.1))

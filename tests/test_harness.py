@@ -19,7 +19,7 @@ from core.metrics import evaluate_predictions
 from dataset.frames import load_eval_set
 
 REPO = Path(__file__).resolve().parent.parent
-FAST = EvalConfig(sizes=(200,), warmup=1, runs=3, budget_s=None)
+FAST = EvalConfig(sizes=(200,), warmup=0, runs=3, budget_s=None)
 
 PLUGIN = textwrap.dedent('''
     import numpy as np
@@ -190,28 +190,31 @@ def test_a_method_that_writes_into_its_inputs_fails_alone(eval_set, plugin):
     np.testing.assert_allclose(results[1].predictions, want, rtol=1e-6)
 
 
-def test_timing_runs_on_other_frames_and_fresh_points(eval_set, plugin):
+def test_timing_shows_each_frame_once_on_fresh_points_and_scores_what_it_timed(eval_set, plugin):
+    """One pass: every frame prepared once (no repeat to memoise), its stored queries asked once
+    (the scored answer) among timed calls on points never asked before, and every timed answer
+    checked against the exact ground truth."""
     import humansdf_test_plugin as mod
 
     mod.Recorder.prepared.clear()
     mod.Recorder.batches.clear()
-    config = EvalConfig(sizes=(300, 700), warmup=2, runs=5, budget_s=None, isolation=Isolation("none"))  # in-process: the test reads the plugin's memory
+    config = EvalConfig(sizes=(300, 700), warmup=1, runs=5, budget_s=None, isolation=Isolation("none"))  # in-process: the test reads the plugin's memory
     record = evaluate_methods(["humansdf_test_plugin:Recorder"], eval_set, config)[0].record
-    timed = mod.Recorder.batches[eval_set.sdf.shape[0]:]              # after the accuracy pass
-    by_size = {n: [(s, b) for s, b in timed if len(b) == n] for n in (300, 700)}
-    assert [len(v) for v in by_size.values()] == [7, 7]               # 2 warm-up + 5 timed each
-    for batches in by_size.values():
-        points = np.concatenate([b for _, b in batches])
-        assert len(np.unique(points, axis=0)) == len(points)          # no point is ever asked twice
-        states = [s for s, _ in batches]
-        assert all(a != b for a, b in zip(states, states[1:]))        # consecutive calls: other frames
+    frames = len(eval_set.sample_ids)
+    assert len(mod.Recorder.prepared) == frames == len(set(mod.Recorder.prepared))
+    by_size = {n: [b for _, b in mod.Recorder.batches if len(b) == n] for n in (300, 700)}
+    assert [len(v) for v in by_size.values()] == [frames, frames]            # 1 warm-up + 3 timed each: one per frame
+    points = np.concatenate([b for _, b in mod.Recorder.batches])
+    assert len(np.unique(points, axis=0)) == len(points)                    # no point is ever asked twice
+    stored = [b for _, b in mod.Recorder.batches if len(b) == eval_set.sdf.shape[1]]
+    assert len(stored) == frames                                            # the scored queries, once per frame
     t = record["timing"]
-    assert t["frames"] == 4 and t["query"]["300"]["frames"] == 4 and t["query"]["300"]["runs"] == 5
-    assert len(t["query"]["700"]["runs_ms"]) == 5 and t["prepare"]["warmup"] == 2
+    assert t["frames"] == frames == 4 and t["query"]["300"]["runs"] == 3 and t["prepare"]["warmup"] == 1
+    assert t["check"]["points"] == 2 * frames * 64 and t["check"]["ok"]      # warm-up answers are checked too
 
 
 def test_the_budget_never_cuts_the_reference_below_three_runs(eval_set):
-    config = EvalConfig(sizes=(200, 400), warmup=10, runs=100, budget_s=1e-9)
+    config = EvalConfig(sizes=(200, 400), warmup=1, runs=100, budget_s=1e-9)
     t = evaluate_methods(["trimesh-gt"], eval_set, config)[0].record["timing"]
     assert [t["query"][n]["runs"] for n in ("200", "400")] == [3, 3] and t["prepare"]["runs"] == 3
     assert t["query"]["200"]["warmup"] == 1
@@ -240,10 +243,9 @@ def test_bad_methods_fail_with_their_frame_and_the_run_goes_on(eval_set, plugin)
     results = evaluate_methods(names, eval_set, FAST)
     errors = [r.record["error"] for r in results[:4]]
     assert [r.ok for r in results] == [False] * 4 + [True]
-    first = eval_set.sample_ids[0]
-    assert f"frame {first}" in errors[0] and "shape (200, 1)" in errors[0]
-    assert f"frame {first}" in errors[1] and "NaN" in errors[1]
-    assert f"frame {first}" in errors[2] and "RuntimeError: boom" in errors[2]
+    named = [e.split("frame ")[1].split(":")[0] for e in errors[:3]]     # the first frame of the run's drawn order
+    assert all(n in eval_set.sample_ids for n in named) and len(set(named)) == 1
+    assert "shape (200, 1)" in errors[0] and "NaN" in errors[1] and "RuntimeError: boom" in errors[2]
     assert "unknown method 'no-such-method'" in errors[3]
     for r in results:
         assert validation_errors(r.record) == []
@@ -299,8 +301,8 @@ def _cli(*args):
 
 def test_cli_evaluate_writes_records_and_table(small_dataset, tmp_path):
     out = tmp_path / "results"
-    r = _cli("evaluate", "--method", "exact-gt,aabb", "--data", str(small_dataset), "--frames", "2", "--queries", "100",
-             "--sizes", "100", "--warmup", "1", "--runs", "3", "--out", str(out), "--quiet")
+    r = _cli("evaluate", "--method", "exact-gt,aabb", "--data", str(small_dataset), "--public-split", "--frames", "4",
+             "--queries", "100", "--sizes", "100", "--warmup", "1", "--runs", "3", "--out", str(out), "--quiet")
     assert r.returncode == 0, r.stderr
     assert "exact-gt" in r.stdout and "aabb" in r.stdout and "prepare ms" in r.stdout
     for name in ("exact-gt", "aabb"):
@@ -312,7 +314,9 @@ def test_cli_evaluate_user_errors_are_one_line(small_dataset, tmp_path):
     cases = [
         (["--method", "nope"], "unknown method 'nope'"),
         (["--method", "aabb", "--param", "size=3"], "has no parameter 'size'"),
-        (["--method", "aabb", "--split", "holdout"], "split 'holdout'"),
+        (["--method", "aabb", "--split", "holdout", "--public-split"], "split 'holdout'"),
+        (["--method", "aabb", "--split", "val"], "a withheld draw is a test split; add --public-split"),
+        (["--method", "aabb", "--frames", "3"], "timing shows each frame once: it needs at least --warmup + 3"),
         (["--method", "aabb", "--queries", "100000"], "--queries must be between"),
         (["--method", "aabb", "--runs", "2"], "--runs must be at least 3"),
         (["--method", "aabb", "--jobs", "2"], "--jobs above 1 needs --no-timing"),
@@ -321,7 +325,9 @@ def test_cli_evaluate_user_errors_are_one_line(small_dataset, tmp_path):
     if not __import__("torch").cuda.is_available():
         cases.append((["--method", "aabb", "--device", "cuda"], "no CUDA GPU"))
     for extra, message in cases:
-        r = _cli("evaluate", "--data", str(small_dataset), "--out", str(tmp_path / "r.json"), "--queries", "100", *extra)
+        public = [] if "--split" in extra or "--frames" in extra else ["--public-split"]
+        r = _cli("evaluate", "--data", str(small_dataset), "--out", str(tmp_path / "r.json"), "--queries", "100",
+                 *public, *extra)
         assert r.returncode == 2, (extra, r.stderr)
         assert message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 

@@ -127,7 +127,7 @@ ADVERSARIES = textwrap.dedent('''
 
 @pytest.fixture(scope="module")
 def eval_set(small_dataset):
-    return load_eval_set(small_dataset, split="test", frames=3, queries=200, seed=0)
+    return load_eval_set(small_dataset, split="test", frames=4, queries=200, seed=0)
 
 
 @pytest.fixture()
@@ -138,7 +138,7 @@ def adversaries(tmp_path, small_dataset, monkeypatch):
     return tmp_path
 
 
-FAST = EvalConfig(sizes=(100,), warmup=1, runs=3, budget_s=None)
+FAST = EvalConfig(sizes=(100,), warmup=0, runs=3, budget_s=None)
 
 
 def _honest_mae(eval_set, isolation="process"):
@@ -194,8 +194,9 @@ def test_a_hung_method_fails_alone_and_names_the_frame(eval_set, adversaries):
 def test_a_printing_method_prints_into_its_log_not_the_tables(small_dataset, adversaries, tmp_path):
     out = tmp_path / "results"
     run = subprocess.run([sys.executable, "cli.py", "evaluate", "--method", "adversaries:Prints,capsules19",
-                          "--data", str(small_dataset), "--frames", "2", "--queries", "100", "--sizes", "100",
-                          "--warmup", "1", "--runs", "3", "--isolation", "process", "--out", str(out), "--quiet"],
+                          "--data", str(small_dataset), "--public-split", "--frames", "4", "--queries", "100",
+                          "--sizes", "100", "--warmup", "1", "--runs", "3", "--isolation", "process", "--out", str(out),
+                          "--quiet"],
                          cwd=REPO, capture_output=True, text=True,
                          env={"PATH": "/usr/bin:/bin", "PYTHONPATH": f"{adversaries}:{REPO}"})
     assert run.returncode == 0, run.stderr
@@ -241,7 +242,7 @@ def timed_records(small_dataset, eval_set, tmp_path_factory):
     from pictures.method_slices import slice_probe
 
     folder = tmp_path_factory.mktemp("timed")
-    config = EvalConfig(sizes=(200,), warmup=1, runs=3, budget_s=None)
+    config = EvalConfig(sizes=(200,), warmup=0, runs=3, budget_s=None)
     probe = slice_probe(Dataset(small_dataset), "ideal", spacing=0.02)   # stored slice answers (trimesh-gt: 2 s)
     for r in evaluate_methods(["trimesh-gt", "capsules19", "skelshell-tof1"], eval_set, config, probe=probe):
         assert r.ok, r.record["error"]
@@ -302,6 +303,7 @@ def test_rerun_reproduces_an_honest_record_and_flags_divided_timing_and_fabricat
         divided["speedup"]["query"][n] = ref["query"][n]["median_ms"] / mine
         divided["speedup"]["prepare_plus_query"][n] = (ref["prepare"]["median_ms"] + ref["query"][n]["median_ms"]) / (
             divided["timing"]["prepare"]["median_ms"] + mine)
+    divided.pop("signature")                               # unsigned: it verifies (and is never ranked)
     path.write_text(json.dumps(divided))
     assert verify_record(path, small_dataset).ok            # it passes every check a record can make of itself
     flagged = rerun_record(path, divided, small_dataset)
@@ -314,8 +316,9 @@ def test_rerun_reproduces_an_honest_record_and_flags_divided_timing_and_fabricat
     arrays["pred"] = arrays["sdf"].copy()
     np.savez(npz, **arrays)
     fabricated["predictions"]["sha256"] = file_sha256(npz)
-    data = load_eval_set(small_dataset, split="test", frames=3, queries=200, seed=0)
+    data = load_eval_set(small_dataset, split="test", frames=4, queries=200, seed=0)
     fabricated["metrics"] = evaluate_predictions(arrays["pred"], arrays["sdf"], arrays["stratum"], data.groups(), 0)
+    fabricated.pop("signature")
     path.write_text(json.dumps(fabricated))
     assert verify_record(path, small_dataset).ok
     flagged = rerun_record(path, fabricated, small_dataset)
@@ -333,6 +336,7 @@ def test_the_leaderboard_imports_no_code_and_refuses_unisolated_records(timed_re
     monkeypatch.syspath_prepend(str(tmp_path))
     record = json.loads((records / "capsules19.json").read_text())
     record["method"]["name"] = "writes_on_import:Method"
+    record.pop("signature")                                # edited by hand: unsigned (it verifies, is never ranked)
     (records / "capsules19.json").write_text(json.dumps(record))
     inside = evaluate_methods(["aabb"], eval_set, dataclasses.replace(FAST, timing=False, isolation=Isolation("none")))[0]
     write_result(records / "aabb.json", inside.record, inside.predictions, eval_set)
@@ -369,7 +373,8 @@ def test_the_sandbox_refuses_to_hide_the_code_it_runs(tmp_path):
     with pytest.raises(UserError, match="give the dataset and the results folders of their own"):
         sandbox_command((REPO,))
     command = sandbox_command((tmp_path,))
-    assert command[command.index(str(tmp_path.resolve())) - 1] == "--tmpfs" and "--unshare-all" in command
+    assert str(tmp_path.resolve()) not in command and "--unshare-all" in command    # off the allow-list: not there at all
+    assert command[command.index("--cap-drop") + 1] == "ALL" and command[command.index("--uid") + 1] == "65534"
 
 
 @needs_sandbox

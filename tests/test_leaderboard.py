@@ -28,7 +28,7 @@ def results(small_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("results")
     data = load_eval_set(small_dataset, frames=3, queries=200)
     probe = slice_probe(Dataset(small_dataset), "ideal", spacing=TEST_SLICE_SPACING)
-    for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=1, runs=3), probe=probe):
+    for r in evaluate_methods(METHODS, data, EvalConfig(sizes=(100, 400), warmup=0, runs=3), probe=probe):
         write_result(out / f"{r.name}.json", r.record, r.predictions, data, r.probe)
     return out
 
@@ -70,6 +70,7 @@ def _edited(results, tmp_path, name, edit):
         shutil.copytree(results, folder)
     record = json.loads((folder / f"{name}.json").read_text())
     edit(record)
+    record.pop("signature", None)          # an edit by hand: the harness's signature no longer holds (tests/test_attacks.py)
     (folder / f"{name}.json").write_text(json.dumps(record))
     return folder / f"{name}.json"
 

@@ -11,7 +11,7 @@ import json
 
 import numpy as np
 
-PROTOCOL_CONTENT_HASH = "3fb0bce157e866c6b413bdcb4b4a064c8d3ad47ecc9d4355537031f8462f4b3b"
+PROTOCOL_CONTENT_HASH = "9389c8c65b2318f184681f4dec5347a26f7df6e8f72be958228819f9c42d16b9"
 # sha256 (first 16 hex digits) of each array over the shards in name order (name, dtype, shape, bytes).
 ARRAY_DIGESTS = {
     "keypoints": "156265ccd5490d00",
@@ -67,3 +67,19 @@ def test_every_stored_array_keeps_its_bytes(small_dataset):
 def test_the_content_hash_is_pinned(small_dataset):
     card = json.loads((small_dataset / "dataset.json").read_text())
     assert card["content_hash"] == PROTOCOL_CONTENT_HASH
+
+
+def test_the_identity_does_not_depend_on_the_parquet_writer(small_dataset, tmp_path):
+    """The manifest rewritten by another writer setup (compression, a writer's own metadata, as a
+    new pyarrow release writes its version) has other file bytes and the same identity."""
+    import pyarrow.parquet as pq
+
+    from generators.identity import content_hash, manifest_digest
+
+    card = json.loads((small_dataset / "dataset.json").read_text())
+    table = pq.read_table(small_dataset / "manifest.parquet")
+    other = tmp_path / "manifest.parquet"
+    pq.write_table(table.replace_schema_metadata({"writer": "another pyarrow"}), other, compression="zstd")
+    assert other.read_bytes() != (small_dataset / "manifest.parquet").read_bytes()
+    assert manifest_digest(pq.read_table(other)) == card["manifest_content_sha256"]
+    assert content_hash({**card, "manifest_sha256": "0" * 64}) == card["content_hash"]

@@ -168,10 +168,11 @@ def test_validate_catches_a_leaked_sequence(small_dataset, tmp_path):
 
 def _rehash(ds: Path) -> None:
     """Make the card agree with an edited manifest, as a careless tool (or a cheat) would."""
-    from generators.identity import content_hash
+    from generators.identity import content_hash, manifest_digest
 
     card = _card(ds)
     card["manifest_sha256"] = file_sha256(ds / "manifest.parquet")
+    card["manifest_content_sha256"] = manifest_digest(pq.read_table(ds / "manifest.parquet"))
     card["content_hash"] = content_hash(card)
     write_json(ds / "dataset.json", card)
 
@@ -244,7 +245,7 @@ def test_validate_catches_a_nan(small_dataset, tmp_path):
     arrays["sdf"][0, 5] = np.nan
     card = _card(ds)
     card["shards"][rel] = write_npz(ds / rel, arrays)
-    from generators.identity import content_hash
+    from generators.identity import content_hash, manifest_digest
 
     card["content_hash"] = content_hash(card)
     write_json(ds / "dataset.json", card)
@@ -297,8 +298,9 @@ def test_cli_refuses_an_output_that_cannot_hold_the_results_before_any_work(tmp_
     for args, message in ((["generate", "--out", str(existing)], "give --out a folder you can write to"),
                           (["evaluate", "--method", "aabb,capsules19", "--data", "/nonexistent", "--out", str(existing)],
                            "with several methods --out is a directory"),
-                          (["evaluate", "--method", "aabb", "--data", "/nonexistent", "--out", str(tmp_path)],
+                          (["evaluate", "--method", "aabb", "--data", "/nonexistent", "--out", str(tmp_path / "r.json")],
                            "is a directory")):
+        (tmp_path / "r.json").mkdir(exist_ok=True)
         r = _cli(*args)
         assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert existing.read_text() == "mine"

@@ -245,7 +245,7 @@ def test_posefilm_method_in_the_harness(small_dataset, tiny_checkpoint, tmp_path
     assert shipped.stat().st_size < tiny_checkpoint.stat().st_size   # fp16
     data = load_eval_set(small_dataset, frames=3, queries=200)
     method = "baselines.posefilm.method:PoseFiLMMethod"
-    config = EvalConfig(sizes=(300,), warmup=1, runs=3, budget_s=None)
+    config = EvalConfig(sizes=(300,), warmup=0, runs=3, budget_s=None)
     fp32, bf16 = evaluate_methods([method], data, config, {method: {"checkpoint": str(shipped)}})[0], \
         evaluate_methods([method], data, config, {method: {"checkpoint": str(shipped), "precision": "bf16"}})[0]
     for r in (fp32, bf16):

@@ -19,6 +19,7 @@ import numpy as np
 from baselines.base import SDFMethod
 from benchmark.calibration import VARIANTS
 from core.errors import UserError
+from core.files import file_name
 from core.types import Observation
 from runtime.safe_sdf import chosen_margin, fitted_margins, point_margins
 
@@ -48,7 +49,7 @@ class Margin:
 def calibrated_margin(name: str, directory: Path, observation: str, alpha: float, variant: str = "best") -> Margin:
     """Method ``name``'s margin from ``directory/<name>.json``, a calibration record under
     ``observation``: ``variant`` (``best``: the one that gave up the least clearance on val)."""
-    path = Path(directory) / f"{name.replace(':', '_').replace('/', '_')}.json"
+    path = Path(directory) / file_name(name)
     try:
         record = json.loads(path.read_text())
     except FileNotFoundError:
