@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from pathlib import Path
 
 from baselines.registry import BUILTIN
@@ -156,7 +157,9 @@ def _withheld_draw(args, draw_dir: Path) -> tuple[Path, dict, int]:
     config = fresh_config(public, seed, args.draw_sequences)
     print(f"withheld draw: generating a test split beside {public['name']} {public['version']} (its seed is revealed "
           "in the records once scoring has finished)", file=sys.stderr)
+    started = time.monotonic()
     report = generate(config, draw_dir / f"seed-{seed}", workers=args.workers, progress=not args.quiet)
+    print(f"withheld draw: {report.samples} samples generated in {time.monotonic() - started:.1f} s", file=sys.stderr)
     return report.path, draw_block(config, public), seed
 
 

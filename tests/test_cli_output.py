@@ -49,7 +49,7 @@ def test_doctor_reports_every_piece_and_what_a_missing_one_enables(tmp_path):
     missing = _cli("doctor", env={"PYTHONPATH": str(broken)})
     assert missing.returncode == 1
     assert any(x.startswith("MISSING pandas") for x in missing.stdout.splitlines())
-    assert "reinstall: pip install torch==2.13.0" in missing.stdout
+    assert "reinstall: make install (pip install --require-hashes -r requirements.lock" in missing.stdout
 
 
 def test_the_commands_and_the_dataset_reader_load_no_torch_until_a_model_needs_it(small_dataset):
