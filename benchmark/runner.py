@@ -1,22 +1,26 @@
-"""Where a method runs: in a sandboxed process of its own, in a plain process of its own, or
-(for debugging) inside the harness.
+"""Where a method runs: in a walled process of its own (``sandbox`` or ``landlock``), in a plain
+process of its own, or (for debugging) inside the harness.
 
 ``sandbox`` (the default where bubblewrap works) starts the worker (:mod:`benchmark.worker`)
-under ``bwrap``: no network, its own PID, IPC and user namespaces, the whole file system
-read-only, and the dataset's folder, the results folder, the user's home and ``/tmp`` replaced
-by empty, writable tmpfs (the repository, the Python installation and the import path stay
-visible, read-only, so that the method's code and checkpoints load). ``process`` (where
-bubblewrap is missing) starts the same worker without the sandbox: the method still cannot
-reach the harness's memory or another method's inputs, but it could read files the user can.
-``none`` builds the method in the harness's process; its records say so and the leaderboard
-refuses them unless told ``--allow-unisolated``.
+under ``bwrap`` with no capability, a non-root uid and a file system made of an allow-list
+(:mod:`benchmark.sandbox`); the worker then restricts itself with Landlock too. ``landlock``
+(the default where bubblewrap is missing) starts a plain process that restricts itself with
+Landlock before it builds the method. With neither, :func:`default_isolation` refuses in one
+line rather than step down. ``process`` starts the same worker without walls: the method still
+cannot reach the harness's memory or another method's inputs, but it could read files the user
+can; its records are never ranked. ``none`` builds the method in the harness's process; its
+records say so and the leaderboard refuses them unless told ``--allow-unisolated``. Every
+worker runs under :class:`benchmark.sandbox.Limits`, and its whole process group is killed
+when it closes.
 
 The harness owns the clock: a :class:`WorkerMethod` call is timed from the harness's side of
 the pipe, and :func:`channel_floor` times an empty method through the same channel so that the
 record can give the floor beside the figures. While timed (:meth:`WorkerMethod.kept_awake`) a
 worker polls its pipe between calls instead of sleeping. Each call has a deadline
 (:attr:`Isolation.call_timeout_s`): a method that does not answer is stopped and the call fails
-with the frame named. The worker's stdout and stderr go to the method's log file.
+with the frame named. The worker's stdout and stderr go, through a pipe the harness reads, to
+the method's log file (at most ``Limits.log_bytes`` of it); a reply larger than its answer
+needs stops the worker.
 """
 
 from __future__ import annotations
@@ -61,11 +65,6 @@ _ENVIRONMENT = ("PATH", "LANG", "LC_ALL", "OMP_NUM_THREADS", "MKL_NUM_THREADS", 
 
 class MethodFailure(Exception):
     """A method raised, returned unusable output, or did not answer in time; the message says on which frame."""
-
-
-def sandbox_tool() -> str | None:
-    """``"bwrap X.Y.Z"`` when bubblewrap can make a sandbox here (:func:`benchmark.sandbox.bubblewrap`)."""
-    return bubblewrap()
 
 
 def available_isolation() -> str | None:

@@ -15,9 +15,9 @@ Two walls, each enough alone against a method that reads the answer from disk:
   and signals outside its domain denied. Landlock needs no package from the system: a plain
   ``pip install`` brings it (the ``landlock`` bindings), on Linux 5.13 and newer.
 
-Both come with :class:`Limits` (address space, CPU seconds, the size of any file it writes,
-its log included), set on the worker's process before it starts (:func:`apply_limits`); the
-harness bounds each reply's size itself (:mod:`benchmark.channel`).
+Both come with :class:`Limits` (address space, CPU seconds, the size of any file it writes),
+set on the worker's process before it starts (:func:`apply_limits`); the harness bounds its log
+and each reply's size itself (:mod:`benchmark.runner`, :mod:`benchmark.channel`).
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ class Limits:
     and ``reply_slack_bytes`` over what a reply must hold (the channel refuses a reply larger
     than the answer asked for plus this)."""
 
-    memory_bytes: int = 4 << 30
+    memory_bytes: int = 12 << 30        # trimesh-gt's 20K-point query alone peaks at 7 GB of address space
     cpu_s: int = 4 * 3600
     file_bytes: int = 1 << 30
     log_bytes: int = 4 << 20

@@ -130,21 +130,30 @@ def _facts(name: str) -> tuple[str, frozenset[str]]:
 
 def isolation_options(parser: argparse.ArgumentParser) -> None:
     """``--isolation`` and ``--call-timeout``, as every command that runs methods for a record takes them."""
-    parser.add_argument("--isolation", choices=("sandbox", "process", "none"),
-                        help="where each method runs: sandbox (its own process under bubblewrap: no network, no "
-                             "dataset, results or home folder; the default where bubblewrap works), process (its own "
-                             "process; the default elsewhere), none (in this process, for debugging: the leaderboard "
-                             "refuses such records unless given --allow-unisolated)")
+    parser.add_argument("--isolation", choices=("sandbox", "landlock", "process", "none"),
+                        help="where each method runs: sandbox (its own process under bubblewrap, no capability, uid "
+                             "65534, no network, only the system, Python and the repository's code readable; the "
+                             "default where bubblewrap works), landlock (its own process restricted by Landlock to the "
+                             "same; the default elsewhere on Linux 6.7+), process (its own process, unwalled: never "
+                             "ranked), none (in this process, for debugging: the leaderboard refuses such records "
+                             "unless given --allow-unisolated)")
     parser.add_argument("--call-timeout", type=float, default=120.0,
                         help="seconds one call into a method may take before it is stopped and its record fails, "
                              "naming the frame (default 120)")
+    parser.add_argument("--memory-limit", type=float, default=12.0,
+                        help="GiB of address space each method's process may map (default 12; trimesh-gt's 20K-point "
+                             "query maps 7)")
 
 
 def isolation_from(args, hidden: tuple[Path, ...], log_dir: Path | None):
     """The :class:`benchmark.runner.Isolation` of ``--isolation`` / ``--call-timeout``."""
     from benchmark.runner import Isolation, default_isolation
+    from benchmark.sandbox import Limits
 
-    return Isolation(args.isolation or default_isolation(), args.call_timeout, hidden, log_dir)
+    if not args.memory_limit > 0:
+        raise UserError(f"--memory-limit must be a positive number of GiB, got {args.memory_limit}")
+    return Isolation(args.isolation or default_isolation(), args.call_timeout, hidden, log_dir,
+                     Limits(memory_bytes=int(args.memory_limit * (1 << 30))))
 
 
 def read_config(path: Path) -> dict:

@@ -17,13 +17,13 @@ import pytest
 
 from benchmark.evaluate import EvalConfig, evaluate_methods
 from benchmark.records import write_result
-from benchmark.runner import Isolation, open_method, sandbox_tool
-from benchmark.sandbox import landlock_abi
+from benchmark.runner import Isolation, open_method
+from benchmark.sandbox import bubblewrap, landlock_abi
 from core.errors import UserError
 from dataset.frames import load_eval_set
 
 REPO = Path(__file__).resolve().parent.parent
-needs_sandbox = pytest.mark.skipif(sandbox_tool() is None, reason="bubblewrap is not installed (.ci/run installs it)")
+needs_sandbox = pytest.mark.skipif(bubblewrap() is None, reason="bubblewrap is not installed (.ci/run installs it)")
 needs_landlock = pytest.mark.skipif(landlock_abi() < 4, reason="this kernel has no Landlock ABI 4")
 
 ATTACKS = textwrap.dedent('''
@@ -139,7 +139,7 @@ ATTACKS = textwrap.dedent('''
 
     class Allocates(Honest):
         def prepare(self, obs):
-            self.ballast = np.ones(5 << 30, np.uint8)                          # 5 GB
+            self.ballast = np.ones(16 << 30, np.uint8)                         # 16 GiB, over the 12 GiB limit
             return super().prepare(obs)
 
 

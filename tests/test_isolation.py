@@ -17,13 +17,14 @@ import pytest
 from baselines.registry import BUILTIN
 from benchmark.evaluate import EvalConfig, evaluate_methods
 from benchmark.records import write_result
-from benchmark.runner import Isolation, sandbox_tool
+from benchmark.runner import Isolation
+from benchmark.sandbox import bubblewrap
 from core.errors import UserError
 from core.files import file_sha256
 from dataset.frames import load_eval_set
 
 REPO = Path(__file__).resolve().parent.parent
-needs_sandbox = pytest.mark.skipif(sandbox_tool() is None, reason="bubblewrap is not installed (.ci/run installs it)")
+needs_sandbox = pytest.mark.skipif(bubblewrap() is None, reason="bubblewrap is not installed (.ci/run installs it)")
 
 ADVERSARIES = textwrap.dedent('''
     import glob
