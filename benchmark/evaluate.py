@@ -130,11 +130,14 @@ def predict(method: SDFMethod, data: EvalSet, progress: bool = False, uncertaint
 
 
 def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
-    """``prepare`` and ``query`` at each of ``config.sizes``, timed apart.
+    """``prepare`` and ``query`` at each of ``config.sizes``, timed apart, answers unscored: the
+    channel's floor (:func:`channel_floor`, an empty method, whose answers mean nothing). A
+    method's own figures come from :func:`benchmark.first_sight.measure`, where every timed
+    answer is checked and no frame is shown twice.
 
-    Every call is on another frame (the eval set's frames in turn) and every query call on
-    points drawn anew for it by the strata law (:meth:`EvalSet.timing_points`), so a method
-    that memoises gains nothing; each figure gets its warm-up, then at least
+    Consecutive calls are on other frames (the eval set's frames in turn, again and again) and
+    every query call on points drawn anew for it by the strata law
+    (:meth:`EvalSet.timing_points`); each figure gets its warm-up, then at least
     :data:`benchmark.timing.MIN_RUNS` timed calls (:class:`Measurement`).
     """
     isolated = isinstance(method, WorkerMethod)
