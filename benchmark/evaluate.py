@@ -268,7 +268,7 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
         try:
             if config.timing:
                 predictions, timing, errors = first_sight.measure(
-                    method, data, config.sizes, config.warmup, config.runs, config.budget_s, draw or Draw(), call_method)
+                    method, data, config.sizes, config.warmup, config.runs, config.budget_s, draw or Draw())
             else:
                 predictions = predict(method, data, progress)
             record["metrics"] = evaluate_predictions(predictions, data.sdf, data.stratum, data.groups(), config.seed,
@@ -277,11 +277,8 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
             if config.timing:
                 timing["check"] = first_sight.check_block(errors, record["metrics"]["overall"]["mae"])
                 record["timing"] = {**timing, "channel": floor} if floor is not None else timing
-                if not timing["check"]["ok"]:
-                    check = timing["check"]
-                    raise MethodFailure(f"its timed answers are worse than its scored ones: MAE {check['mae']:.4f} m on "
-                                        f"{check['points']} checked timed points against {check['scored_mae']:.4f} m "
-                                        f"scored (at most {check['limit']:.4f} m)")
+                if first_sight.check_failure(timing["check"]):
+                    raise MethodFailure(first_sight.check_failure(timing["check"]))
         except (MethodFailure, UserError) as exc:
             return MethodResult(name, {**record, "status": "failed", "error": f"{name}: {exc}"})
         if probe is not None:

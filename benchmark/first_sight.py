@@ -24,9 +24,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.calls import checked
-from benchmark.runner import AWAKE_S, MethodFailure, WorkerMethod
+from benchmark.calls import call_method, checked
+from benchmark.runner import AWAKE_S, WorkerMethod
 from benchmark.timing import Measurement, PerfCounterClock, clock_for
+from core.errors import UserError
 from dataset.frames import EvalSet
 from generators.ground_truth import MeshSDF
 
@@ -43,7 +44,7 @@ class Draw:
 
     seed: int = field(default_factory=lambda: secrets.randbits(63))
     truth: dict = field(default_factory=dict)
-    _meshes: dict = field(default_factory=dict)
+    _mesh: tuple[int, MeshSDF] | None = None           # the last frame's mesh: methods visit frames in one order
 
     def order(self, count: int) -> np.ndarray:
         return np.random.default_rng([self.seed, 1]).permutation(count)
@@ -61,9 +62,9 @@ class Draw:
         """The exact SDF at the checked points of ``(frame, size)``'s timed call (cached: every method gets these points)."""
         key = (frame, size)
         if key not in self.truth:
-            if frame not in self._meshes:
-                self._meshes = {frame: MeshSDF(data.vertices[frame], data.faces, check=False)}
-            self.truth[key] = self._meshes[frame](points[self.checked(frame, size)]).astype(np.float32)
+            if self._mesh is None or self._mesh[0] != frame:
+                self._mesh = (frame, MeshSDF(data.vertices[frame], data.faces, check=False))
+            self.truth[key] = self._mesh[1](points[self.checked(frame, size)]).astype(np.float32)
         return self.truth[key]
 
 
@@ -77,35 +78,44 @@ def check_block(errors: list[np.ndarray], scored_mae: float) -> dict:
             "ok": mae is None or mae <= limit}
 
 
+def check_failure(check: dict) -> str | None:
+    """What is wrong with a :func:`check_block` that did not hold (``None``: it held)."""
+    if check["ok"]:
+        return None
+    return (f"its timed answers are worse than its scored ones: MAE {check['mae']:.4f} m on {check['points']} checked "
+            f"timed points against {check['scored_mae']:.4f} m scored (at most {check['limit']:.4f} m)")
+
+
 def measure(method: SDFMethod, data: EvalSet, sizes: tuple[int, ...], warmup: int, runs: int,
-            budget_s: float | None, draw: Draw, call) -> tuple[np.ndarray, dict, list[np.ndarray]]:
-    """``(predictions (F, q), timing block, checked errors)`` of one pass (see the module).
-    ``call(what, frame_id, fn)`` wraps each call into the method (:func:`benchmark.calls.call_method`)."""
+            budget_s: float | None, draw: Draw) -> tuple[np.ndarray, dict, list[np.ndarray]]:
+    """``(predictions (F, q), timing block, checked errors)`` of one pass (see the module); each
+    call into the method goes through :func:`benchmark.calls.call_method`, which names its frame."""
     isolated = isinstance(method, WorkerMethod)
     clock = PerfCounterClock() if isolated else clock_for(method.device)
     figures = {"prepare": Measurement(warmup, runs, budget_s), **{n: Measurement(warmup, runs, budget_s) for n in sizes}}
     out = np.empty(data.sdf.shape, np.float32)
     errors: list[np.ndarray] = []
     if data.vertices is None and sizes:
-        raise MethodFailure("timing checks each answer against the frames' meshes, and this split stores none")
+        raise UserError(f"timing checks each answer against the frames' meshes, and split {data.dataset['split']!r} "
+                        "stores none (time on val/test, or generate with --train-vertices)")
     with method.kept_awake(AWAKE_S) if isolated else nullcontext():
         for frame in draw.order(len(data.sample_ids)).tolist():
             sid = data.sample_ids[frame]
             obs = data.observation(frame, method.inputs)
-            ms, state = call("prepare", sid, lambda: clock.time_ms(lambda: method.prepare(obs)))
+            ms, state = call_method("prepare", sid, lambda: clock.time_ms(lambda: method.prepare(obs)))
             if kind := figures["prepare"].next_call():
                 figures["prepare"].add(kind, ms, sid)
             for n in draw.calls(frame, sizes):
                 if n is None:
                     points = data.query_points[frame]
-                    out[frame] = call("query", sid, lambda: checked(method.query(state, points), len(points)))
+                    out[frame] = call_method("query", sid, lambda: checked(method.query(state, points), len(points)))
                     continue
                 kind = figures[n].next_call()
                 if kind is None:
                     continue
                 points = data.timing_points(frame, n, draw.seed, 0)
-                ms, answer = call("query", sid, lambda: clock.time_ms(lambda: method.query(state, points)))
-                answer = call("query", sid, lambda: checked(answer, n))
+                ms, answer = call_method("query", sid, lambda: clock.time_ms(lambda: method.query(state, points)))
+                answer = call_method("query", sid, lambda: checked(answer, n))
                 figures[n].add(kind, ms, sid)
                 errors.append(np.abs(answer[draw.checked(frame, n)] - draw.true_sdf(data, frame, n, points)))
     timing = {"clock": clock.name, "device": method.device, "frames": len(data.sample_ids),

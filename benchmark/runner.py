@@ -47,8 +47,8 @@ from baselines.registry import find_method, make_method
 from baselines.skelshell import kernels as skelshell_kernels
 from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, ReplyTooLarge, encode_observation, receive, send
 from benchmark.sandbox import (LANDLOCK_MIN_ABI, RANKED_ISOLATIONS, REPO, SANDBOX_UID, WALL_ENV, Limits, apply_limits,
-                               bubblewrap, check_named_files, install_hint, landlock_abi, sandbox_command, stated_reads,
-                               wall_rules)
+                               bubblewrap, check_named_files, covered, install_hint, landlock_abi, sandbox_command,
+                               stated_reads, wall_rules)
 from core.errors import UserError
 from core.files import file_name
 from core.types import Observation
@@ -219,16 +219,17 @@ class WorkerMethod(SDFMethod):
         env["HOME"] = os.path.expanduser("~")
         command = [sys.executable, "-m", "benchmark.worker", str(worker_reads), str(worker_writes)]
         self._scratch = None
-        named = check_named_files(tuple(Path(v) for v in self._param_values if Path(v).is_file()), self.isolation.hidden)
+        cover = covered(self.isolation.hidden)          # walked once per worker: the folders it may never read
+        named = check_named_files(tuple(Path(v) for v in self._param_values if Path(v).is_file()), cover)
         if self.isolation.walled:
             self._kernels = private_kernel_cache()
             self._scratch = Path(tempfile.mkdtemp(prefix="humansdf-scratch-"))
             writable = (self._kernels, self._scratch)
             env.update(NUMBA_CACHE_DIR=str(self._kernels), TMPDIR=str(self._scratch), HOME=str(self._scratch))
-            env[WALL_ENV] = json.dumps({**wall_rules(self.isolation.hidden, named, writable),
+            env[WALL_ENV] = json.dumps({**wall_rules(cover, named, writable),
                                          "required": self.isolation.mode == "landlock"})
             if self.isolation.mode == "sandbox":
-                command = sandbox_command(self.isolation.hidden, named, writable) + command
+                command = sandbox_command(self.isolation.hidden, named, writable, cover) + command
         limits = self.isolation.limits
 
         def start_up(parent: int = os.getpid()) -> None:

@@ -160,13 +160,13 @@ def readable_roots(files: tuple[Path, ...] = ()) -> list[Path]:
     return [r for r in sorted(roots) if not any(o in r.parents for o in roots)]      # each once, outermost
 
 
-def check_named_files(files: tuple[Path, ...], hidden: tuple[Path, ...]) -> tuple[Path, ...]:
-    """The files a method's parameters name, refused in one line where one lies in a hidden
-    folder (a dataset, a results folder) or beside a dataset."""
+def check_named_files(files: tuple[Path, ...], cover: list[Path]) -> tuple[Path, ...]:
+    """The files a method's parameters name, refused in one line where one lies in a folder of
+    ``cover`` (:func:`covered`: a dataset, a results folder) or beside a dataset."""
     out = []
     for f in files:
         real = Path(os.path.realpath(f))
-        inside = [h for h in covered(hidden) if real == h or h in real.parents]
+        inside = [h for h in cover if real == h or h in real.parents]
         near_data = any((p / "dataset.json").exists() for p in real.parents)
         if inside or near_data:
             raise UserError(f"a method parameter names {f}, which lies in a dataset or results folder the method may "
@@ -175,12 +175,14 @@ def check_named_files(files: tuple[Path, ...], hidden: tuple[Path, ...]) -> tupl
     return tuple(out)
 
 
-def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writable: tuple[Path, ...] = ()) -> list[str]:
+def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writable: tuple[Path, ...] = (),
+                    cover: list[Path] | None = None) -> list[str]:
     """The ``bwrap`` prefix of a sandboxed worker: every namespace new, every capability dropped,
     uid and gid :data:`SANDBOX_UID`, a private ``/dev``, ``/proc`` and ``/tmp``, the allow-list
     (:func:`readable_roots`) bound read-only, the repository's hidden folders covered by empty
     tmpfs, and ``writable`` (the worker's own folders, made for it) bound read-write. ``hidden``
-    (the dataset's and the results' folders) is never bound; it may not hold the code."""
+    (the dataset's and the results' folders) is never bound; it may not hold the code. ``cover``:
+    :func:`covered` of ``hidden``, where the caller has it already."""
     for h in sorted({Path(h).resolve() for h in hidden if Path(h).exists()}):
         if any(h == n or h in n.parents for n in (REPO, Path(sys.prefix).resolve())):
             raise UserError(f"{h} holds the code the methods run, so the sandbox cannot hide it: give the dataset "
@@ -194,7 +196,7 @@ def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writ
     roots = readable_roots(files)
     for p in roots:
         command += ["--ro-bind", str(p), str(p)]
-    for h in covered(hidden):
+    for h in covered(hidden) if cover is None else cover:
         if any(r == h or r in h.parents for r in roots):
             command += ["--tmpfs", str(h)]
     for w in writable:
@@ -202,12 +204,12 @@ def sandbox_command(hidden: tuple[Path, ...], files: tuple[Path, ...] = (), writ
     return command + ["--chdir", str(REPO)]
 
 
-def wall_rules(hidden: tuple[Path, ...], files: tuple[Path, ...], writable: tuple[Path, ...]) -> dict:
+def wall_rules(cover: list[Path], files: tuple[Path, ...], writable: tuple[Path, ...]) -> dict:
     """The worker's Landlock rules (:data:`WALL_ENV`): the folders and files it may read, those
-    beneath them it may not (:func:`covered`), and those it may write."""
+    beneath them it may not (``cover``, :func:`covered`), and those it may write."""
     return {"read": [str(p) for p in readable_roots(files)] + ["/proc", "/sys", "/dev/urandom", "/dev/random"],
             "write": [str(p) for p in writable] + ["/dev/null"],
-            "hidden": [str(p) for p in covered(hidden)]}
+            "hidden": [str(p) for p in cover]}
 
 
 def stated_reads(files: tuple[Path, ...] = ()) -> list[str]:

@@ -42,10 +42,14 @@ def _canonical(record: dict) -> bytes:
     return json.dumps(body, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
 
 
+def _mac(record: dict) -> str:
+    return hmac.new(_key(), _canonical(record), hashlib.sha256).hexdigest()
+
+
 def signed(record: dict) -> dict:
     """``record`` with its ``signature`` (the record as JSON would hold it)."""
-    body = json.loads(json.dumps({k: v for k, v in record.items() if k != "signature"}))
-    return {**body, "signature": hmac.new(_key(), _canonical(body), hashlib.sha256).hexdigest()}
+    body = json.loads(json.dumps(record))
+    return {**body, "signature": _mac(body)}
 
 
 def seal_of(record: dict) -> str:
@@ -54,5 +58,4 @@ def seal_of(record: dict) -> str:
     given = record.get("signature")
     if not isinstance(given, str):
         return "unsigned"
-    want = hmac.new(_key(), _canonical(record), hashlib.sha256).hexdigest()
-    return "signed" if hmac.compare_digest(given, want) else "edited"
+    return "signed" if hmac.compare_digest(given, _mac(record)) else "edited"

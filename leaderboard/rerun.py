@@ -25,7 +25,6 @@ from pathlib import Path
 import numpy as np
 
 from benchmark import first_sight
-from benchmark.calls import call_method
 from benchmark.evaluate import REFERENCE, EvalConfig, channel_floor
 from benchmark.first_sight import Draw
 from benchmark.provenance import file_entries
@@ -103,16 +102,15 @@ def rerun_record(path: Path, record: dict, data_root: Path, isolation: Isolation
         timed = bool(claimed) and record["method"]["name"] != REFERENCE and len(picked) >= RERUN_TIMING["warmup"] + MIN_RUNS
         size = min(claimed, key=int) if timed else None
         pred, mine, errors = first_sight.measure(method, data, (int(size),) if timed else (), RERUN_TIMING["warmup"],
-                                                 RERUN_TIMING["runs"], RERUN_TIMING["budget_s"], draw, call_method)
+                                                 RERUN_TIMING["runs"], RERUN_TIMING["budget_s"], draw)
         out.max_prediction_difference_m = float(np.abs(pred - stored["pred"][picked]).max())
         if out.max_prediction_difference_m > PREDICTION_TOLERANCE_M:
             out.problems.append(f"re-run: predictions on {len(picked)} frames differ from the record's by up to "
                                 f"{out.max_prediction_difference_m:.4f} m (tolerance {PREDICTION_TOLERANCE_M} m)")
         if timed:
-            check = first_sight.check_block(errors, float(np.abs(pred - data.sdf).mean()))
-            if not check["ok"]:
-                out.problems.append(f"re-run: its timed answers are worse than its scored ones (MAE {check['mae']:.4f} "
-                                    f"m against {check['scored_mae']:.4f} m)")
+            failure = first_sight.check_failure(first_sight.check_block(errors, float(np.abs(pred - data.sdf).mean())))
+            if failure:
+                out.problems.append(f"re-run: {failure}")
             out.speedup = _speedup(mine, record, data, size, claimed, isolation, draw)
             if out.speedup.get("problem"):
                 out.problems.append(out.speedup["problem"])
@@ -129,8 +127,8 @@ def _speedup(mine: dict, record: dict, data: EvalSet, size: str, claimed: dict, 
     in_process = (record.get("timing") or {}).get("basis", "in-process call") == "in-process call"
     net = channel_floor(data, config) if in_process else None     # only an in-process claim needs the floor
     with open_method(REFERENCE, None, "cpu", isolation) as reference:
-        theirs = first_sight.measure(reference, data, (int(size),), config.warmup, config.runs, config.budget_s, draw,
-                                     call_method)[1]
+        theirs = first_sight.measure(reference, data, (int(size),), config.warmup, config.runs, config.budget_s,
+                                     draw)[1]
     mine_ms, theirs_ms = _total(mine, size, net), _total(theirs, size, net)
     result = {"size": size, "claimed": claimed[size], "basis": "less the channel floor" if net else "round trip"}
     if mine_ms <= 0:           # faster than the channel's own noise: nothing to compare
