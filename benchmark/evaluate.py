@@ -275,7 +275,7 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
                                                      data.seen)
             answers = _probe(method, probe) if probe is not None else None
             if config.timing:
-                timing["check"] = first_sight.check_block(errors, record["metrics"]["overall"]["mae"])
+                timing["check"] = first_sight.check_block(errors, predictions - data.sdf)
                 record["timing"] = {**timing, "channel": floor} if floor is not None else timing
                 if first_sight.check_failure(timing["check"]):
                     raise MethodFailure(first_sight.check_failure(timing["check"]))

@@ -10,8 +10,8 @@ stored queries follow the same law, and 1K of them is a timed size), every call 
 the harness's side while its figure wants runs, and every timed answer is checked:
 :data:`CHECK_POINTS` of its points, picked after it answered, against the exact ground truth of
 the frame's mesh (:class:`generators.ground_truth.MeshSDF`). A method that answers well when
-scored and cheaply (or from a memo) when timed shows a timed error above its scored one and
-fails (:func:`check_block`). A figure gets at most ``frames - warmup`` timed runs: the paper's
+scored and cheaply (or from a memo) when timed shows a timed median error above its scored
+one and fails (:func:`check_block`). A figure gets at most ``frames - warmup`` timed runs: the paper's
 100 need 110 frames.
 """
 
@@ -32,7 +32,7 @@ from dataset.frames import EvalSet
 from generators.ground_truth import MeshSDF
 
 CHECK_POINTS = 64           # of each timed answer, compared with the exact ground truth
-CHECK_RATIO = 1.5           # a timed MAE above CHECK_RATIO x the scored MAE + CHECK_SLACK_M fails the record
+CHECK_RATIO = 1.5           # a timed median error above CHECK_RATIO x the scored one + CHECK_SLACK_M fails the record
 CHECK_SLACK_M = 0.002
 
 
@@ -68,22 +68,26 @@ class Draw:
         return self.truth[key]
 
 
-def check_block(errors: list[np.ndarray], scored_mae: float) -> dict:
-    """The record's ``timing.check``: the MAE of the checked timed points, the scored MAE, the
-    limit and whether it held."""
+def check_block(errors: list[np.ndarray], scored: np.ndarray) -> dict:
+    """The record's ``timing.check``: the error of the checked timed points against the scored
+    errors ``scored`` (absolute, any shape). The test is on medians (robust to the heavy tails a
+    few sign flips give a small sample); the MAEs are reported beside them."""
     err = np.concatenate(errors) if errors else np.zeros(0, np.float32)
-    limit = CHECK_RATIO * scored_mae + CHECK_SLACK_M
-    mae = float(err.mean()) if len(err) else None
-    return {"points": int(len(err)), "mae": mae, "scored_mae": float(scored_mae), "limit": float(limit),
-            "ok": mae is None or mae <= limit}
+    scored = np.abs(np.asarray(scored, np.float64)).ravel()
+    limit = CHECK_RATIO * float(np.median(scored)) + CHECK_SLACK_M
+    median = float(np.median(err)) if len(err) else None
+    return {"points": int(len(err)), "mae": float(err.mean()) if len(err) else None, "median": median,
+            "scored_mae": float(scored.mean()), "scored_median": float(np.median(scored)), "limit": float(limit),
+            "ok": median is None or median <= limit}
 
 
 def check_failure(check: dict) -> str | None:
     """What is wrong with a :func:`check_block` that did not hold (``None``: it held)."""
     if check["ok"]:
         return None
-    return (f"its timed answers are worse than its scored ones: MAE {check['mae']:.4f} m on {check['points']} checked "
-            f"timed points against {check['scored_mae']:.4f} m scored (at most {check['limit']:.4f} m)")
+    return (f"its timed answers are worse than its scored ones: median error {check['median']:.4f} m (MAE "
+            f"{check['mae']:.4f} m) on {check['points']} checked timed points against {check['scored_median']:.4f} m "
+            f"(MAE {check['scored_mae']:.4f} m) scored (at most {check['limit']:.4f} m)")
 
 
 def measure(method: SDFMethod, data: EvalSet, sizes: tuple[int, ...], warmup: int, runs: int,

@@ -108,7 +108,7 @@ def rerun_record(path: Path, record: dict, data_root: Path, isolation: Isolation
             out.problems.append(f"re-run: predictions on {len(picked)} frames differ from the record's by up to "
                                 f"{out.max_prediction_difference_m:.4f} m (tolerance {PREDICTION_TOLERANCE_M} m)")
         if timed:
-            failure = first_sight.check_failure(first_sight.check_block(errors, float(np.abs(pred - data.sdf).mean())))
+            failure = first_sight.check_failure(first_sight.check_block(errors, pred - data.sdf))
             if failure:
                 out.problems.append(f"re-run: {failure}")
             out.speedup = _speedup(mine, record, data, size, claimed, isolation, draw)
