@@ -124,7 +124,7 @@ def test_the_paths_a_user_generates_name_the_current_protocol():
 TINY_DEMO = {"generate": ["--sequences", "9", "--frames-per-sequence", "1", "--variants", "2", "--queries", "600",
                           "--shard-size", "4", "--observations", "ideal", "--quiet"],
              "evaluate": ["--frames", "4", "--queries", "200", "--sizes", "200", "--warmup", "0", "--runs", "3",
-                          "--draw-sequences", "2", "--quiet"]}
+                          "--draw-sequences", "4", "--quiet"]}
 
 
 def test_make_demo_runs_as_written_on_a_tiny_set(tmp_path):
@@ -142,7 +142,7 @@ def test_make_demo_runs_as_written_on_a_tiny_set(tmp_path):
             command = command.replace(name, value)
         words = command.split()
         run = subprocess.run([*words, *TINY_DEMO.get(words[2], [])], cwd=ROOT, capture_output=True, text=True)
-        assert run.returncode == 0, (words[2], run.stderr[-2000:])
+        assert run.returncode == 0, (words[2], run.stdout[-3000:], run.stderr[-3000:])
         if words[2] == "evaluate":
             assert "not applicable under ideal: tsdf-fusion" in run.stderr
     records = sorted(p.stem for p in (tmp_path / "results").glob("*.json"))
