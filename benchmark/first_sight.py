@@ -68,26 +68,29 @@ class Draw:
         return self.truth[key]
 
 
-def check_block(errors: list[np.ndarray], scored: np.ndarray) -> dict:
+def check_block(errors: list[np.ndarray], scored: np.ndarray, slack: float = CHECK_SLACK_M) -> dict:
     """The record's ``timing.check``: the error of the checked timed points against the scored
-    errors ``scored`` (absolute, any shape). The test is on medians (robust to the heavy tails a
-    few sign flips give a small sample); the MAEs are reported beside them."""
+    errors ``scored`` (absolute, any shape; metres, or degrees for gradients with their own
+    ``slack``). The test is on medians (robust to the heavy tails a few sign flips give a small
+    sample); the MAEs are reported beside them."""
     err = np.concatenate(errors) if errors else np.zeros(0, np.float32)
     scored = np.abs(np.asarray(scored, np.float64)).ravel()
-    limit = CHECK_RATIO * float(np.median(scored)) + CHECK_SLACK_M
+    limit = CHECK_RATIO * float(np.median(scored)) + slack
     median = float(np.median(err)) if len(err) else None
     return {"points": int(len(err)), "mae": float(err.mean()) if len(err) else None, "median": median,
             "scored_mae": float(scored.mean()), "scored_median": float(np.median(scored)), "limit": float(limit),
             "ok": median is None or median <= limit}
 
 
-def check_failure(check: dict) -> str | None:
-    """What is wrong with a :func:`check_block` that did not hold (``None``: it held)."""
+def check_failure(check: dict, unit: str = "m") -> str | None:
+    """What is wrong with a :func:`check_block` that did not hold (``None``: it held); its
+    errors are in ``unit`` (``deg`` for gradients)."""
     if check["ok"]:
         return None
-    return (f"its timed answers are worse than its scored ones: median error {check['median']:.4f} m (MAE "
-            f"{check['mae']:.4f} m) on {check['points']} checked timed points against {check['scored_median']:.4f} m "
-            f"(MAE {check['scored_mae']:.4f} m) scored (at most {check['limit']:.4f} m)")
+    return (f"its timed answers are worse than its scored ones: median error {check['median']:.4f} {unit} (MAE "
+            f"{check['mae']:.4f} {unit}) on {check['points']} checked timed points against "
+            f"{check['scored_median']:.4f} {unit} (MAE {check['scored_mae']:.4f} {unit}) scored (at most "
+            f"{check['limit']:.4f} {unit})")
 
 
 def measure(method: SDFMethod, data: EvalSet, sizes: tuple[int, ...], warmup: int, runs: int,

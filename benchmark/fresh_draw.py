@@ -7,9 +7,13 @@ withheld draw generates, at evaluation time, a test split with the public datase
 (body, queries, observation profiles, frames per sequence) but a seed drawn then from the
 operating system's randomness (:func:`fresh_seed`):
 
-- procedural motion: new subjects and motions, every sequence in the test split;
-- recorded takes: the public dataset's test takes (``split_seed`` keeps its split), and new
-  frames, shape variants, camera placements, noise and query points.
+- procedural motion: new subjects and motions, every sequence in the splits the track scores
+  on (the test split; calibration and streaming fit margins on a val split of the same draw);
+- recorded takes: the public dataset's takes of those splits (``split_seed`` keeps its split),
+  and new frames, shape variants, camera placements, noise and query points.
+
+Every track that ranks (evaluate, calibrate, gradients, plan, stream) builds its methods, then
+draws (:func:`withheld_draw`), then scores, then seals.
 
 Every record scored on a draw names it (``draw``, :func:`draw_block`), with the seed only once
 scoring has finished (:func:`sealed`), so that ``verify`` can regenerate the draw from the
@@ -20,11 +24,17 @@ split says so (:func:`public_block`) and is never ranked.
 from __future__ import annotations
 
 import secrets
+import sys
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
+from core.errors import UserError
+from dataset.reader import read_card
 from generators import protocol_version
 from generators.pipeline import generate
 from generators.plan import GenerateConfig
+from generators.splits import SPLITS
 
 FRESH_SEQUENCES = 8
 PROCEDURAL = "synthetic"
@@ -40,24 +50,61 @@ def fresh_seed(public_seed: int) -> int:
             return seed
 
 
-def fresh_config(public: dict, seed: int, sequences: int = FRESH_SEQUENCES) -> GenerateConfig:
-    """The config of a withheld test draw beside a public dataset whose card config is
-    ``public["config"]`` and name ``public["name"]`` (see the module)."""
+def fresh_config(public: dict, seed: int, sequences: int = FRESH_SEQUENCES,
+                 splits: tuple[str, ...] = ("test",)) -> GenerateConfig:
+    """The config of a withheld draw of ``splits`` beside a public dataset whose card config is
+    ``public["config"]`` and name ``public["name"]`` (see the module); a procedural draw of
+    ``sequences`` sequences shares them equally among ``splits``."""
     config = dict(public["config"])
     config.update(seed=seed, observations=tuple(config.get("observations", ("ideal",))),
                   split_ratios=tuple(config.get("split_ratios", (0.9, 0.05, 0.05))))
     if public["name"] == PROCEDURAL:
-        config.update(sequences=sequences, split_ratios=(0.0, 0.0, 1.0))
+        config.update(sequences=sequences, split_ratios=tuple(float(s in splits) / len(splits) for s in SPLITS))
     else:
-        config.update(split_seed=public["config"].get("split_seed", public["config"]["seed"]), only_split="test")
+        config.update(split_seed=public["config"].get("split_seed", public["config"]["seed"]), only_splits=splits)
     return GenerateConfig(**config)
 
 
-def default_public() -> dict:
-    """The public dataset a draw stands beside when none is given: the default config's."""
-    config = GenerateConfig()
-    return {"name": config.dataset, "version": protocol_version(config.dataset), "content_hash": None,
-            "config": config.to_dict()}
+def default_public(**config) -> dict:
+    """The public dataset a draw stands beside when none is given: the default config's, with
+    ``config``'s fields changed (the streaming track's contiguous takes)."""
+    made = GenerateConfig(**config)
+    return {"name": made.dataset, "version": protocol_version(made.dataset), "content_hash": None,
+            "config": made.to_dict()}
+
+
+@dataclass(frozen=True)
+class Draw:
+    """The set a track scores on: its dataset folder, the records' ``draw`` block while scoring
+    goes on (a withheld draw's without its seed) and the seed (``None``: a public split), revealed
+    by :meth:`sealed` when scoring has finished."""
+
+    path: Path
+    block: dict
+    seed: int | None
+
+    def sealed(self) -> dict:
+        return self.block if self.seed is None else sealed(self.block, self.seed)
+
+
+def withheld_draw(public: dict, draw_dir: Path, splits: tuple[str, ...] = ("test",),
+                  sequences: int = FRESH_SEQUENCES, workers: int = 1, progress: bool = False) -> Draw:
+    """Generate a withheld draw of ``splits`` beside ``public`` (a dataset card, or
+    :func:`default_public`) into ``draw_dir/seed-S/``, from a seed drawn now from the OS.
+    Call it only once every method of the run is built."""
+    seed = fresh_seed(public["config"]["seed"])
+    config = fresh_config(public, seed, sequences, splits)
+    print(f"withheld draw: generating {' and '.join(splits)} beside {public['name']} {public['version']} (its seed is "
+          "revealed in the records once scoring has finished)", file=sys.stderr)
+    started = time.monotonic()
+    report = generate(config, Path(draw_dir) / f"seed-{seed}", workers=workers, progress=progress)
+    print(f"withheld draw: {report.samples} samples generated in {time.monotonic() - started:.1f} s", file=sys.stderr)
+    counts = read_card(report.path)["counts"]
+    empty = [s for s in splits if not counts[s]["samples"]]
+    if empty:
+        raise UserError(f"the withheld draw's {' and '.join(empty)} split is empty: give more --draw-sequences (a split "
+                        f"keeps each subject whole, and a procedural subject performs about 4 sequences)")
+    return Draw(report.path, draw_block(config, public), seed)
 
 
 def draw_block(config: GenerateConfig, public_card: dict) -> dict:
@@ -66,6 +113,13 @@ def draw_block(config: GenerateConfig, public_card: dict) -> dict:
     shown = {k: v for k, v in config.to_dict().items() if k != "seed"}
     return {"kind": WITHHELD, "seed": None, "config": shown,
             "public": {k: public_card.get(k) for k in ("name", "version", "content_hash")}}
+
+
+def procedural_block(what: str, count: int) -> dict:
+    """The ``draw`` of a track whose cases are generated from the seed alone (planning's scenes
+    with a procedural person): nothing is written, the seed regenerates them."""
+    return {"kind": WITHHELD, "seed": None, "config": {"cases": count, "what": what},
+            "public": {"name": what, "version": None, "content_hash": None}}
 
 
 def sealed(block: dict, seed: int) -> dict:

@@ -6,14 +6,16 @@ that is the unit vector from the nearest surface point (outward), which the harn
 the true mesh (:meth:`generators.ground_truth.MeshSDF.gradient`). The score is the angle between
 a method's gradient (:meth:`baselines.base.SDFMethod.gradient`) and that vector, per band of the
 true distance; a zero gradient has no direction and counts as 90 degrees (what a random
-direction scores on average). The cost is the median time of ``gradient`` against ``query`` on
-the same frames and the same 1,000 fresh points, timed in turn.
+direction scores on average). The cost is the median time of ``gradient`` against ``query`` at
+1,000 fresh points, both timed in the scoring pass that shows each frame once, every timed
+answer checked against the exact field (:func:`first_sight`).
 """
 
 from __future__ import annotations
 
 import json
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -21,10 +23,12 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import GRADIENT_STEP_M, SDFMethod
-from benchmark.evaluate import call_method, checked
+from benchmark.calls import call_method, checked
+from benchmark.first_sight import Draw, check_block, check_failure
 from benchmark.records import environment, method_block, write_checked
 from benchmark.report import markdown_table
-from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, default_isolation, open_method
+from benchmark.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
+                              open_method)
 from benchmark.timing import Measurement, PerfCounterClock, clock_for
 from core.errors import UserError
 from core.metrics import BANDS
@@ -35,6 +39,7 @@ from schemas import schema_errors
 RECORD_VERSION = "1.0.0"
 ZERO_NORM = 1e-9
 WITHIN_DEG = 10.0
+ANGLE_SLACK_DEG = 2.0       # the timed gradients' check: median angle at most 1.5 x the scored one + 2 degrees
 
 
 @dataclass(frozen=True)
@@ -88,47 +93,75 @@ def gradient_metrics(pred: np.ndarray, true: np.ndarray, gt: np.ndarray) -> dict
 
 def exact_gradients(data: EvalSet) -> np.ndarray:
     """``(F, q, 3)`` the exact gradient at every frame's queries, from the true meshes."""
-    if data.vertices is None:
-        raise UserError(f"split {data.dataset['split']!r} stores no meshes, which the exact gradient needs")
+    _require_meshes(data)
     return np.stack([MeshSDF(data.vertices[i], data.faces, check=False).gradient(data.query_points[i])
                      for i in range(len(data.sample_ids))])
 
 
-def predict_gradients(method: SDFMethod, data: EvalSet) -> np.ndarray:
-    """``(F, q, 3)`` ``method``'s gradient at every frame's queries."""
-    out = np.empty(data.query_points.shape, np.float32)
-    for i, sid in enumerate(data.sample_ids):
-        obs = data.observation(i, method.inputs)
-        state = call_method("prepare", sid, lambda: method.prepare(obs))
-        points = data.query_points[i]
-        grad = call_method("gradient", sid, lambda: np.asarray(method.gradient(state, points), np.float32))
-        if grad.shape != points.shape:
-            raise MethodFailure(f"frame {sid}: gradient returned shape {grad.shape} for {len(points)} points")
-        out[i] = checked(grad.ravel(), grad.size).reshape(grad.shape)
-    return out
+def _require_meshes(data: EvalSet) -> None:
+    if data.vertices is None:
+        raise UserError(f"split {data.dataset['split']!r} stores no meshes, which the exact gradient needs")
 
 
-def time_gradient(method: SDFMethod, data: EvalSet, config: GradientConfig) -> dict:
-    """Median ``query`` and ``gradient`` times at ``config.size`` points, on the same frames and
-    points, one call of each in turn (:class:`benchmark.timing.Measurement`)."""
-    clock = PerfCounterClock() if isinstance(method, WorkerMethod) else clock_for(method.device)
+def _gradient(method: SDFMethod, sid: str, state, points: np.ndarray) -> np.ndarray:
+    """``method``'s gradient at ``points`` ``(n, 3)``, checked: ``(n, 3)`` float32."""
+    grad = call_method("gradient", sid, lambda: np.asarray(method.gradient(state, points), np.float32))
+    if grad.shape != points.shape:
+        raise MethodFailure(f"frame {sid}: gradient returned shape {grad.shape} for {len(points)} points")
+    return checked(grad.ravel(), grad.size).reshape(grad.shape)
+
+
+def first_sight(method: SDFMethod, data: EvalSet, config: GradientConfig,
+                draw: Draw) -> tuple[np.ndarray, dict]:
+    """``(gradients (F, q, 3) at every frame's stored queries, timing block)`` of one pass in
+    which each frame is shown once (:mod:`benchmark.first_sight`'s rule): on a frame, ``prepare``,
+    then in a drawn order the scored ``query`` and ``gradient`` at the stored queries and one timed
+    ``query`` and one timed ``gradient`` of ``config.size`` points drawn anew. Of every timed
+    answer :data:`benchmark.first_sight.CHECK_POINTS` points, picked after it answered, are
+    checked against the exact SDF and gradient; ``timing.check`` fails (and so the method's entry)
+    where the timed answers are worse than the scored ones."""
+    _require_meshes(data)
+    isolated = isinstance(method, WorkerMethod)
+    clock = PerfCounterClock() if isolated else clock_for(method.device)
     figures = {k: Measurement(config.warmup, config.runs, config.budget_s) for k in ("query", "gradient")}
-    call = 0
-    while any(m.next_call() for m in figures.values()):
-        frame = call % len(data.sample_ids)
-        sid = data.sample_ids[frame]
-        obs = data.observation(frame, method.inputs)
-        state = call_method("prepare", sid, lambda: method.prepare(obs))
-        points = data.timing_points(frame, config.size, config.seed, call)
-        for kind, fn in (("query", method.query), ("gradient", method.gradient)):
-            step = figures[kind].next_call()
-            if step:
-                ms, _ = call_method(kind, sid, lambda: clock.time_ms(lambda: fn(state, points)))
+    out = np.empty(data.query_points.shape, np.float32)
+    errors = {"query": [], "gradient": [], "scored query": [], "scored gradient": []}
+    with method.kept_awake(AWAKE_S) if isolated else nullcontext():
+        for frame in draw.order(len(data.sample_ids)).tolist():
+            sid, stored = data.sample_ids[frame], data.query_points[frame]
+            obs = data.observation(frame, method.inputs)
+            state = call_method("prepare", sid, lambda: method.prepare(obs))
+            mesh = MeshSDF(data.vertices[frame], data.faces, check=False)
+            for call in draw.calls(frame, (0, 1, 2)):
+                if call is None:                       # the scored gradient
+                    out[frame] = _gradient(method, sid, state, stored)
+                    continue
+                if call == 2:                          # the scored query, the timed query's yardstick
+                    answer = call_method("query", sid, lambda: checked(method.query(state, stored), len(stored)))
+                    errors["scored query"].append(np.abs(answer - data.sdf[frame]))
+                    continue
+                kind = ("query", "gradient")[call]
+                step = figures[kind].next_call()
+                if step is None:
+                    continue
+                points = data.timing_points(frame, config.size, draw.seed, call)
+                fn = method.query if kind == "query" else method.gradient
+                ms, answer = call_method(kind, sid, lambda: clock.time_ms(lambda: fn(state, points)))
                 figures[kind].add(step, ms, sid)
-        call += 1
+                picked = points[draw.checked(frame, config.size)]
+                if kind == "query":
+                    answer = call_method("query", sid, lambda: checked(answer, len(points)))
+                    errors["query"].append(np.abs(answer[draw.checked(frame, config.size)] - mesh(picked)))
+                else:
+                    grad = np.asarray(answer, np.float32).reshape(points.shape)[draw.checked(frame, config.size)]
+                    errors["gradient"].append(angle_errors(grad, mesh.gradient(picked)))
+            errors["scored gradient"].append(angle_errors(out[frame], mesh.gradient(stored)))
     stats = {k: m.stats().to_dict() for k, m in figures.items()}
-    return {"clock": clock.name, "device": method.device, **stats,
-            "gradient_over_query": stats["gradient"]["median_ms"] / stats["query"]["median_ms"]}
+    check = {"query": check_block(errors["query"], np.concatenate(errors["scored query"])),
+             "gradient": check_block(errors["gradient"], np.concatenate(errors["scored gradient"]),
+                                     slack=ANGLE_SLACK_DEG)}
+    return out, {"clock": clock.name, "device": method.device, "order": "each frame once", **stats,
+                 "gradient_over_query": stats["gradient"]["median_ms"] / stats["query"]["median_ms"], "check": check}
 
 
 def gradient_how(method: SDFMethod) -> str:
@@ -147,6 +180,7 @@ def run_gradients(names: list[str], data: EvalSet, config: GradientConfig = Grad
     t0 = time.perf_counter()
     truth = exact_gradients(data)
     isolation = isolation or Isolation(default_isolation())
+    draw = Draw()                      # every method sees the same frames, points and order
     methods = {}
     for name in names:
         method = open_method(name, (params or {}).get(name), "cpu", isolation)
@@ -154,8 +188,12 @@ def run_gradients(names: list[str], data: EvalSet, config: GradientConfig = Grad
             entry = {"method": method_block(method), "gradient": gradient_how(method), "status": "ok", "error": None,
                      "metrics": None, "timing": None, "isolation": isolation.mode}
             try:
-                entry["metrics"] = gradient_metrics(predict_gradients(method, data), truth, data.sdf)
-                entry["timing"] = time_gradient(method, data, config)
+                pred, entry["timing"] = first_sight(method, data, config, draw)
+                entry["metrics"] = gradient_metrics(pred, truth, data.sdf)
+                checks = entry["timing"]["check"]
+                failure = check_failure(checks["query"]) or check_failure(checks["gradient"], "deg")
+                if failure:
+                    entry["status"], entry["error"] = "failed", f"{name}: {failure}"
             except MethodFailure as exc:
                 entry["status"], entry["error"] = "failed", f"{name}: {exc}"
         finally:

@@ -3,7 +3,6 @@ and writing them with the per-query predictions beside them."""
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import subprocess

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import sys
-import time
 from pathlib import Path
 
 from baselines.registry import BUILTIN
-from commands.options import (frame_options, isolation_from, isolation_options, method_names, method_options,
-                              parse_params, parse_sizes)
+from commands.options import (draw_options, frame_options, hidden_folders, isolation_from, isolation_options,
+                              method_names, method_options, parse_params, parse_sizes, scoring_draw)
 from core.errors import UserError
 from generators.sensors.profiles import PROFILES
 
@@ -21,11 +20,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--method", required=True,
                         help=f"a method name ({', '.join(BUILTIN)} or a plugin's), a comma list, 'all', 'sensor' (every "
                              "sensor-track method), or module:Class")
-    parser.add_argument("--data", help="the public dataset DIR/<dataset>/<version> whose config the withheld draw "
-                                       "takes (default: the default config of 'generate --dataset synthetic')")
-    parser.add_argument("--public-split", action="store_true",
-                        help="score on --data's own split instead of a withheld draw: the records say 'public split' "
-                             "and are never ranked (for development)")
+    draw_options(parser, 8, "default: the default config of 'generate --dataset synthetic'")
     parser.add_argument("--split", default="test", help="split to evaluate on (default test)")
     parser.add_argument("--observation", default="ideal",
                         help=f"observation profile the methods see, one of: {', '.join(PROFILES)} (default ideal; "
@@ -43,12 +38,6 @@ def add_arguments(parser) -> None:
                         help="methods evaluated at once, each in its own process (with --no-timing only; default 1)")
     parser.add_argument("--out", default="results",
                         help="a directory (DIR/<method>.json), or RESULT.json for one method (default results)")
-    parser.add_argument("--draw-sequences", type=int, default=8,
-                        help="sequences of a withheld procedural draw (default 8; recorded takes: the public test takes)")
-    parser.add_argument("--workers", type=int, default=1, help="processes generating a withheld draw (default 1)")
-    parser.add_argument("--draw-dir", default="data/draws",
-                        help="where withheld draws are generated, as DRAW_DIR/seed-S/ (default data/draws; no method "
-                             "sees it)")
     parser.add_argument("--predictions",
                         help="score SDF values computed outside the suite: a .npy (frames, queries) in the order of "
                              "--queries-file (python cli.py export-queries writes it); --method names the method; "
@@ -65,14 +54,13 @@ def run(args) -> int:
     if args.predictions or args.queries_file:
         return _offline(args)
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.fresh_draw import public_block, sealed
     from benchmark.records import write_result
     from benchmark.report import accuracy_table, timing_table
     from benchmark.runner import close_method, open_method
     from benchmark.timing import MIN_RUNS
     from core.files import file_name
     from dataset.frames import load_eval_set
-    from dataset.reader import Dataset, read_card
+    from dataset.reader import Dataset
     from pictures.method_slices import slice_probe
 
     names = method_names(args.method, args.observation)
@@ -93,9 +81,6 @@ def run(args) -> int:
     sizes = parse_sizes(args.sizes)
     results_dir = out if several else out.parent
     results_dir.mkdir(parents=True, exist_ok=True)
-    draw_dir = Path(args.draw_dir)
-    if args.public_split and not args.data:
-        raise UserError("--public-split scores on a public dataset's split: give it with --data")
     if args.split != "test" and not args.public_split:
         raise UserError(f"--split {args.split}: a withheld draw is a test split; add --public-split to score on "
                         f"--data's {args.split} split (never ranked)")
@@ -103,16 +88,13 @@ def run(args) -> int:
     if timing and args.frames < args.warmup + MIN_RUNS:
         raise UserError(f"timing shows each frame once: it needs at least --warmup + {MIN_RUNS} = "
                         f"{args.warmup + MIN_RUNS} --frames, got {args.frames} (or --no-timing)")
-    hidden = (results_dir.resolve(), draw_dir.resolve()) + ((Path(args.data).resolve().parent,) if args.data else ())
-    isolation = isolation_from(args, hidden=hidden, log_dir=results_dir)
+    isolation = isolation_from(args, hidden=hidden_folders(args, results_dir), log_dir=results_dir)
     for name in names:  # every method built before the draw exists; a bad name or parameter stops here
         close_method(open_method(name, params.get(name), args.device, isolation))
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
                         budget_s=args.time_budget or None, timing=timing, isolation=isolation, jobs=args.jobs)
-    if args.public_split:
-        data_root, draw, seed = Path(args.data), public_block(read_card(Path(args.data))), None
-    else:
-        data_root, draw, seed = _withheld_draw(args, draw_dir)
+    draw = scoring_draw(args)
+    data_root = draw.path
     data = load_eval_set(data_root, split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
                          observation=args.observation)
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
@@ -125,15 +107,15 @@ def run(args) -> int:
         result.record["draw"] = block
         write_result(path_of(result.name), result.record, result.predictions, data, result.probe)
 
-    results = evaluate_methods(names, data, config, params, log=log, on_result=lambda r: save(r, draw), probe=probe)
-    final = sealed(draw, seed) if seed is not None else draw
+    results = evaluate_methods(names, data, config, params, log=log, on_result=lambda r: save(r, draw.block),
+                               probe=probe)
     for r in results:
-        save(r, final)  # scoring has finished: the seed is revealed, and the speed-up over trimesh-gt is in
+        save(r, draw.sealed())  # scoring has finished: the seed is revealed, and the speed-up over trimesh-gt is in
         if log:
             log(f"wrote {path_of(r.name)}")
     records = [r.record for r in results]
-    if seed is not None:
-        print(f"withheld draw: seed {seed}, kept in {data_root} (python cli.py verify regenerates it from a record)")
+    if draw.seed is not None:
+        print(f"withheld draw: seed {draw.seed}, kept in {data_root} (python cli.py verify regenerates it from a record)")
     else:
         print("public split: these records are marked so and never ranked")
     print(f"{data.dataset['name']} {data.dataset['version']} {data.dataset['split']}, observed by "
@@ -143,24 +125,6 @@ def run(args) -> int:
         print()
         print(timing_table(records))
     return 0 if all(r.ok for r in results) else 1
-
-
-def _withheld_draw(args, draw_dir: Path) -> tuple[Path, dict, int]:
-    """Generate the withheld test draw beside ``--data`` (or the default config): its folder, the
-    records' ``draw`` block (without the seed) and the seed, drawn now from the OS."""
-    from benchmark.fresh_draw import default_public, draw_block, fresh_config, fresh_seed
-    from dataset.reader import read_card, require_valid
-    from generators.pipeline import generate
-
-    public = read_card(require_valid(Path(args.data))) if args.data else default_public()
-    seed = fresh_seed(public["config"]["seed"])
-    config = fresh_config(public, seed, args.draw_sequences)
-    print(f"withheld draw: generating a test split beside {public['name']} {public['version']} (its seed is revealed "
-          "in the records once scoring has finished)", file=sys.stderr)
-    started = time.monotonic()
-    report = generate(config, draw_dir / f"seed-{seed}", workers=args.workers, progress=not args.quiet)
-    print(f"withheld draw: {report.samples} samples generated in {time.monotonic() - started:.1f} s", file=sys.stderr)
-    return report.path, draw_block(config, public), seed
 
 
 def _offline(args) -> int:

@@ -156,6 +156,48 @@ def isolation_from(args, hidden: tuple[Path, ...], log_dir: Path | None):
                      Limits(memory_bytes=int(args.memory_limit * (1 << 30))))
 
 
+def draw_options(parser: argparse.ArgumentParser, sequences: int, data_help: str) -> None:
+    """``--data``, ``--public-split``, ``--draw-dir``, ``--draw-sequences`` and ``--workers``:
+    where a track's scoring set comes from (:func:`scoring_draw`)."""
+    parser.add_argument("--data", help=f"the public dataset DIR/<dataset>/<version> whose config the withheld draw takes "
+                                       f"({data_help})")
+    parser.add_argument("--public-split", action="store_true",
+                        help="score on --data's own splits instead of a withheld draw: the records say 'public split' "
+                             "and are never ranked (for development)")
+    parser.add_argument("--draw-dir", default="data/draws",
+                        help="where withheld draws are generated, as DRAW_DIR/seed-S/ (default data/draws; no method "
+                             "sees it)")
+    parser.add_argument("--draw-sequences", type=int, default=sequences,
+                        help=f"sequences of a withheld procedural draw (default {sequences}; recorded takes: the public "
+                             "dataset's takes of the splits scored)")
+    parser.add_argument("--workers", type=int, default=1, help="processes generating a withheld draw (default 1)")
+
+
+def scoring_draw(args, splits: tuple[str, ...] = ("test",), **default_config):
+    """The :class:`benchmark.fresh_draw.Draw` a track scores on: ``--data``'s own splits with
+    ``--public-split`` (never ranked), else a withheld draw of ``splits`` generated now beside
+    ``--data`` (or the default config with ``default_config``'s fields). Call it once every
+    method is built."""
+    from benchmark.fresh_draw import Draw, default_public, public_block, withheld_draw
+    from dataset.reader import read_card, require_valid
+
+    if args.public_split:
+        if not args.data:
+            raise UserError("--public-split scores on a public dataset's splits: give it with --data")
+        return Draw(Path(args.data), public_block(read_card(Path(args.data))), None)
+    if args.draw_sequences < len(splits):
+        raise UserError(f"--draw-sequences {args.draw_sequences}: a draw of {' and '.join(splits)} needs at least "
+                        f"{len(splits)}")
+    public = read_card(require_valid(Path(args.data))) if args.data else default_public(**default_config)
+    return withheld_draw(public, Path(args.draw_dir), splits, args.draw_sequences, args.workers,
+                         progress=not args.quiet)
+
+
+def hidden_folders(args, *more: Path) -> tuple[Path, ...]:
+    """The folders no method's worker may read: the draws, the public dataset's parent and ``more``."""
+    return tuple(p.resolve() for p in (Path(args.draw_dir), *more, *((Path(args.data).parent,) if args.data else ())))
+
+
 def read_config(path: Path) -> dict:
     try:
         return json.loads(Path(path).read_text())

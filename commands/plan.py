@@ -6,7 +6,7 @@ import math
 import sys
 from pathlib import Path
 
-from commands.options import method_names, method_options, parse_params
+from commands.options import draw_options, method_names, method_options, parse_params, scoring_draw
 from core.errors import UserError
 from generators.sensors.profiles import PROFILES
 
@@ -20,10 +20,14 @@ def add_arguments(parser) -> None:
                         help="a method name, a comma list, or 'all' (every registered method, as in evaluate); "
                              "default: exact-gt,posefilm,capsules19,nearest-point,aabb")
     parser.add_argument("--scenes", type=int, default=50, help="seeded scenes (default 50)")
-    parser.add_argument("--seed", type=int, default=0, help="scene family (default 0)")
-    parser.add_argument("--data", help="take the person from this dataset's sequences (DIR/<dataset>/<version>); "
-                                       "default: the procedural forward arm raise")
-    parser.add_argument("--split", default="test", help="with --data: the split (one that stores meshes; default test)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="with --public-split: the scene family (default 0); otherwise the family is the withheld "
+                             "draw's seed, drawn when the methods are built")
+    draw_options(parser, 8, "the people come from a withheld test draw beside it; default: a procedural forward arm "
+                            "raise per scene, drawn from the scene family")
+    parser.add_argument("--split", default="test",
+                        help="with --public-split --data: the split the people come from (one that stores meshes; "
+                             "default test)")
     parser.add_argument("--planner", default="rrtconnect", choices=("rrtconnect", "rrt"))
     parser.add_argument("--margin", default="0.03",
                         help="safety margin in metres (default 0.03), or 'calibrated': each method's margin from its "
@@ -43,6 +47,7 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
+    from baselines.registry import make_method
     from benchmark.planning.execute import PlanningConfig
     from benchmark.planning.run import planning_table, run_planning, write_record
 
@@ -69,6 +74,9 @@ def run(args) -> int:
         if not (math.isfinite(fixed) and fixed >= 0):
             raise UserError(f"--margin {args.margin!r}: give a margin of zero or more metres (0.03) or 'calibrated'")
     config = PlanningConfig(planner=args.planner, margin=fixed)
+    params = parse_params(args.param or [], names)
+    built = [make_method(name, params.get(name)) for name in names]   # before the draw exists
+    people, draw, seed = _people_and_scenes(args)
     drawn = {}
 
     def keep(scene, method, outcome):
@@ -76,14 +84,8 @@ def run(args) -> int:
             drawn[method] = (scene, outcome)
 
     log = None if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    people = None
-    if args.data:
-        from benchmark.planning.scene import DatasetPeople
-
-        people = DatasetPeople(Path(args.data), args.split)
-    record = run_planning(names, args.scenes, args.seed, config, parse_params(args.param or [], names), log, keep, people,
-                          args.observation, margins)
-    write_record(Path(args.out), record)
+    record = run_planning(built, args.scenes, seed, config, log, keep, people, args.observation, margins)
+    write_record(Path(args.out), {**record, "draw": draw.sealed()})   # written once every scene has run
     print(planning_table(record))
     print(f"wrote {args.out}")
     if args.render:
@@ -94,3 +96,24 @@ def run(args) -> int:
         scene = next(iter(drawn.values()))[0]
         print(f"picture: {render_runs(scene, {m: o for m, (_, o) in drawn.items()}, Path(args.render))}")
     return 0
+
+
+def _people_and_scenes(args):
+    """``(people, draw, scene family)``: with ``--public-split``, ``--data``'s split (or the
+    procedural person) and ``--seed``; otherwise a withheld draw drawn now: a test split beside
+    ``--data`` whose seed is also the scene family, or (no ``--data``) the scene family alone,
+    each scene's procedural person drawn from it."""
+    from benchmark.fresh_draw import Draw, fresh_seed, procedural_block, public_block
+    from benchmark.planning.scene import PERSON_MOTION, DatasetPeople
+
+    if args.data:
+        draw = scoring_draw(args)
+        people = DatasetPeople(draw.path, args.split if args.public_split else "test")
+        return people, draw, args.seed if draw.seed is None else draw.seed
+    what = f"procedural {PERSON_MOTION}, a person per scene"
+    if args.public_split:
+        return None, Draw(Path("."), public_block({"name": what, "version": None, "content_hash": None}), None), args.seed
+    seed = fresh_seed(args.seed)
+    print("withheld draw: a scene family drawn now (its seed is revealed in the record once every scene has run)",
+          file=sys.stderr)
+    return None, Draw(Path("."), procedural_block(what, args.scenes), seed), seed

@@ -5,7 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from commands.options import isolation_from, isolation_options, method_names, method_options, parse_params
+from commands.options import (draw_options, hidden_folders, isolation_from, isolation_options, method_names,
+                              method_options, parse_params, scoring_draw)
 from core.errors import UserError
 from core.files import file_name
 from generators.sensors.profiles import PROFILES
@@ -13,16 +14,20 @@ from generators.sensors.profiles import PROFILES
 NAME = "stream"
 HELP = "the streaming track: replay contiguous takes through methods -> stream records (lag, ghosts, jitter)"
 ON_INTERRUPT = "the records of the methods that finished are kept"
+STREAM_DEFAULT = {"stream_frames": 45, "variants": 1, "queries": 2048}   # docs/streaming.md's set, drawn anew
 
 
 def add_arguments(parser) -> None:
-    parser.add_argument("--data", help="a contiguous dataset DIR/<dataset>/<version> (generate --stream-frames N)")
+    draw_options(parser, 24, "a contiguous set: generate --stream-frames N; default: 1.5 s procedural takes, "
+                             f"{STREAM_DEFAULT['stream_frames']} frames each, a procedural draw's sequences shared "
+                             "between val and test")
     parser.add_argument("--method", default="sensor",
                         help="method names, a comma list, or 'sensor' (every sensor-track method; the default)")
     parser.add_argument("--observation", default="ideal,tof-1,tof-2",
                         help=f"observation profiles, comma-separated, of: {', '.join(PROFILES)} (default ideal,tof-1,tof-2)")
-    parser.add_argument("--split", default="test", help="the split scored (default test)")
-    parser.add_argument("--calibration-split", default="val", help="the split the margins are fitted on (default val)")
+    parser.add_argument("--split", default="test", help="with --public-split: the split scored (default test)")
+    parser.add_argument("--calibration-split", default="val",
+                        help="with --public-split: the split the margins are fitted on (default val)")
     parser.add_argument("--queries", type=int, default=1000, help="queries per frame, subsampled per stratum (default 1000)")
     parser.add_argument("--seed", type=int, default=0, help="chooses the queries and the intervals' draws (default 0)")
     parser.add_argument("--device", default="cpu", choices=("cpu", "cuda"))
@@ -55,11 +60,10 @@ def run(args) -> int:
 def _run(args, out: Path) -> None:
     from baselines.registry import find_method
     from benchmark.records import write_checked
+    from benchmark.runner import close_method, open_method
     from benchmark.stream_truth import motion_truth
     from benchmark.streaming import StreamConfig, paired_block, stream_method
-    from dataset.streams import load_stream
-    if not args.data:
-        raise UserError("give the contiguous dataset with --data DIR/<dataset>/<version>")
+    from dataset.streams import load_stream, require_contiguous
     names = method_names(args.method)
     params = parse_params(args.param or [], names)
     for name in names:                     # an unknown name is the user's error, found before any data is read
@@ -68,13 +72,21 @@ def _run(args, out: Path) -> None:
     unknown = [p for p in profiles if p not in PROFILES]
     if unknown or not profiles:
         raise UserError(f"--observation {args.observation!r}: choose profiles from {', '.join(PROFILES)}")
+    if (args.split, args.calibration_split) != ("test", "val") and not args.public_split:
+        raise UserError("--split and --calibration-split choose a public set's splits: add --public-split (never "
+                        "ranked); a withheld draw is scored on its test split, its margins fitted on its val split")
+    if args.data:
+        require_contiguous(Path(args.data))   # before any draw is made beside it
     log = (lambda _: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
-    isolation = isolation_from(args, hidden=(Path(args.data).resolve().parent, out.resolve()), log_dir=out)
+    isolation = isolation_from(args, hidden=hidden_folders(args, out), log_dir=out)
+    for name in names:  # every method built before the draw exists; a bad parameter stops here
+        close_method(open_method(name, params.get(name), args.device, isolation))
+    draw = scoring_draw(args, ("val", "test"), **STREAM_DEFAULT)
     config = StreamConfig(args.seed, args.device, isolation)
-    truth = {}
+    truth, written = {}, []
     for profile in profiles:
-        test = load_stream(Path(args.data), args.split, profile, args.queries, args.seed)
-        val = load_stream(Path(args.data), args.calibration_split, profile, args.queries, args.seed)
+        test = load_stream(draw.path, args.split, profile, args.queries, args.seed)
+        val = load_stream(draw.path, args.calibration_split, profile, args.queries, args.seed)
         if not truth:                      # the frames and queries are those of every profile
             log(f"motion truth: {len(test.takes)} test and {len(val.takes)} {args.calibration_split} takes")
             truth = {"test": motion_truth(test, args.seed), "val": motion_truth(val, args.seed)}
@@ -89,4 +101,9 @@ def _run(args, out: Path) -> None:
                                                         args.seed)
             if record["status"] != "ok":
                 log(f"{name}: FAILED: {record['error']}")
-            write_checked(out / profile / file_name(name), record, "stream_result")
+            written.append((out / profile / file_name(name), record))
+            write_checked(written[-1][0], {**record, "draw": draw.block}, "stream_result")
+    for path, record in written:       # scoring has finished: the seed is revealed
+        write_checked(path, {**record, "draw": draw.sealed()}, "stream_result")
+    if draw.seed is not None:
+        log(f"withheld draw: seed {draw.seed}, kept in {draw.path}")

@@ -9,6 +9,7 @@ from pathlib import Path
 from core.errors import UserError
 
 NAME = "verify"
+UNSTORED = ("gradients", "planning", "stream")   # kinds that store no predictions (yet): schema and signature alone
 HELP = "recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)"
 
 
@@ -46,17 +47,23 @@ def dataset_of(record: dict, given: list[Path], draw_dir: Path) -> Path:
 
 def run(args) -> int:
     from leaderboard.rerun import rerun_record
-    from leaderboard.verify import verify_record
+    from leaderboard.verify import read_record, seal_problems, verify_record
 
     failed = 0
     for path in args.records:
         try:
             record = json.loads(Path(path).read_text())
+            if record.get("kind") in UNSTORED:
+                _, problems = read_record(Path(path))
+                problems += seal_problems(record) if not problems else []
+                failed += _report(path, problems, f"schema and signature checked ({record['kind']} records store no "
+                                                  "predictions to recompute)")
+                continue
             data = dataset_of(record, [Path(d) for d in args.data], Path(args.draw_dir))
-        except (OSError, ValueError, KeyError, TypeError) as exc:
+        except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
             raise UserError(f"{path}: not a readable result record ({exc})") from None
         checked = verify_record(Path(path), data)
-        if checked.ok and args.rerun:
+        if checked.ok and args.rerun and checked.record.get("kind") is None:
             again = rerun_record(Path(path), checked.record, data)
             checked.problems.extend(again.problems)
             if again.ok:
@@ -65,11 +72,16 @@ def run(args) -> int:
                       f"{again.max_prediction_difference_m:.2g} m" + (
                           f", speed-up {speed['measured']:.1f}x (record {speed['claimed']:.1f}x)"
                           if speed.get("measured") else ""))
-        if checked.ok:
-            print(f"{path}: verified (every metric recomputed from its predictions and {data})")
-        else:
-            failed += 1
-            print(f"{path}: does not verify", file=sys.stderr)
-            for problem in checked.problems:
-                print(f"  {problem}", file=sys.stderr)
+        failed += _report(path, checked.problems, f"every metric recomputed from its predictions and {data}")
     return 1 if failed else 0
+
+
+def _report(path: str, problems: list[str], how: str) -> int:
+    """Print a record's verdict; 1 if it does not verify."""
+    if not problems:
+        print(f"{path}: verified ({how})")
+        return 0
+    print(f"{path}: does not verify", file=sys.stderr)
+    for problem in problems:
+        print(f"  {problem}", file=sys.stderr)
+    return 1

@@ -35,13 +35,19 @@ class Stream:
     fps: float
 
 
-def load_stream(root: Path, split: str, observation: str, queries: int = 1000, seed: int = 0) -> Stream:
-    """Every frame of ``split`` of the contiguous set at ``root``, observed as ``observation``,
-    ``queries`` stored queries per frame (as :func:`dataset.frames.load_eval_set` subsamples them)."""
+def require_contiguous(root: Path) -> dict:
+    """The card of the dataset at ``root``, if it is a contiguous set (else a :class:`UserError`)."""
     card = read_card(require_dataset(Path(root)))
     if not card["config"].get("stream_frames"):
         raise UserError(f"{root} is not a contiguous set: the streaming track replays consecutive frames; generate one "
                         "with --stream-frames N (docs/streaming.md)")
+    return card
+
+
+def load_stream(root: Path, split: str, observation: str, queries: int = 1000, seed: int = 0) -> Stream:
+    """Every frame of ``split`` of the contiguous set at ``root``, observed as ``observation``,
+    ``queries`` stored queries per frame (as :func:`dataset.frames.load_eval_set` subsamples them)."""
+    card = require_contiguous(Path(root))
     data = load_eval_set(Path(root), split, frames=card["counts"][split]["samples"], queries=queries, seed=seed,
                          observation=observation)
     rows = read_manifest(Path(root), ["sample_id", "shape_variant", "time_s"])

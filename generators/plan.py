@@ -71,7 +71,7 @@ class GenerateConfig:
     drawn per frame; it replaces ``frames_per_sequence`` and ``total_frames``.
     ``split_seed``, when set, assigns the splits in place of ``seed`` (a withheld draw of
     recorded takes keeps the public dataset's split of its takes and draws everything else
-    anew), and ``only_split``, when set, makes that split's samples alone.
+    anew), and ``only_splits``, when set, makes those splits' samples alone (the others are empty).
     """
 
     dataset: str = "synthetic"
@@ -93,7 +93,7 @@ class GenerateConfig:
     observations: tuple[str, ...] = tuple(PROFILES)
     stream_frames: int | None = None
     split_seed: int | None = None
-    only_split: str | None = None
+    only_splits: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "observations", parse_profiles(self.observations))
@@ -130,8 +130,10 @@ class GenerateConfig:
             raise UserError(f"--total-frames must be at least 1, got {self.total_frames}")
         if self.seed < 0:
             raise UserError(f"--seed must be a non-negative integer, got {self.seed}")
-        if self.only_split not in (None, *SPLITS):
-            raise UserError(f"only_split must be one of {', '.join(SPLITS)}, got {self.only_split!r}")
+        if self.only_splits is not None:
+            object.__setattr__(self, "only_splits", tuple(self.only_splits))
+            if not self.only_splits or set(self.only_splits) - set(SPLITS):
+                raise UserError(f"only_splits must name some of {', '.join(SPLITS)}, got {self.only_splits!r}")
         ratios = self.split_ratios
         if len(ratios) != 3 or not all(math.isfinite(r) and r >= 0 for r in ratios) or abs(sum(ratios) - 1) > 1e-9:
             raise UserError(f"split ratios must be 3 non-negative numbers adding up to 1, got {self.split_ratios}")
@@ -140,8 +142,10 @@ class GenerateConfig:
         d = asdict(self)
         d["split_ratios"] = list(self.split_ratios)
         d["observations"] = list(self.observations)
+        if self.only_splits is not None:
+            d["only_splits"] = list(self.only_splits)
         for key in ("mocap_dir", "amass_dir", "smplh_dir", "total_frames", "stream_frames", "split_seed",
-                    "only_split"):   # unset: the same config (and card) as before these options
+                    "only_splits"):   # unset: the same config (and card) as before these options
             if d[key] is None:
                 del d[key]
         return d
@@ -268,7 +272,7 @@ def make_plan(config: GenerateConfig, body: BodyModel) -> Plan:
     subject_shapes: dict[str, np.ndarray] = {}
     by_split: dict[str, list[SampleSpec]] = {s: [] for s in SPLITS}
     for index, motion in enumerate(motions):
-        if motion is None or config.only_split not in (None, splits[motion.sequence_id]):
+        if motion is None or (config.only_splits is not None and splits[motion.sequence_id] not in config.only_splits):
             continue
         key = motion.sequence_id if body.uses_motion_shape else motion.subject_id
         if key not in subject_shapes:

@@ -8,7 +8,6 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from benchmark.calibration_record import verify_calibration
 from benchmark.records import read_predictions
 from core.errors import UserError
 from core.files import atomic_write
@@ -119,11 +118,8 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
                                         "given with --data"))
             continue
         try:
-            if kind == "calibration":
-                problems = verify_calibration(path, record, by_hash[d["content_hash"]], load)
-            else:
-                checked = verify_record(path, by_hash[d["content_hash"]], load)
-                record, problems = checked.record, checked.problems
+            checked = verify_record(path, by_hash[d["content_hash"]], load)
+            record, problems = checked.record, checked.problems
         except UserError as exc:                 # its dataset cannot be read as the record needs: this record alone
             problems = [str(exc)]
         if not problems and kind is None and rerun and not record.get("offline"):   # offline: nothing to run

@@ -218,9 +218,24 @@ def _num(value, fmt: str, scale: float = 1.0) -> str:
     return "-" if value is None else format(value * scale, fmt)
 
 
-def calibration_key(record: dict) -> tuple[str, str, str]:
-    """What a calibration record and a result record share: dataset hash, observation, method."""
-    return record["dataset"]["content_hash"], observation_of(record), record["method"]["name"]
+def calibration_key(record: dict) -> tuple:
+    """What a calibration record and a result record share: where they were scored, the
+    observation and the method. Two withheld draws beside one public dataset are two samples of
+    its distribution (each command draws its own), so records on them share the public dataset's
+    identity; a record on a public split, that split's content hash."""
+    if ranked_draw(record):
+        public = record["draw"]["public"]
+        where = ("withheld", public["name"], public["version"], public["content_hash"])
+    else:
+        where = ("public", record["dataset"]["content_hash"])
+    return where, observation_of(record), record["method"]["name"]
+
+
+def draw_text(record: dict) -> str:
+    """``withheld draw (seed 123)`` or ``public split (not ranked)``: what a study record was scored on."""
+    if ranked_draw(record):
+        return f"withheld draw (seed {record['draw']['seed']})"
+    return "public split (not ranked)"
 
 
 def calibrated(record: dict | None, alpha: float = CALIBRATION_ALPHA) -> tuple[float | None, float | None]:
@@ -244,9 +259,10 @@ HEADLINE_NOTE = ("Which method to use with a given camera: of the sensor-track m
 
 
 def _calibrated_runs(planning: list[dict], observation: str) -> list[dict]:
-    """The planning records under ``observation`` whose methods kept their calibrated margins."""
+    """The planning records on withheld scenes under ``observation`` whose methods kept their
+    calibrated margins (planning runs its methods in the harness's process)."""
     return [r for r in planning if (r["protocol"].get("observation") or "ideal") == observation
-            and r["protocol"]["margin"] == "calibrated"]
+            and r["protocol"]["margin"] == "calibrated" and ranked_draw(r)]
 
 
 def headline(records: list[dict], studies: dict) -> list[list[str]]:
@@ -255,7 +271,8 @@ def headline(records: list[dict], studies: dict) -> list[list[str]]:
     results = {calibration_key(r): r for r in records}
     by_profile: dict[str, list[dict]] = {}
     for c in studies.get("calibration", []):
-        if c["method"].get("track", "sensor") == "sensor" and f"{CALIBRATION_ALPHA:g}" in c["results"]:
+        if c["method"].get("track", "sensor") == "sensor" and f"{CALIBRATION_ALPHA:g}" in c["results"] \
+                and not not_ranked(c):
             by_profile.setdefault(c["dataset"]["observation"], []).append(c)
     rows = []
     for profile in [p for p in PROFILES if p in by_profile]:
@@ -373,19 +390,21 @@ def planning_section(record: dict) -> Section:
     p = record["protocol"]
     margin = "calibrated margins" if p["margin"] == "calibrated" else f"margin {p['margin']} m"
     heading = (f"Motion planning: {p['robot']}, {p['scenes']} scenes (seed {p['seed']}), {p['person']}, "
-               f"observed by {p.get('observation', 'ideal')}, {p['planner']}, {margin}")
+               f"observed by {p.get('observation', 'ideal')}, {p['planner']}, {margin}, {draw_text(record)}")
     note = (f"Hardware: {hardware(record)}. Reproduce: `python cli.py plan --method {','.join(record['methods'])} "
-            f"--scenes {p['scenes']} --seed {p['seed']} --planner {p['planner']} --observation "
-            f"{p.get('observation', 'ideal')} {_margin_args(p, record)} --out FILE.json`. "
+            f"--scenes {p['scenes']} --public-split --seed {p['seed']} --planner {p['planner']} --observation "
+            f"{p.get('observation', 'ideal')} {_margin_args(p, record)} --out FILE.json` (the same scenes, now public). "
             "Success: the goal reached with no executed step penetrating the body (exact ground truth on the true "
-            "mesh); planning records have no predictions to recompute, so they are checked against their schema only.")
+            "mesh); planning records have no predictions to recompute, so they are checked against their schema only. "
+            "The methods run in the harness's process: a planning record is never ranked, and the headline reads "
+            "only the runs on withheld scenes.")
     return Section(heading, note, PLANNING_COLUMNS, planning_rows(record))
 
 
 def gradient_section(record: dict) -> Section:
     d, p = record["dataset"], record["protocol"]
     heading = (f"Gradients: {d['name']} {d['version']} {d['split']} ({d['content_hash'][:12]}), {d['frames']} x "
-               f"{d['queries_per_frame']}, observed by {d['observation']}")
+               f"{d['queries_per_frame']}, observed by {d['observation']}, {draw_text(record)}")
     note = (f"Hardware: {hardware(record)}. Angle (degrees) between a method's SDF gradient and the exact one (the "
             "unit vector from the nearest point of the true mesh), per band of the true distance; `gradient`: the "
             f"method's own (analytic or autograd) or central differences ({1000 * p['central_difference_step_m']:g} mm "
@@ -406,15 +425,15 @@ def calibration_sections(records: list[dict]) -> list[Section]:
     keyed: dict[tuple, list[dict]] = {}
     for r in records:
         d = r["dataset"]
-        keyed.setdefault((d["name"], d["version"], d["content_hash"], d["observation"]), []).append(r)
+        keyed.setdefault((not_ranked(r) or "", d["name"], d["version"], d["content_hash"], d["observation"]), []).append(r)
     out = []
-    for (name, version, content_hash, observation), rs in sorted(keyed.items()):
+    for (why, name, version, content_hash, observation), rs in sorted(keyed.items()):
         rs = sorted(rs, key=lambda r: r["method"]["name"])
         p = rs[0]["protocol"]
         for alpha in p["alphas"]:
             out.append(Section(
-                f"Safety margins at alpha = {100 * alpha:g} %: {name} {version} ({content_hash[:12]}), observed by "
-                f"{observation}",
+                f"{f'Not ranked ({why}): ' if why else ''}Safety margins at alpha = {100 * alpha:g} %: {name} {version} "
+                f"({content_hash[:12]}), observed by {observation}",
                 f"Split-conformal calibration (benchmark/calibration.py) on {p['calibration_frames']} val frames"
                 f"{_people(rs[0], 'val')} x {p['queries_per_frame']} queries, checked on {p['test_frames']} test frames"
                 f"{_people(rs[0], 'test')}: the violation is pred - "

@@ -7,8 +7,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from benchmark.fresh_draw import ranked_draw
 from core.metrics import APPROACH_SPEEDS_M_S
 from generators.sensors.profiles import PROFILES
+from leaderboard.render import draw_text, not_ranked
 from pictures.board import margin_latency_plot
 
 COLUMNS = ("method", "MAE m [95 % CI]", "observed / occluded MAE m", "missed contacts %", "lag ms", "ghost L",
@@ -88,7 +90,9 @@ def streaming_markdown(records: list[dict]) -> str:
              f"(content hash `{first['dataset']['content_hash'][:12]}`), split `{first['dataset']['split']}`: "
              f"{first['protocol']['takes']} takes, {first['dataset']['frames']} frames at {first['protocol']['fps']:g} Hz, "
              f"{first['dataset']['queries_per_frame']} queries per frame; margins fitted on the "
-             f"`{first['calibration_dataset']['split']}` split's {first['calibration_dataset']['takes']} takes.", "",
+             f"`{first['calibration_dataset']['split']}` split's {first['calibration_dataset']['takes']} takes. "
+             f"Scored on: {draw_text(first)}"
+             + (f"; not ranked: {not_ranked(first)}" if ranked_draw(first) and not_ranked(first) else "") + ".", "",
              "Columns: MAE over every frame's queries (95 % interval over takes); MAE of the queries whose nearest body "
              "surface some camera saw / did not see; missed contacts: points inside the body called outside; lag: the "
              "shift of the ground truth in time that the answers match best (positive: behind the body); ghost: litres "

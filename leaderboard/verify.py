@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmark.calibration_record import verify_calibration
 from benchmark.provenance import bound_dataset, changed_files
 from benchmark.records import people, read_predictions
 from benchmark.signature import seal_of
@@ -30,7 +31,8 @@ from dataset.leakage import training_overlap
 from dataset.reader import read_card
 from schemas import schema_errors
 
-SCHEMA_OF_KIND = {"planning": "planning_result", "calibration": "calibration_result", "gradients": "gradient_result"}
+SCHEMA_OF_KIND = {"planning": "planning_result", "calibration": "calibration_result", "gradients": "gradient_result",
+                  "stream": "stream_result"}
 
 
 @dataclass(frozen=True)
@@ -67,9 +69,12 @@ def seal_problems(record: dict) -> list[str]:
 
 
 def verify_record(path: Path, data_root: Path, load=load_eval_set) -> Checked:
-    """Verify the record in ``path`` against the dataset in ``data_root`` (:func:`_checked`),
-    and its signature where it has one (:func:`seal_problems`)."""
+    """Verify the result or calibration record in ``path`` against the dataset in ``data_root``
+    (:func:`_checked`, :func:`benchmark.calibration_record.verify_calibration`), and its
+    signature where it has one (:func:`seal_problems`)."""
     checked = _checked(path, data_root, load)
+    if checked.record is not None and checked.record.get("kind") == "calibration" and not checked.problems:
+        checked = Checked(checked.path, checked.record, verify_calibration(checked.path, checked.record, data_root, load))
     if checked.record is not None and not any(p.startswith("schema:") for p in checked.problems):
         checked.problems.extend(seal_problems(checked.record))
     return checked
@@ -80,7 +85,7 @@ def _checked(path: Path, data_root: Path, load) -> Checked:
     ``load``, :func:`dataset.frames.load_eval_set` or a caller's memo of it)."""
     path = Path(path)
     record, problems = read_record(path)
-    if record is None or problems:
+    if record is None or problems or record.get("kind") == "calibration":
         return Checked(path, record, problems)
     if record["status"] != "ok":
         return Checked(path, record, [f"the method failed ({record['error']}); nothing to verify"])

@@ -127,6 +127,19 @@ ATTACKS = textwrap.dedent('''
             return super().query(state, points) if self.asked == 1 else np.full(len(points), 10.0, np.float32)
 
 
+    class GradientCheapWhenTimed(Honest):
+        """An honest gradient on the first gradient call after each prepare (where the old gradient
+        track scored), the reverse after (where it timed, on frames it had shown before)."""
+        def prepare(self, obs):
+            self.asked = 0
+            return super().prepare(obs)
+
+        def gradient(self, state, points):
+            self.asked += 1
+            grad = super().gradient(state, points)
+            return grad if self.asked == 1 else -grad
+
+
     class RepliesTooMuch(Honest):
         """Writes a reply of its own into the harness's pipe: three arrays of 8 MB."""
         def query(self, state, points):
@@ -265,6 +278,25 @@ def test_an_answer_cheap_only_when_timed_is_caught(attacks, eval_set):
         assert result.record["metrics"]["overall"]["mae"] > 1.0 > 4 * honest       # the cheap answer was scored
     else:
         assert "timed answers are worse than its scored ones" in result.record["error"]
+
+
+def test_a_gradient_cheap_only_when_timed_is_caught_or_scored(attacks, small_dataset):
+    """The gradient track scored each frame's first gradient and timed later ones on frames it had
+    shown before. Now each frame is shown once, the scored and timed calls come in a drawn order,
+    and every timed gradient is checked: the reversed gradient either fails the record or is scored."""
+    from benchmark.gradients import GradientConfig, run_gradients
+
+    data = load_eval_set(small_dataset, split="test", frames=12, queries=200, seed=0)
+    config = GradientConfig(warmup=0, runs=12, budget_s=None)
+    isolation = Isolation("process")
+    honest = run_gradients(["attacks:Honest"], data, config, isolation=isolation)["methods"]["attacks:Honest"]
+    entry = run_gradients(["attacks:GradientCheapWhenTimed"], data, config,
+                          isolation=isolation)["methods"]["attacks:GradientCheapWhenTimed"]
+    assert honest["status"] == "ok" and honest["timing"]["check"]["gradient"]["ok"]
+    if entry["status"] == "ok":                                      # the reversed answers were the scored ones
+        assert entry["metrics"]["overall"]["median_deg"] > honest["metrics"]["overall"]["median_deg"] + 20
+    else:
+        assert "timed answers are worse than its scored ones" in entry["error"] and " deg " in entry["error"]
 
 
 @needs_sandbox

@@ -95,7 +95,8 @@ def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_data
     from cli import main
 
     out = tmp_path / "calibration"
-    assert main(["calibrate", "--method", "capsules19,skelshell-tof1", "--data", str(small_dataset), "--observation",
+    assert main(["calibrate", "--method", "capsules19,skelshell-tof1", "--data", str(small_dataset), "--public-split",
+                 "--observation",
                  "tof-1", "--queries", "300", "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "| skelshell-tof1 | tof-1 | normalised" in printed and "| capsules19 | tof-1 | per_band" in printed
@@ -124,7 +125,8 @@ def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_data
     built = build_leaderboard(out, [small_dataset], tmp_path / "site")
     assert not built.skipped and len(built.rendered) == 2
     text = built.markdown.read_text()
-    assert "## Safety margins at alpha = 1 %" in text and "| skelshell-tof1 | tof-1 | normalised" in text
+    assert "## Not ranked (public split): Safety margins at alpha = 1 %" in text    # scored on the public split
+    assert "| skelshell-tof1 | tof-1 | normalised" in text and "## Which method for which camera" not in text
     people = record["dataset"]["people"]
     assert f"val frames ({people['val']['sequences']} sequences of {people['val']['subjects']} subjects)" in text
 

@@ -54,4 +54,4 @@ def test_a_withheld_draw_of_recorded_takes_keeps_the_public_test_takes_and_draws
     config = fresh_config({"name": "cmu-mocap", "config": {"dataset": "cmu-mocap", "seed": 3, "mocap_dir": "takes",
                                                           "split_ratios": [0.8, 0.1, 0.1]}},
                           7)
-    assert (config.seed, config.split_seed, config.only_split, config.split_ratios) == (7, 3, "test", (0.8, 0.1, 0.1))
+    assert (config.seed, config.split_seed, config.only_splits, config.split_ratios) == (7, 3, ("test",), (0.8, 0.1, 0.1))

@@ -83,7 +83,8 @@ def test_gradients_command_scores_the_exact_method_zero(small_dataset, tmp_path,
     from cli import main
 
     out = tmp_path / "gradients.json"
-    assert main(["gradients", "--method", "exact-gt,capsules19,aabb", "--data", str(small_dataset), "--frames", "2",
+    assert main(["gradients", "--method", "exact-gt,capsules19,aabb", "--data", str(small_dataset), "--public-split",
+                 "--frames", "8",
                  "--queries", "300", "--runs", "3", "--out", str(out), "--quiet"]) == 0
     record = json.loads(out.read_text())
     assert validation_errors(record) == []

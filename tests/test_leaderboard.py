@@ -400,14 +400,26 @@ def test_the_headline_takes_the_least_clearance_given_up_among_methods_that_neve
 
     from leaderboard.render import headline
 
+    def ranked(record: dict) -> dict:
+        """``record`` as if scored on a sealed withheld draw, sandboxed and re-run here."""
+        public = {k: record.get("dataset", {}).get(k) for k in ("name", "version", "content_hash")}
+        return {**record, "draw": {"kind": "withheld", "seed": 5, "config": {}, "public": public},
+                "isolation": {"mode": "sandbox"}, "rerun": {"frames": [], "speedup": None}}
+
     base = ROOT / "leaderboard/results/heldout20-seed2/1.5.0/tof-1"
-    calibrations = [json.loads((base / f"calibration/{n}.json").read_text()) for n in ("skelshell-tof1", "capsules19")]
-    records = [json.loads((base / f"{n}.json").read_text()) for n in ("skelshell-tof1", "capsules19")]
-    planning = json.loads((ROOT / "leaderboard/results/planning/irb120-seed0-tof1-calibrated.json").read_text())
+    public_calibrations = [json.loads((base / f"calibration/{n}.json").read_text()) for n in ("skelshell-tof1", "capsules19")]
+    public_records = [json.loads((base / f"{n}.json").read_text()) for n in ("skelshell-tof1", "capsules19")]
+    public_planning = json.loads((ROOT / "leaderboard/results/planning/irb120-seed0-tof1-calibrated.json").read_text())
+    assert headline(public_records, {"calibration": public_calibrations, "planning": [public_planning]}) == []
+    calibrations, records = [ranked(c) for c in public_calibrations], [ranked(r) for r in public_records]
+    planning = ranked(public_planning)
     rows = headline(records, {"calibration": calibrations, "planning": [planning]})
+    assert rows[0][6] == f"{public_records[0]['metrics']['overall']['mae']:.4f}"   # its result record, joined
     assert [r[:2] for r in rows] == [["tof-1", "skelshell-tof1"]] and rows[0][-1] == "0 of 50 scenes"
     crashed = copy.deepcopy(planning)
     crashed["methods"]["skelshell-tof1"]["summary"]["collision_scenes"] = 2
     assert headline(records, {"calibration": calibrations, "planning": [crashed]})[0][1] == "capsules19"
+    unsealed = {**planning, "draw": {**planning["draw"], "seed": None}}      # a planning run on public scenes is not read
+    assert headline(records, {"calibration": calibrations, "planning": [unsealed]})[0][-1] == "no calibrated planning run"
     unplanned = headline(records, {"calibration": calibrations})[0]
     assert (unplanned[1], unplanned[-1]) == ("skelshell-tof1", "no calibrated planning run")

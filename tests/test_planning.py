@@ -166,8 +166,8 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     from cli import main
 
     out, png = tmp_path / "plan.json", tmp_path / "plan.png"
-    assert main(["plan", "--method", "exact-gt,aabb", "--scenes", "1", "--out", str(out), "--render", str(png),
-                 "--quiet"]) == 0
+    assert main(["plan", "--method", "exact-gt,aabb", "--scenes", "1", "--public-split", "--out", str(out), "--render",
+                 str(png), "--quiet"]) == 0
     record = json.loads(out.read_text())
     assert validation_errors(record) == []
     assert set(record["methods"]) == {"exact-gt", "aabb"} and len(record["scenes"]) == 1
@@ -190,8 +190,8 @@ def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     assert "<td>exact-gt</td><td>3.0 cm</td><td>100%</td>" in built.page.read_text()
 
     gif = tmp_path / "plan.gif"
-    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--out", str(tmp_path / "gif" / "one.json"),
-                 "--render", str(gif), "--quiet"]) == 0
+    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--public-split", "--out",
+                 str(tmp_path / "gif" / "one.json"), "--render", str(gif), "--quiet"]) == 0
 
     with Image.open(gif) as animation:
         assert animation.n_frames > 10
@@ -211,14 +211,14 @@ def test_the_person_can_come_from_a_dataset_sequence(small_dataset, tmp_path):
     from cli import main
 
     out = tmp_path / "plan.json"
-    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--out", str(out),
-                 "--quiet"]) == 0
+    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--public-split",
+                 "--out", str(out), "--quiet"]) == 0
     record = json.loads(out.read_text())
     assert record["protocol"]["person"].startswith(f"dataset synthetic {protocol_version('synthetic')} test")
     scene = record["scenes"][0]
     assert scene["sequence_id"].startswith("proc-") and scene["results"]["exact-gt"]["success"]
-    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--split", "train",
-                 "--out", str(out), "--quiet"]) == 2            # the train split stores no meshes
+    assert main(["plan", "--method", "exact-gt", "--scenes", "1", "--data", str(small_dataset), "--public-split",
+                 "--split", "train", "--out", str(out), "--quiet"]) == 2            # the train split stores no meshes
 
 
 def test_the_robot_can_see_the_person_through_a_camera_profile(scene):
@@ -244,10 +244,10 @@ def test_plan_takes_calibrated_margins_under_a_camera_profile(small_dataset, tmp
     from cli import main
 
     calibration = tmp_path / "calibration"
-    assert main(["calibrate", "--method", "capsules19", "--data", str(small_dataset), "--observation", "tof-1",
-                 "--queries", "300", "--out", str(calibration), "--quiet"]) == 0
+    assert main(["calibrate", "--method", "capsules19", "--data", str(small_dataset), "--public-split", "--observation",
+                 "tof-1", "--queries", "300", "--out", str(calibration), "--quiet"]) == 0
     out = tmp_path / "plan.json"
-    assert main(["plan", "--method", "exact-gt,capsules19", "--scenes", "1", "--observation", "tof-1", "--margin",
+    assert main(["plan", "--method", "exact-gt,capsules19", "--scenes", "1", "--public-split", "--observation", "tof-1", "--margin",
                  "calibrated", "--calibration", str(calibration), "--out", str(out), "--quiet"]) == 0
     record = json.loads(out.read_text())
     assert record["protocol"]["observation"] == "tof-1" and record["protocol"]["margin"] == "calibrated"
@@ -257,7 +257,7 @@ def test_plan_takes_calibrated_margins_under_a_camera_profile(small_dataset, tmp
     assert margin["fitted"]["global"] == fitted["global"]["margin_m"]
     assert record["methods"]["exact-gt"]["margin"] == {"kind": "fixed", "value_m": 0.0, "variant": None, "alpha": None,
                                                        "fitted": None, "source": None}
-    assert main(["plan", "--method", "aabb", "--scenes", "1", "--margin", "calibrated", "--calibration",
+    assert main(["plan", "--method", "aabb", "--scenes", "1", "--public-split", "--margin", "calibrated", "--calibration",
                  str(calibration), "--observation", "tof-1", "--out", str(out), "--quiet"]) == 2   # no record for aabb
-    assert main(["plan", "--method", "capsules19", "--scenes", "1", "--margin", "calibrated", "--calibration",
+    assert main(["plan", "--method", "capsules19", "--scenes", "1", "--public-split", "--margin", "calibrated", "--calibration",
                  str(calibration), "--out", str(out), "--quiet"]) == 2    # calibrated under tof-1, not ideal

@@ -252,7 +252,7 @@ def test_stream_records_obey_their_schema_and_render(stream_dataset, tmp_path):
     from leaderboard.streaming import read_stream_records, streaming_markdown
 
     out, md = tmp_path / "streaming", tmp_path / "streaming.md"
-    code = main(["stream", "--data", str(stream_dataset), "--method", "capsules19,tsdf-fusion,skelshell-tof1,"
+    code = main(["stream", "--data", str(stream_dataset), "--public-split", "--method", "capsules19,tsdf-fusion,skelshell-tof1,"
                  "skelshell-temporal-tof1", "--observation",
                  "ideal,tof-1", "--queries", "200", "--out", str(out), "--markdown", str(md), "--isolation", "process",
                  "--quiet"])
@@ -274,6 +274,26 @@ def test_stream_records_obey_their_schema_and_render(stream_dataset, tmp_path):
     assert main(["stream", "--render-only", "--out", str(out), "--markdown", str(tmp_path / "again.md")]) == 0
     assert (tmp_path / "again.md").read_text() == text
     assert (tmp_path / "streaming-margin-latency-tof-1.png").stat().st_size > 1000 and "margin-latency-tof-1.png" in text
+
+
+def test_a_stream_scores_on_a_withheld_draw_of_val_and_test_takes_beside_the_contiguous_set(stream_dataset, tmp_path):
+    from cli import main
+    from dataset.reader import read_card
+    from leaderboard.streaming import read_stream_records, streaming_markdown
+
+    out, draws = tmp_path / "streaming", tmp_path / "draws"
+    assert main(["stream", "--data", str(stream_dataset), "--method", "capsules19", "--observation", "ideal",
+                 "--draw-sequences", "8", "--draw-dir", str(draws), "--queries", "100", "--out", str(out),
+                 "--quiet"]) == 0
+    (record,) = read_stream_records(out)
+    draw, card = record["draw"], read_card(stream_dataset)
+    assert draw["kind"] == "withheld" and draw["seed"] not in (None, card["config"]["seed"])
+    drawn = read_card(draws / f"seed-{draw['seed']}" / card["name"] / card["version"])
+    assert drawn["content_hash"] == record["dataset"]["content_hash"] != card["content_hash"]
+    assert drawn["config"]["stream_frames"] == card["config"]["stream_frames"]      # contiguous takes, drawn anew
+    assert record["status"] == "ok" and f"withheld draw (seed {draw['seed']})" in streaming_markdown([record])
+    assert main(["stream", "--data", str(stream_dataset), "--method", "capsules19", "--split", "val",
+                 "--out", str(out), "--quiet"]) == 2                     # the splits of a withheld draw are fixed
 
 
 def test_the_committed_streaming_page_is_rendered_from_the_committed_records():

@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 
 from baselines.mesh_gt import ExactGT
-from baselines.registry import make_method
+from baselines.base import SDFMethod
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
 from benchmark.planning.margins import Margin, MarginedMethod
@@ -69,20 +69,17 @@ def summarise(outcomes: list[SceneOutcome]) -> dict:
     }
 
 
-def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfig = PlanningConfig(),
-                 params: dict | None = None, log: Callable[[str], None] | None = None,
+def run_planning(built: list[SDFMethod], scenes: int, seed: int, config: PlanningConfig = PlanningConfig(),
+                 log: Callable[[str], None] | None = None,
                  keep: Callable[[object, str, SceneOutcome], None] | None = None,
                  people: DatasetPeople | None = None, observation: str = IDEAL,
                  margins: dict[str, Margin] | None = None) -> dict:
-    """Every method on scenes ``0..scenes-1`` of the family ``seed`` (people from a dataset's
-    sequences, or the procedural motion), the person seen through ``observation``; the record.
-    ``margins`` gives a method another margin than ``config.margin`` (a calibrated one).
-    ``keep(scene, method, outcome)`` sees each outcome (to draw one)."""
-    margins = {n: (margins or {}).get(n, Margin("fixed", config.margin)) for n in names}
-    methods = []
-    for n in names:
-        method = make_method(n, (params or {}).get(n))
-        methods.append(MarginedMethod(method, margins[n]) if margins[n].kind == "calibrated" else method)
+    """Every method of ``built`` (in this process) on scenes ``0..scenes-1`` of the family
+    ``seed`` (people from a dataset's sequences, or the procedural motion), the person seen
+    through ``observation``; the record. ``margins`` gives a method another margin than
+    ``config.margin`` (a calibrated one). ``keep(scene, method, outcome)`` sees each outcome (to draw one)."""
+    margins = {m.name: (margins or {}).get(m.name, Margin("fixed", config.margin)) for m in built}
+    methods = [MarginedMethod(m, margins[m.name]) if margins[m.name].kind == "calibrated" else m for m in built]
     configs = {m.name: dataclasses.replace(config, margin=margins[m.name].threshold) for m in methods}
     body = load_body_model("anny")
     if people:
@@ -113,6 +110,7 @@ def run_planning(names: list[str], scenes: int, seed: int, config: PlanningConfi
     record = {
         "record_version": RECORD_VERSION,
         "kind": "planning",
+        "isolation": {"mode": "none"},
         "protocol": {**config.to_dict(), "scenes": scenes, "seed": seed, "robot": "ABB IRB120",
                      "robot_spheres": len(spheres.radius), "bench_height_m": BENCH_HEIGHT,
                      "person": person, "body_model": body.version, "observation": observation,
