@@ -9,7 +9,7 @@ DEMO_DATA := $(DEMO_OUT)/synthetic/1.7.0
 # use evaluate's default of 10 s.
 DEMO_TIMING := --time-budget 1
 
-.PHONY: install lock demo test bench clean
+.PHONY: install lock demo test test-all bench clean
 
 # Every dependency comes from requirements.lock, each version pinned and each file checked by its sha256 (torch
 # is its CPU build: an unpinned torch pulls a multi-GB CUDA build); then the project itself, with no dependency.
@@ -36,9 +36,15 @@ demo: $(PY)
 	@echo "picture: $(DEMO_DATA)/samples.png; result records: $(DEMO_OUT)/results/"
 	@echo "leaderboard: $(DEMO_OUT)/leaderboard/index.html (opens offline) and $(DEMO_OUT)/leaderboard/LEADERBOARD.md"
 
-# pytest exits 5 when it collects no test: that is not a failure of the suite.
+# The fast tier: units and small integrations, every module touched, the tests marked slow left out. test-all: every
+# test (what CI runs). Both in two processes (pytest-xdist), a test file in one. pytest exits 5 when it collects no
+# test: that is not a failure of the suite.
+PYTEST := $(PY) -m pytest -q -n 2 --dist loadfile
 test: $(PY)
-	$(PY) -m pytest -q; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+	$(PYTEST) -m "not slow"; rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
+
+test-all: $(PY)
+	$(PYTEST); rc=$$?; if [ $$rc -eq 5 ]; then echo "no tests collected"; exit 0; fi; exit $$rc
 
 bench: $(PY)
 	$(PY) cli.py bench gt --out $(DEMO_OUT)/bench_gt.json

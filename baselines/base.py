@@ -63,7 +63,9 @@ class SDFMethod(ABC):
     ``inputs`` (a subset of :data:`INPUTS`), ``requires`` (those of its inputs it cannot do
     without: a method that fuses depth cameras requires ``cameras``, which the ``ideal`` profile
     does not give, so ``--method all`` leaves it out there), ``devices`` (those it runs on; the
-    first is the default).
+    first is the default), ``kernels`` (the dotted names of the modules whose numba kernels,
+    compiled with ``cache=True``, it calls: the harness hands each sandboxed worker a copy of
+    their compiled cache, so that they do not compile again in every worker).
     """
 
     name: ClassVar[str]
@@ -71,6 +73,7 @@ class SDFMethod(ABC):
     inputs: ClassVar[frozenset[str]]
     requires: ClassVar[frozenset[str]] = frozenset()
     devices: ClassVar[tuple[str, ...]] = ("cpu",)
+    kernels: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, device: str = "cpu") -> None:
         self.device = device

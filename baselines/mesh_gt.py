@@ -14,6 +14,7 @@ class ExactGT(SDFMethod):
     It must score zero error: the harness's check that predictions and ground truth line up."""
 
     name = "exact-gt"
+    kernels = ("generators.mesh_bvh", "generators.winding")
     inputs = frozenset({"mesh"})
 
     def prepare(self, obs: Observation) -> MeshSDF:

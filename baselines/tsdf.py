@@ -116,6 +116,7 @@ class TSDFFusion(SDFMethod):
     ``cell_px`` (the depth map's cell, pixels)."""
 
     name = "tsdf-fusion"
+    kernels = ("baselines.camera_kernels", "baselines.tsdf_kernels")
     inputs = frozenset({"surface_points", "cameras"})
     requires = frozenset({"cameras"})
 

@@ -56,6 +56,7 @@ class VoxelGrid(SDFMethod):
     """``voxel32`` / ``voxel64``: see :func:`voxel_sdf` and :func:`interpolate`."""
 
     name = "voxel"
+    kernels = ("generators.mesh_bvh", "generators.winding")
     inputs = frozenset({"mesh"})
 
     def __init__(self, resolution: int = 32, margin: float = 0.1, device: str = "cpu") -> None:

@@ -12,9 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
-from benchmark.evaluate import predict, trust_of
+from benchmark.calls import predict
+from benchmark.record_kinds import kind_named
 from benchmark.records import environment, method_block, people, read_predictions, write_checked
 from benchmark.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
+from benchmark.trust import trust_of
 from core.errors import UserError
 from core.files import file_sha256, write_npz
 from core.metrics import metric_differences
@@ -22,7 +24,7 @@ from dataset.frames import EvalSet, load_eval_set
 from dataset.leakage import training_overlap
 from schemas import schema_errors
 
-RECORD_VERSION = "1.0.0"
+RECORD_VERSION = kind_named('calibration').version
 
 
 @dataclass(frozen=True)

@@ -78,11 +78,13 @@ class Reader:
     """The reading end of a pipe (non-blocking), buffered: a message that arrived whole is taken
     in one read. ``take`` waits until ``deadline`` (``None``: for as long as it takes); with
     ``awake_s`` it first polls the pipe for that many seconds before it sleeps in ``select``, so
-    that a message that comes soon finds the process on a warm core, not asleep."""
+    that a message that comes soon finds the process on a warm core, not asleep. ``polls`` and
+    ``sleeps`` count the reads that found nothing while awake and the waits in ``select``."""
 
     def __init__(self, fd: int) -> None:
         self.fd = fd
         self._buffer = bytearray()
+        self.polls = self.sleeps = 0
 
     def _read(self, count: int) -> bytes | None:
         """One read of up to what is missing (``None``: nothing there yet)."""
@@ -103,7 +105,10 @@ class Reader:
             chunk = self._read(count)
             if chunk is None:
                 if time.monotonic() >= poll_until:
+                    self.sleeps += 1
                     _wait(self.fd, False, deadline)
+                else:
+                    self.polls += 1
                 continue
             self._buffer += chunk
         out = self._buffer[:count]

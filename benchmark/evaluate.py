@@ -22,18 +22,17 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from benchmark import first_sight
-from benchmark.calls import call_method, checked
+from benchmark.calls import call_method, checked, predict
 from benchmark.first_sight import Draw
-from benchmark.provenance import provenance_block
 from benchmark.records import method_block, new_record
 from benchmark.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
                               open_method)
 from benchmark.timing import MIN_RUNS, Measurement, PerfCounterClock, clock_for
+from benchmark.trust import trust_of
 from core.errors import UserError
 from core.metrics import evaluate_predictions
 from core.types import Observation
 from dataset.frames import EvalSet
-from dataset.leakage import training_overlap
 
 REFERENCE = "trimesh-gt"
 SIZES = (1000, 5000, 20000, 50000)
@@ -102,33 +101,6 @@ class Probe:
     info: dict
 
 
-def predict(method: SDFMethod, data: EvalSet, progress: bool = False, uncertainty: bool = False):
-    """``(F, q)`` float32 predictions of ``method`` on every frame's queries; with
-    ``uncertainty``, the pair ``(predictions, spread)``, ``spread (F, q)`` the method's
-    :meth:`SDFMethod.uncertainty` (``None`` when it gives none; then it is asked on frame 0 only)."""
-    from tqdm import tqdm
-
-    out = np.empty(data.sdf.shape, np.float32)
-    spread = np.empty(data.sdf.shape, np.float32) if uncertainty else None
-    frames = tqdm(data.sample_ids, desc=method.name, unit="frame", leave=False, disable=not progress)
-    for i, sid in enumerate(frames):
-        obs = data.observation(i, method.inputs)
-        state = call_method("prepare", sid, lambda: method.prepare(obs))
-        points = data.query_points[i]
-        if spread is None:
-            out[i] = call_method("query", sid, lambda: checked(method.query(state, points), len(points)))
-            continue
-        pred, given = call_method("query", sid, lambda: method.query_with_uncertainty(state, points))
-        out[i] = call_method("query", sid, lambda: checked(pred, len(points)))
-        if given is None:
-            spread = None
-            continue
-        spread[i] = call_method("uncertainty", sid, lambda: checked(given, len(points)))
-        if (spread[i] <= 0).any():
-            raise MethodFailure(f"frame {sid}: uncertainty returned values <= 0 (a spread must be positive)")
-    return (out, spread) if uncertainty else out
-
-
 def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
     """``prepare`` and ``query`` at each of ``config.sizes``, timed apart, answers unscored: the
     channel's floor (:func:`channel_floor`, an empty method, whose answers mean nothing). A
@@ -190,40 +162,6 @@ def channel_floor(data: EvalSet, config: EvalConfig) -> dict | None:
 def _probe(method: SDFMethod, probe: Probe) -> np.ndarray:
     state = call_method("prepare", "slice", lambda: method.prepare(probe.observation(method.inputs)))
     return call_method("query", "slice", lambda: checked(method.query(state, probe.points), len(probe.points)))
-
-
-NOT_ISOLATED = {"mode": "none", "tool": None, "network": True, "hidden": [], "call_timeout_s": None}
-
-
-@dataclass(frozen=True)
-class Trust:
-    """Where a method ran and what it rests on: the record's ``isolation`` and ``provenance``
-    blocks (``None`` in-process), and the training data the leakage check reads (the training
-    record bound to its checkpoint; without one, what the method says)."""
-
-    isolation: dict
-    provenance: dict | None
-    trained_on: dict | None
-    claimed: dict | None
-
-    def leak(self, identity: dict) -> str | None:
-        """What is wrong with scoring the method on a split of ``identity`` (``None``: nothing)."""
-        bound = (self.provenance or {}).get("training_record")
-        leak = training_overlap(self.trained_on, identity) if bound else None
-        if leak:
-            return f"its checkpoint's training record ({bound['path']}): {leak}"
-        return training_overlap(self.claimed, identity)
-
-
-def trust_of(method: SDFMethod) -> Trust:
-    """The :class:`Trust` of a built method (a :class:`WorkerMethod`'s files hashed now)."""
-    claimed = method.training_data()
-    if not isinstance(method, WorkerMethod):
-        return Trust(NOT_ISOLATED, None, claimed, claimed)
-    provenance = provenance_block(method.opened, method.source, method.parameter_count() is not None, claimed)
-    bound = provenance["training_record"]
-    trained_on = bound.pop("dataset") if bound else claimed
-    return Trust(method.isolation.describe(method.walls), provenance, trained_on, claimed)
 
 
 def _training(method: SDFMethod, record: dict, data: EvalSet) -> str | None:

@@ -24,7 +24,9 @@ import numpy as np
 
 from baselines.base import GRADIENT_STEP_M, SDFMethod
 from benchmark.calls import call_method, checked
+from benchmark.formatting import number
 from benchmark.first_sight import Draw, check_block, check_failure
+from benchmark.record_kinds import kind_named
 from benchmark.records import environment, method_block, write_checked
 from benchmark.report import markdown_table
 from benchmark.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
@@ -36,7 +38,7 @@ from dataset.frames import EvalSet
 from generators.ground_truth import MeshSDF
 from schemas import schema_errors
 
-RECORD_VERSION = "1.0.0"
+RECORD_VERSION = kind_named('gradients').version
 ZERO_NORM = 1e-9
 WITHIN_DEG = 10.0
 ANGLE_SLACK_DEG = 2.0       # the timed gradients' check: median angle at most 1.5 x the scored one + 2 degrees
@@ -226,18 +228,15 @@ GRADIENT_COLUMNS = ("method", "gradient", "mean deg", "median deg", "P95 deg", "
 
 def gradient_rows(record: dict) -> list[list[str]]:
     """One row of :data:`GRADIENT_COLUMNS` per method of a gradient record, best median first."""
-    def f(value, fmt):
-        return "-" if value is None else format(value, fmt)
-
     ok = [(n, e) for n, e in record["methods"].items() if e["status"] == "ok"]
     rows = []
     for name, e in sorted(ok, key=lambda item: item[1]["metrics"]["overall"]["median_deg"]):
         m, t = e["metrics"], e["timing"]
-        rows.append([name, e["gradient"], f(m["overall"]["mean_deg"], ".1f"), f(m["overall"]["median_deg"], ".1f"),
-                     f(m["overall"]["p95_deg"], ".1f"), f(100 * m["overall"]["within_10deg"], ".1f"),
-                     *(f(m["per_band"][b]["median_deg"], ".1f") for b, _, _ in BANDS),
-                     f(t["query"]["median_ms"], ".2f"), f(t["gradient"]["median_ms"], ".2f"),
-                     f(t["gradient_over_query"], ".1f")])
+        rows.append([name, e["gradient"], number(m["overall"]["mean_deg"], ".1f"), number(m["overall"]["median_deg"], ".1f"),
+                     number(m["overall"]["p95_deg"], ".1f"), number(100 * m["overall"]["within_10deg"], ".1f"),
+                     *(number(m["per_band"][b]["median_deg"], ".1f") for b, _, _ in BANDS),
+                     number(t["query"]["median_ms"], ".2f"), number(t["gradient"]["median_ms"], ".2f"),
+                     number(t["gradient_over_query"], ".1f")])
     rows += [[name, e["gradient"], f"FAILED: {e['error']}"] + ["-"] * (len(GRADIENT_COLUMNS) - 3)
              for name, e in record["methods"].items() if e["status"] != "ok"]
     return rows

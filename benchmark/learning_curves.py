@@ -25,12 +25,14 @@ PAPER_QUERIES = 1000 * 4500 * 1024      # the paper's budget: 1,000 epochs of 4,
 
 @dataclass(frozen=True)
 class Curve:
-    """One run's validation points: ``queries`` seen, ``cpu_hours`` and ``val_mae`` (m), in order."""
+    """One run's validation points: ``queries`` seen, ``cpu_hours`` and ``val_mae`` (m), in order;
+    ``dataset``: the name and protocol version it trained on (``synthetic 1.4.0``)."""
 
     label: str
     queries: np.ndarray
     cpu_hours: np.ndarray
     val_mae: np.ndarray
+    dataset: str = ""
 
 
 def read_curve(path: Path, label: str | None = None) -> Curve:
@@ -44,8 +46,10 @@ def read_curve(path: Path, label: str | None = None) -> Curve:
         seen = [r["queries_seen"] for r in rows]
     else:
         seen = [r["step"] * config["batch_size"] * config["queries"] for r in rows]
+    ds = record.get("dataset") or {}
     return Curve(label or Path(path).parent.name, np.asarray(seen, float),
-                 np.asarray([r["seconds"] * threads / 3600 for r in rows]), np.asarray([r["val_mae"] for r in rows]))
+                 np.asarray([r["seconds"] * threads / 3600 for r in rows]), np.asarray([r["val_mae"] for r in rows]),
+                 " ".join(str(ds[k]) for k in ("name", "version") if ds.get(k)))
 
 
 def extrapolate(curve: Curve, target: float = PAPER_MAE) -> dict:

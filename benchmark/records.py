@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import SDFMethod
+from benchmark.record_kinds import kind_named
 from benchmark.signature import signed
 from core.files import write_json, write_npz
 from schemas import schema_errors
 
-RECORD_VERSION = "1.0.0"
+RECORD_VERSION = kind_named(None).version
 REPO = Path(__file__).resolve().parent.parent
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import re
 
-from benchmark.timing import UNSTEADY_MEANING, timed_text, unsteady
+from benchmark.formatting import ci_text, number, timed_text
+from benchmark.timing import UNSTEADY_MEANING, unsteady
 from core.intervals import separated
 from runtime.safe_sdf import PRED_BANDS, alpha_mark, best_variant, thin_val_warning
 
@@ -42,16 +43,6 @@ def stages_markdown(stages: list[dict]) -> list[str]:
                           [[r["stage"], r["per"], f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}"] for r in stages])
 
 
-def _f(value, fmt: str, scale: float = 1.0) -> str:
-    return "-" if value is None else format(value * scale, fmt)
-
-
-def ci_text(block: dict, key: str, fmt: str, scale: float = 1.0) -> str:
-    """``[lo, hi]`` of a figure's 95 % interval, or ``-`` where the block has none."""
-    ci = (block.get("ci95") or {}).get(key)
-    return "-" if ci is None else f"[{ci[0] * scale:{fmt}}, {ci[1] * scale:{fmt}}]"
-
-
 def ranking_marks(records: list[dict], key: str = "mae") -> list[str]:
     """For records in ranking order (best first): ``≈`` where a record's interval of the overall
     ``key`` overlaps the one ranked just above it (the order of the two is not resolved by the
@@ -79,12 +70,12 @@ def accuracy_table(records: list[dict]) -> str:
     for r, mark in zip(ranked, ranking_marks(ranked)):
         name = r["method"]["name"]
         m, s = r["metrics"]["overall"], r["metrics"]["safety"]
-        lines.append(f"{name:<18} {r['method']['track']:<6} {_f(m['mae'], '8.4f')} {ci_text(m, 'mae', '.4f'):>18} "
-                     f"{mark:<1} {_f(m['rmse'], '8.4f')} "
-                     f"{_f(m['p95'], '8.4f')} {_f(m['sign_accuracy'], '7.2f', 100)} "
-                     f"{_f(r['metrics']['per_band']['lt_1cm']['mae'], '9.4f')} "
-                     f"{_f(s['missed_contact_rate'], '9.2f', 100)} {_f(s['overestimate_p99'], '9.4f')} "
-                     f"{_f(s['conservativeness'], '8.4f')}")
+        lines.append(f"{name:<18} {r['method']['track']:<6} {number(m['mae'], '8.4f')} {ci_text(m, 'mae', '.4f'):>18} "
+                     f"{mark:<1} {number(m['rmse'], '8.4f')} "
+                     f"{number(m['p95'], '8.4f')} {number(m['sign_accuracy'], '7.2f', 100)} "
+                     f"{number(r['metrics']['per_band']['lt_1cm']['mae'], '9.4f')} "
+                     f"{number(s['missed_contact_rate'], '9.2f', 100)} {number(s['overestimate_p99'], '9.4f')} "
+                     f"{number(s['conservativeness'], '8.4f')}")
     lines += [f"{r['method']['name']:<18} FAILED: {r['error']}" for r in records if r["status"] != "ok"]
     if ranked:
         lines.append("(95% CI: bootstrap over test sequences; ≈: not separated from the method above)")
@@ -105,7 +96,7 @@ def timing_table(records: list[dict]) -> str:
         runs = "/".join(str(t["query"][s]["runs"]) for s in sizes)
         lines.append(f"{r['method']['name']:<18} {timed_text(t['prepare'], '.2f'):>11} "
                      + " ".join(f"{timed_text(t['query'][s], '.2f'):>11}" for s in sizes) + " "
-                     + " ".join(f"{_f(speed.get(s), '9.1f')}" for s in sizes)
+                     + " ".join(f"{number(speed.get(s), '9.1f')}" for s in sizes)
                      + f"   {t['prepare']['runs']}/{runs} ({t['clock']}, {t['device']})")
     legend = "\n(x N: median query time of trimesh-gt / the method's, same run)"
     if any(unsteady(st) for r in timed for st in (r["timing"]["prepare"], *r["timing"]["query"].values())):
@@ -120,10 +111,10 @@ CALIBRATION_COLUMNS = ("method", "observation", "variant", "margin m", "mean mar
 def margin_text(variant: str, block: dict) -> str:
     """The fitted margin: one number, one per predicted-distance band, or the spread's scale."""
     if variant == "global":
-        return _f(block["margin_m"], ".4f")
+        return number(block["margin_m"], ".4f")
     if variant == "per_band":
-        return " / ".join(_f(block["band_margins_m"][name], ".3f") for name, _, _ in PRED_BANDS)
-    return f"{_f(block['spread_scale'], '.2f')} x spread"
+        return " / ".join(number(block["band_margins_m"][name], ".3f") for name, _, _ in PRED_BANDS)
+    return f"{number(block['spread_scale'], '.2f')} x spread"
 
 
 def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
@@ -139,12 +130,12 @@ def calibration_rows(records: list[dict], alpha: float) -> list[list[str]]:
             ci = t["violation_rate_ci95"]
             given = t["clearance_given_up_ci95"]
             rows.append([r["method"]["name"], r["dataset"]["observation"], f"{variant} *" if variant == chosen else variant,
-                         margin_text(variant, block), _f(t["mean_margin_m"], ".4f"),
-                         " ".join(filter(None, (_f(t["violation_rate"], ".2f", 100), alpha_mark(block, alpha)))),
+                         margin_text(variant, block), number(t["mean_margin_m"], ".4f"),
+                         " ".join(filter(None, (number(t["violation_rate"], ".2f", 100), alpha_mark(block, alpha)))),
                          "-" if ci is None else f"[{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]",
-                         _f(t["clearance_given_up_m"], ".4f"),
+                         number(t["clearance_given_up_m"], ".4f"),
                          "-" if given is None else f"[{given[0]:.4f}, {given[1]:.4f}]",
-                         _f(t["missed_contact_rate"], ".2f", 100)])
+                         number(t["missed_contact_rate"], ".2f", 100)])
     return rows
 
 

@@ -41,10 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
-from baselines import camera_kernels, tsdf_kernels
 from baselines.base import SDFMethod
-from baselines.registry import find_method, make_method
-from baselines.skelshell import kernels as skelshell_kernels
+from baselines.registry import BUILTIN, find_method, load_class, make_method
+from benchmark import kernel_cache
 from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, ReplyTooLarge, encode_observation, receive, send
 from benchmark.sandbox import (LANDLOCK_MIN_ABI, RANKED_ISOLATIONS, REPO, SANDBOX_UID, WALL_ENV, Limits, apply_limits,
                                bubblewrap, check_named_files, covered, install_hint, landlock_abi, sandbox_command,
@@ -52,7 +51,6 @@ from benchmark.sandbox import (LANDLOCK_MIN_ABI, RANKED_ISOLATIONS, REPO, SANDBO
 from core.errors import UserError
 from core.files import file_name
 from core.types import Observation
-from generators import mesh_bvh
 from generators.executors import die_with_parent
 
 ISOLATIONS = ("sandbox", "landlock", "process", "none")
@@ -128,26 +126,6 @@ class Isolation:
         return block
 
 
-KERNEL_MODULES = (mesh_bvh, camera_kernels, skelshell_kernels, tsdf_kernels)     # the modules whose numba kernels a worker may run
-
-
-def private_kernel_cache() -> Path:
-    """A new folder holding a copy of the compiled kernels of :data:`KERNEL_MODULES` (numba's
-    cache, laid out as ``NUMBA_CACHE_DIR`` expects), for one sandboxed worker: its read-only
-    view of the repository would make numba compile them again (seconds to tens of seconds) at
-    every start. The copy is the worker's alone, so nothing it writes there reaches the harness
-    or another method."""
-    from numba.core.caching import UserProvidedCacheLocator
-
-    folder = Path(tempfile.mkdtemp(prefix="humansdf-kernels-"))
-    for module in KERNEL_MODULES:
-        target = folder / UserProvidedCacheLocator.get_suitable_cache_subpath(module.__file__)
-        target.mkdir(parents=True, exist_ok=True)
-        for f in compiled_kernel_files(module):
-            shutil.copy2(f, target / f.name)
-    return folder
-
-
 def _keep_log(stream, path: Path, limit: int) -> None:
     """Copy what a worker prints into its log file, the first ``limit`` bytes of it; the rest is
     read and dropped (one line says so), so that a method printing without end fills no disk and
@@ -164,14 +142,6 @@ def _keep_log(stream, path: Path, limit: int) -> None:
                 cut = True
             kept += len(chunk)
     stream.close()
-
-
-def compiled_kernel_files(module) -> list[Path]:
-    """The files of numba's cache of ``module``'s kernels (``__pycache__`` beside it), after its
-    ``warm()`` has made sure they are there."""
-    module.warm()
-    source = Path(module.__file__).resolve()
-    return sorted(p for p in (source.parent / "__pycache__").glob(f"{source.stem}.*") if p.suffix in (".nbi", ".nbc"))
 
 
 class WorkerMethod(SDFMethod):
@@ -192,7 +162,11 @@ class WorkerMethod(SDFMethod):
         log_dir = Path(isolation.log_dir) if isolation.log_dir else Path(tempfile.mkdtemp(prefix="humansdf-logs-"))
         log_dir.mkdir(parents=True, exist_ok=True)
         self.log_path = log_dir / file_name(name or "channel-floor", ".log")
+        self.kernels: dict[str, str | None] = {}    # module -> its file, of the kernels the method declares
         self._start()
+        if self.isolation.walled and name in BUILTIN:    # the project's own method: its kernels before it builds
+            self.kernels = {m: None for m in load_class(BUILTIN[name]).kernels}
+            kernel_cache.seed(self._kernels, self.kernels, name)
         reply = self._call({"op": "build", "name": name, "params": params or {}, "device": device}, {},
                            BUILD_TIMEOUT_S, "building it", (0, 0))[0]
         block = reply["method"]
@@ -203,6 +177,10 @@ class WorkerMethod(SDFMethod):
         self._parameter_count, self._training_data = block["parameter_count"], block["training_data"]
         self.gradient_kind = block["gradient"]       # "own" or "central differences", as the class has it
         self.walls = list(reply.get("walls") or [])   # what the worker stands behind, as it reported after restricting itself
+        declared = {str(m): (str(f) if f else None) for m, f in (block.get("kernels") or {}).items()}
+        if self.isolation.walled and set(declared) - set(self.kernels):   # a plugin's: before its first call
+            kernel_cache.seed(self._kernels, {m: f for m, f in declared.items() if m not in self.kernels}, self.name)
+        self.kernels = {**declared, **self.kernels}
         if self.isolation.mode == "sandbox":
             self.walls = [f"bubblewrap ({bubblewrap()})", *self.walls]
 
@@ -222,7 +200,7 @@ class WorkerMethod(SDFMethod):
         cover = covered(self.isolation.hidden)          # walked once per worker: the folders it may never read
         named = check_named_files(tuple(Path(v) for v in self._param_values if Path(v).is_file()), cover)
         if self.isolation.walled:
-            self._kernels = private_kernel_cache()
+            self._kernels = Path(tempfile.mkdtemp(prefix="humansdf-kernels-"))   # filled by kernel_cache.seed
             self._scratch = Path(tempfile.mkdtemp(prefix="humansdf-scratch-"))
             writable = (self._kernels, self._scratch)
             env.update(NUMBA_CACHE_DIR=str(self._kernels), TMPDIR=str(self._scratch), HOME=str(self._scratch))
@@ -321,6 +299,8 @@ class WorkerMethod(SDFMethod):
                     os.close(fd)
                 except OSError:
                     pass
+            if getattr(self, "_kernels", None):
+                kernel_cache.keep(self._kernels, self.kernels, getattr(self, "name", ""))   # a plugin's own kernels
             for folder in (getattr(self, "_kernels", None), getattr(self, "_scratch", None)):
                 if folder:
                     shutil.rmtree(folder, ignore_errors=True)

@@ -35,11 +35,13 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from benchmark.calibration import calibrate
-from benchmark.evaluate import call_method, checked, trust_of
+from benchmark.calls import call_method, checked
+from benchmark.record_kinds import kind_named
 from benchmark.records import method_block, new_record
 from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, open_method
 from benchmark.stream_truth import LAG_SHIFTS, SPEED_BANDS, MotionTruth
 from benchmark.timing import PerfCounterClock, TimingStats, clock_for
+from benchmark.trust import trust_of
 from core import intervals
 from core.metrics import APPROACH_SPEEDS_M_S, SAFETY_RANGE_M, accuracy, evaluate_predictions, separation_cost
 from dataset.streams import Stream
@@ -224,11 +226,11 @@ class StreamConfig:
 
 
 def stream_method(name: str, params: dict | None, test: Stream, val: Stream, truth: MotionTruth,
-                  val_truth: MotionTruth, config: StreamConfig) -> tuple[dict, Answers | None]:
-    """One method's streaming record (and its test answers, ``None`` if it failed)."""
+                  val_truth: MotionTruth, config: StreamConfig) -> tuple[dict, tuple[Answers, Answers] | None]:
+    """One method's streaming record, and its test and val answers (``None`` if it failed)."""
     record = {**new_record(name, test.data, {"seed": config.seed, "fps": test.fps, "takes": len(test.takes),
                                              "lag_shifts_frames": list(LAG_SHIFTS), "warmup": WARMUP}),
-              "kind": "stream", "calibration_dataset": {"split": val.data.dataset["split"], "frames":
+              "kind": "stream", "record_version": kind_named("stream").version, "calibration_dataset": {"split": val.data.dataset["split"], "frames":
                                                         len(val.data.sample_ids), "takes": len(val.takes)}}
     try:
         method = open_method(name, params, config.device, config.isolation)
@@ -257,7 +259,7 @@ def stream_method(name: str, params: dict | None, test: Stream, val: Stream, tru
         record["separation_m"] = {f"{v:g}": separation_cost(record["calibration"]["margin_m"],
                                                             record["timing"]["latency_ms"], v)
                                   for v in APPROACH_SPEEDS_M_S}
-        return {**record, "status": "ok"}, answers
+        return {**record, "status": "ok"}, (answers, val_answers)
     finally:
         close_method(method)
 

@@ -70,13 +70,6 @@ UNSTEADY_MEANING = (f"the slowest tenth of its runs took over {UNSTEADY_P90_OVER
                     "machine): time it again on a quiet one")
 
 
-def timed_text(stats: dict | None, fmt: str) -> str:
-    """A figure's median as ``fmt``, with ``!`` after it when it is :func:`unsteady` (``-``: none)."""
-    if stats is None:
-        return "-"
-    return format(stats["median_ms"], fmt) + ("!" if unsteady(stats) else "")
-
-
 @dataclass(frozen=True)
 class TimingStats:
     """Median and 90th percentile of ``runs`` timed calls after ``warmup`` untimed ones (ms),

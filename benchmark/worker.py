@@ -121,8 +121,21 @@ def _describe(method: SDFMethod) -> dict:
              "requires": sorted(getattr(method, "requires", ())), "parameter_count": method.parameter_count(),
              "device": method.device, "training_data": method.training_data(),
              "source": os.path.realpath(source) if source else None,
-             "gradient": "central differences" if type(method).gradient is SDFMethod.gradient else "own"}
+             "gradient": "central differences" if type(method).gradient is SDFMethod.gradient else "own",
+             "kernels": _kernel_files(method)}
     return json.loads(json.dumps(block, default=str))
+
+
+def _kernel_files(method: SDFMethod) -> dict[str, str | None]:
+    """The modules whose kernels the method declares, with each one's file as imported here (the
+    harness copies their compiled cache in before the first call: benchmark.kernel_cache)."""
+    out = {}
+    for name in getattr(method, "kernels", ()):
+        try:
+            out[str(name)] = os.path.abspath(importlib.import_module(name).__file__)
+        except (ImportError, TypeError, AttributeError):
+            out[str(name)] = None
+    return out
 
 
 def _answer(method: SDFMethod, op: str, header: dict, arrays: dict, state):

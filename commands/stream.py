@@ -59,7 +59,7 @@ def run(args) -> int:
 
 def _run(args, out: Path) -> None:
     from baselines.registry import find_method
-    from benchmark.records import write_checked
+    from benchmark.stream_record import answer_arrays, write_stream
     from benchmark.runner import close_method, open_method
     from benchmark.stream_truth import motion_truth
     from benchmark.streaming import StreamConfig, paired_block, stream_method
@@ -83,7 +83,7 @@ def _run(args, out: Path) -> None:
         close_method(open_method(name, params.get(name), args.device, isolation))
     draw = scoring_draw(args, ("val", "test"), **STREAM_DEFAULT)
     config = StreamConfig(args.seed, args.device, isolation)
-    truth, written = {}, []
+    truth, written, paths = {}, [], []
     for profile in profiles:
         test = load_stream(draw.path, args.split, profile, args.queries, args.seed)
         val = load_stream(draw.path, args.calibration_split, profile, args.queries, args.seed)
@@ -97,13 +97,14 @@ def _run(args, out: Path) -> None:
             record, answers[name] = stream_method(name, params.get(name), test, val, truth["test"], truth["val"], config)
             parent = find_method(name).parent
             if record["status"] == "ok" and answers.get(parent) is not None:
-                record["against_parent"] = paired_block(answers[name], answers[parent], parent, test, truth["test"],
-                                                        args.seed)
+                record["against_parent"] = paired_block(answers[name][0], answers[parent][0], parent, test,
+                                                        truth["test"], args.seed)
             if record["status"] != "ok":
                 log(f"{name}: FAILED: {record['error']}")
-            written.append((out / profile / file_name(name), record))
-            write_checked(written[-1][0], {**record, "draw": draw.block}, "stream_result")
-    for path, record in written:       # scoring has finished: the seed is revealed
-        write_checked(path, {**record, "draw": draw.sealed()}, "stream_result")
+            arrays = answer_arrays(test, val, *answers[name]) if answers[name] else None
+            written.append(write_stream(out / profile / file_name(name), {**record, "draw": draw.block}, arrays))
+            paths.append(out / profile / file_name(name))
+    for path, record in zip(paths, written):       # scoring has finished: the seed is revealed
+        write_stream(path, {**record, "draw": draw.sealed()})
     if draw.seed is not None:
         log(f"withheld draw: seed {draw.seed}, kept in {draw.path}")

@@ -9,7 +9,6 @@ from pathlib import Path
 from core.errors import UserError
 
 NAME = "verify"
-UNSTORED = ("gradients", "planning", "stream")   # kinds that store no predictions (yet): schema and signature alone
 HELP = "recompute a result record's metrics from its predictions and dataset (exit 1 on a difference)"
 
 
@@ -46,6 +45,7 @@ def dataset_of(record: dict, given: list[Path], draw_dir: Path) -> Path:
 
 
 def run(args) -> int:
+    from benchmark.record_kinds import kind_of
     from leaderboard.rerun import rerun_record
     from leaderboard.verify import read_record, seal_problems, verify_record
 
@@ -53,7 +53,7 @@ def run(args) -> int:
     for path in args.records:
         try:
             record = json.loads(Path(path).read_text())
-            if record.get("kind") in UNSTORED:
+            if not kind_of(record).recomputed:        # no stored answers: its schema and signature alone
                 _, problems = read_record(Path(path))
                 problems += seal_problems(record) if not problems else []
                 failed += _report(path, problems, f"schema and signature checked ({record['kind']} records store no "

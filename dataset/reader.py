@@ -1,7 +1,7 @@
 """A dataset from Python: its card, its manifest as a pandas DataFrame, its samples as numpy
 and as a PyTorch ``Dataset``.
 
-    >>> ds = open_dataset("data/synthetic/1.4.0")          # validated first
+    >>> ds = open_dataset("data/synthetic/1.7.0")          # validated first
     >>> ds.manifest().groupby("split").size()
     >>> sample = next(ds.samples("test", observation="tof-1"))
     >>> train = ds.torch("train", observation="tof-1", queries=1024)
@@ -22,7 +22,6 @@ A sample is a dict (world frame, metres, z up; docs/ARCHITECTURE.md):
 
 from __future__ import annotations
 
-import importlib
 import json
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -37,6 +36,7 @@ from core.errors import UserError
 from core.shards import OBSERVED, Shard, observed_key, shard_path
 from core.types import IDEAL, INPUTS, CameraModel, Mesh, Observation, cameras_at
 from dataset.leakage import identity_of
+from dataset.torch_samples import SDFSamples
 from dataset.validate import validate_dataset
 
 TRUTH = ("query_points", "sdf", "query_stratum", "surface_normals", "vertices")
@@ -148,7 +148,8 @@ class Dataset:
         """Every sample's row (identity, shard, row, shape, pose, trans) as a pandas DataFrame."""
         return pd.read_parquet(self.root / "manifest.parquet")
 
-    def _check(self, observation: str, split: str | None) -> None:
+    def check(self, observation: str, split: str | None = None) -> None:
+        """A :class:`UserError` where the dataset has no profile ``observation`` or no split ``split``."""
         check_observation(self.root, self.card, observation)
         if split is not None:
             check_split(self.root, list(self.splits), split)
@@ -162,7 +163,8 @@ class Dataset:
             self._cache.popitem(last=False)
         return shard
 
-    def _sample(self, i: int, observation: str, truth: tuple[str, ...] = TRUTH) -> dict:
+    def sample_at(self, i: int, observation: str, truth: tuple[str, ...] = TRUTH) -> dict:
+        """The sample of manifest row ``i`` as ``observation`` saw it, with the ground truth ``truth``."""
         rows = self._rows
         arrays = self._shard(rows["shard"][i])
         r = rows["row"][i]
@@ -183,17 +185,17 @@ class Dataset:
 
     def sample(self, sample_id: str, observation: str = IDEAL) -> dict:
         """One sample by id, as ``observation`` saw it."""
-        self._check(observation, None)
+        self.check(observation, None)
         try:
             i = self._rows["sample_id"].index(sample_id)
         except ValueError:
             raise UserError(f"no sample {sample_id!r} in {self.root}; sample ids are in manifest.parquet") from None
-        return self._sample(i, observation)
+        return self.sample_at(i, observation)
 
     def samples(self, split: str | None = None, observation: str = IDEAL) -> Iterator[dict]:
         """Every sample of ``split`` (all if ``None``) in stored order, as ``observation`` saw it."""
-        self._check(observation, split)
-        return (self._sample(i, observation) for i in self.indices(split))
+        self.check(observation, split)
+        return (self.sample_at(i, observation) for i in self.indices(split))
 
     def observation(self, sample: dict, inputs: frozenset[str] = INPUTS) -> Observation:
         """What an :class:`baselines.base.SDFMethod` that declares ``inputs`` may see of ``sample``:
@@ -206,7 +208,7 @@ class Dataset:
         return Observation.for_inputs(inputs, sample["keypoints"], sample["surface_points"], mesh,
                                       sample["keypoint_confidence"], cameras)
 
-    def torch(self, split: str, observation: str = IDEAL, queries: int | None = None, seed: int = 0):
-        """``split`` as a PyTorch ``Dataset`` (:class:`dataset.torch_samples.SDFSamples`; torch is
-        imported here, so that reading a dataset with numpy never loads it)."""
-        return importlib.import_module("dataset.torch_samples").SDFSamples(self, split, observation, queries, seed)
+    def torch(self, split: str, observation: str = IDEAL, queries: int | None = None, seed: int = 0) -> SDFSamples:
+        """``split`` as a PyTorch map-style dataset (:class:`dataset.torch_samples.SDFSamples`;
+        torch is imported at its first item, so that reading a dataset with numpy never loads it)."""
+        return SDFSamples(self, split, observation, queries, seed)

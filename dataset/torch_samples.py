@@ -1,19 +1,20 @@
-"""A split of a :class:`dataset.reader.Dataset` as a PyTorch ``Dataset`` (``Dataset.torch``)."""
+"""A split of a :class:`dataset.reader.Dataset` as a PyTorch map-style dataset (``Dataset.torch``).
+
+It stands on the reader's public methods alone (``check``, ``indices``, ``sample_at``) and
+imports torch at its first item, so that the reader can offer it without loading torch."""
 
 from __future__ import annotations
 
 import numpy as np
-import torch
-import torch.utils.data
 
 from core.errors import UserError
 from core.seeds import rng_for
 from core.types import IDEAL
-from dataset.reader import Dataset
 
 
-class SDFSamples(torch.utils.data.Dataset):
-    """A split as a PyTorch ``Dataset``: item ``i`` is a dict of tensors, ``keypoints (32, 3)``,
+class SDFSamples:
+    """A split of ``dataset`` (a :class:`dataset.reader.Dataset`) as a PyTorch map-style dataset
+    (``len`` and ``[i]``, what ``torch.utils.data.DataLoader`` takes): item ``i`` is a dict of tensors, ``keypoints (32, 3)``,
     ``keypoint_confidence (32,)``, ``surface_points (S, 3)``, ``query_points (P, 3)``, ``sdf (P,)``
     (float32) and ``query_stratum (P,)`` (int64), with ``sample_id`` (str). Every item of a split
     has the same shapes, so ``torch.utils.data.DataLoader``'s default collate batches them.
@@ -23,9 +24,9 @@ class SDFSamples(torch.utils.data.Dataset):
     keeps all. Missing keypoints stay NaN (confidence 0): fill them as your method does.
     """
 
-    def __init__(self, dataset: Dataset, split: str, observation: str = IDEAL, queries: int | None = None,
+    def __init__(self, dataset, split: str, observation: str = IDEAL, queries: int | None = None,
                  seed: int = 0) -> None:
-        dataset._check(observation, split)
+        dataset.check(observation, split)
         stored = dataset.card["config"]["queries"]
         if queries is not None and not 1 <= queries <= stored:
             raise UserError(f"queries must be between 1 and the dataset's {stored} per sample, got {queries}")
@@ -41,7 +42,9 @@ class SDFSamples(torch.utils.data.Dataset):
         self.epoch = epoch
 
     def __getitem__(self, i: int) -> dict:
-        s = self.dataset._sample(self._index[i], self.observation, truth=("query_points", "sdf", "query_stratum"))
+        import torch
+
+        s = self.dataset.sample_at(self._index[i], self.observation, truth=("query_points", "sdf", "query_stratum"))
         keep = slice(None) if self.queries is None else \
             np.sort(rng_for(self.seed, "dataset-queries", self.epoch, i).permutation(len(s["sdf"]))[:self.queries])
         item = {k: torch.from_numpy(np.ascontiguousarray(s[k])) for k in ("keypoints", "keypoint_confidence",

@@ -6,7 +6,7 @@ then the *union* of its parts, and its SDF is the distance to the union's bounda
 
 * Sign: inside where w > 0.5. This stays right where a posed body intersects itself, where ray
   parity (w = 2 counts as outside) and pseudonormal signs fail. w is an exact integer off the
-  surface, counted along a ray (:meth:`generators.mesh_bvh.TriangleBVH.winding_number`).
+  surface, counted along a ray (:func:`generators.winding.winding_number`).
 * Magnitude outside: the exact distance to the nearest triangle (the mesh's BVH,
   :mod:`generators.mesh_bvh`); the nearest triangle of an outside point always lies on the
   union's boundary.
@@ -32,7 +32,7 @@ import igl
 import numpy as np
 
 from core.errors import UserError
-from generators import mesh_bvh
+from generators import mesh_bvh, winding
 from generators.mesh_bvh import TriangleBVH, morton_order
 
 BURIED_OFFSET_M = 1e-5   # how far off its outer side a triangle's centroid is tested for being buried
@@ -100,7 +100,7 @@ def check_outward(vertices: np.ndarray, faces: np.ndarray, volume: float | None 
 class WindingNumber:
     """Generalised winding number of one closed mesh: 1 inside, 0 outside, 2 inside two
     overlapping parts; an integer off the surface, counted along a ray
-    (:meth:`generators.mesh_bvh.TriangleBVH.winding_number`), and libigl's exact winding number
+    (:func:`generators.winding.winding_number`), and libigl's exact winding number
     for a point on the surface.
 
     Args:
@@ -122,7 +122,7 @@ class WindingNumber:
 
     def __call__(self, points: np.ndarray) -> np.ndarray:
         """``(N,)`` winding number of ``points`` (N, 3)."""
-        return self.bvh.winding_number(points, self.exact)
+        return winding.winding_number(self.bvh, points, self.exact)
 
 
 class MeshSDF:
@@ -199,8 +199,8 @@ class MeshSDF:
         if not len(fresh):
             return
         tri = self.vertices[self.faces[fresh]]
-        keep = ~(self.bvh.subtriangle_winding(tri, self._anchor_w[fresh], _SUBTRIANGLES, BURIED_OFFSET_M,
-                                              self.winding_number.exact) > 0.5)
+        keep = ~(winding.subtriangle_winding(self.bvh, tri, self._anchor_w[fresh], _SUBTRIANGLES, BURIED_OFFSET_M,
+                                             self.winding_number.exact) > 0.5)
         whole, none = keep.all(axis=1), ~keep.any(axis=1)
         for k, f in enumerate(fresh.tolist()):
             if whole[k]:

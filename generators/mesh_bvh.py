@@ -1,18 +1,17 @@
 """A bounding-volume hierarchy over one triangle mesh, with the queries exact ground truth and
-the depth cameras need, compiled with numba: nearest triangle, winding number, triangles within
-a radius, first hit of a ray; and a z-buffer rasteriser for the rays of a camera's pixels.
+the depth cameras need, compiled with numba: nearest triangle, triangles within a radius, first
+hit of a ray, lines of sight; and the ray-triangle crossings the winding number counts
+(:mod:`generators.winding`). The z-buffer rasteriser for a camera's pixels is
+:mod:`generators.raster`.
 
 * Build: each node's triangles are split at the middle of the longest axis of their centroids'
   box, down to leaves of :data:`LEAF` triangles, the nodes of one level in parallel; boxes are
   the exact float64 bounds.
 * :meth:`TriangleBVH.nearest`: exact point-triangle distance (Ericson, *Real-Time Collision
   Detection*, 5.1.5) to the nearest triangle, its index and the nearest point.
-* :meth:`TriangleBVH.winding_number`: the generalised winding number of a closed mesh, an
-  integer off the surface, as the signed count of the triangles a ray from the point to infinity
-  crosses (+1 leaving through a face's outer side, -1 entering). A ray that passes within
-  :data:`RAY_EPS` (barycentric) of an edge or starts within it of a face is cast again in
-  another direction; a point no direction settles (it lies on the surface) gets libigl's exact
-  winding number.
+* :func:`crossings`: the signed count of the triangles a ray crosses (+1 leaving through a
+  face's outer side, -1 entering), unsure where it passes within :data:`RAY_EPS`
+  (barycentric) of an edge or starts within it of a face: what :mod:`generators.winding` counts.
 * :meth:`TriangleBVH.within`: every triangle nearer than a radius to each point;
   :func:`pairs_nearest` the distance of given (point, triangle) pairs.
 
@@ -350,7 +349,7 @@ def _ray_triangle(px, py, pz, dx, dy, dz, a, b, c):
 
 
 @nb.njit(inline="always")
-def _crosses(px, py, pz, dx, dy, dz, t_end, tol, a, b, c):
+def crosses(px, py, pz, dx, dy, dz, t_end, tol, a, b, c):
     """Whether ``p + t d``, 0 < t < ``t_end``, crosses triangle ``(a, b, c)``: ``(0, 0)`` no,
     ``(1, sign)`` yes (+1 leaving through its outer side, -1 entering), ``(2, 0)`` too close to
     one of its edges (within :data:`RAY_EPS` barycentric) or to an end (within ``tol``) to say."""
@@ -378,7 +377,7 @@ def _crosses(px, py, pz, dx, dy, dz, t_end, tol, a, b, c):
 
 
 @nb.njit(inline="always")
-def _crossings(px, py, pz, dx, dy, dz, t_end, tol, tri, lo, hi, left, start, count, stack):
+def crossings(px, py, pz, dx, dy, dz, t_end, tol, tri, lo, hi, left, start, count, stack):
     """Signed count of the triangles that ``p + t d``, 0 < t < ``t_end``, crosses (+1 leaving
     through a face's outer side, -1 entering), and whether a crossing lies within
     :data:`RAY_EPS` (barycentric) of an edge or within ``tol`` (in t) of either end, where the
@@ -400,7 +399,7 @@ def _crossings(px, py, pz, dx, dy, dz, t_end, tol, tri, lo, hi, left, start, cou
             top += 2
             continue
         for t in range(start[node], start[node] + count[node]):
-            hit, sign = _crosses(px, py, pz, dx, dy, dz, t_end, tol, tri[t, 0], tri[t, 1], tri[t, 2])
+            hit, sign = crosses(px, py, pz, dx, dy, dz, t_end, tol, tri[t, 0], tri[t, 1], tri[t, 2])
             if hit == 2:
                 return 0, True
             if hit == 1:
@@ -561,197 +560,6 @@ def _sight_lines(origin, targets, clearance, tri):
     return out
 
 
-@nb.njit(cache=True)
-def rasterize(u, v, faces, in_front, r0, r1, c0, c1, origin, directions, v0, normals):
-    """Per pixel of the window ``[r0, r1) x [c0, c1)`` (row-major): the face whose projection
-    (vertex pixel coordinates ``u, v``) covers the pixel's centre nearest along its ray
-    (``directions``, one per window pixel, from ``origin``), and that distance t, from the face's
-    plane (``v0``: a vertex, ``normals``: unit). -1 and inf where no face does."""
-    width = c1 - c0
-    face = np.full((r1 - r0) * width, -1, np.int64)
-    dist = np.full((r1 - r0) * width, np.inf)
-    for f in range(len(faces)):
-        if not in_front[f]:
-            continue
-        i, j, k = faces[f, 0], faces[f, 1], faces[f, 2]
-        ua, va, ub, vb, uc, vc = u[i], v[i], u[j], v[j], u[k], v[k]
-        area = (ub - ua) * (vc - va) - (vb - va) * (uc - ua)
-        if area == 0.0:
-            continue
-        col0 = max(int(np.ceil(min(ua, ub, uc) - 0.5)), c0)
-        col1 = min(int(np.floor(max(ua, ub, uc) - 0.5)), c1 - 1)
-        row0 = max(int(np.ceil(min(va, vb, vc) - 0.5)), r0)
-        row1 = min(int(np.floor(max(va, vb, vc) - 0.5)), r1 - 1)
-        nx, ny, nz = normals[f, 0], normals[f, 1], normals[f, 2]
-        plane = nx * (v0[f, 0] - origin[0]) + ny * (v0[f, 1] - origin[1]) + nz * (v0[f, 2] - origin[2])
-        for row in range(row0, row1 + 1):
-            y = row + 0.5
-            for col in range(col0, col1 + 1):
-                x = col + 0.5
-                w0 = (ub - x) * (vc - y) - (vb - y) * (uc - x)
-                w1 = (uc - x) * (va - y) - (vc - y) * (ua - x)
-                w2 = (ua - x) * (vb - y) - (va - y) * (ub - x)
-                if area > 0.0:
-                    if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
-                        continue
-                elif w0 > 0.0 or w1 > 0.0 or w2 > 0.0:
-                    continue
-                pix = (row - r0) * width + (col - c0)
-                d = directions[pix]
-                along = nx * d[0] + ny * d[1] + nz * d[2]
-                if along == 0.0:
-                    continue
-                t = plane / along
-                if 0.0 < t < dist[pix]:
-                    dist[pix], face[pix] = t, f
-    return face, dist
-
-
-@nb.njit(parallel=True, cache=True)
-def _winding(points, directions, tri, lo, hi, left, start, count):
-    """Integer winding number of each point (as float) and whether any ray direction settled it:
-    w(p) is the number of faces a ray to infinity leaves through less those it enters by."""
-    n = len(points)
-    w = np.zeros(n)
-    settled = np.zeros(n, np.bool_)
-    for i in nb.prange(n):
-        stack = np.empty(STACK, np.int64)
-        for k in range(len(directions)):
-            total, unsure = _crossings(points[i, 0], points[i, 1], points[i, 2], directions[k, 0], directions[k, 1],
-                                       directions[k, 2], np.inf, SURFACE_M, tri, lo, hi, left, start, count, stack)
-            if not unsure:
-                w[i] = total
-                settled[i] = True
-                break
-    return w, settled
-
-
-@nb.njit(inline="always")
-def _separated(p, q):
-    """Whether triangles ``p`` and ``q`` (each ``(3, 3)``) are apart by more than 1e-12 m along
-    one of the 11 axes that separate any two disjoint triangles (the two normals and the 9
-    cross products of their edges): False where they may touch."""
-    axes = np.empty((11, 3))
-    for which, t in ((0, p), (1, q)):
-        e1 = t[1] - t[0]
-        e2 = t[2] - t[0]
-        axes[which, 0] = e1[1] * e2[2] - e1[2] * e2[1]
-        axes[which, 1] = e1[2] * e2[0] - e1[0] * e2[2]
-        axes[which, 2] = e1[0] * e2[1] - e1[1] * e2[0]
-    k = 2
-    for i in range(3):
-        ep = p[(i + 1) % 3] - p[i]
-        for j in range(3):
-            eq = q[(j + 1) % 3] - q[j]
-            axes[k, 0] = ep[1] * eq[2] - ep[2] * eq[1]
-            axes[k, 1] = ep[2] * eq[0] - ep[0] * eq[2]
-            axes[k, 2] = ep[0] * eq[1] - ep[1] * eq[0]
-            k += 1
-    for k in range(11):
-        length = np.sqrt(axes[k, 0] ** 2 + axes[k, 1] ** 2 + axes[k, 2] ** 2)
-        if length < 1e-300:
-            continue
-        p_lo, p_hi, q_lo, q_hi = np.inf, -np.inf, np.inf, -np.inf
-        for v in range(3):
-            x = (p[v, 0] * axes[k, 0] + p[v, 1] * axes[k, 1] + p[v, 2] * axes[k, 2]) / length
-            p_lo, p_hi = min(p_lo, x), max(p_hi, x)
-            y = (q[v, 0] * axes[k, 0] + q[v, 1] * axes[k, 1] + q[v, 2] * axes[k, 2]) / length
-            q_lo, q_hi = min(q_lo, y), max(q_hi, y)
-        if p_hi < q_lo - 1e-12 or q_hi < p_lo - 1e-12:
-            return True
-    return False
-
-
-@nb.njit(parallel=True, cache=True)
-def _sub_winding(faces, anchor_w, weights, offset, tri, lo, hi, left, start, count):
-    """Winding number ``(f, s)`` of the centroid of each of the ``s`` sub-triangles (barycentric
-    corner ``weights (s, 3, 3)``) of each triangle ``faces (f, 3, 3)``, moved ``offset`` m off
-    its outer side, from the triangle's own centroid so moved (``anchor_w (f,)``): less the signed
-    count of faces each short segment between the two crosses. The faces that can cross one are
-    gathered once per triangle (those whose box meets the triangle's). Every segment lies in the
-    triangle shrunk about its centroid to hold just the sub-centroids and moved off like them;
-    where no gathered face meets that (a separating axis), no segment is crossed and every
-    sub-triangle has the centroid's winding number. ``settled (f, s)`` is False where a count
-    cannot be trusted."""
-    nf, ns = len(faces), len(weights)
-    w = np.zeros((nf, ns))
-    settled = np.zeros((nf, ns), np.bool_)
-    smallest = 1.0                               # the least barycentric coordinate of a sub-centroid
-    for s in range(ns):
-        for k in range(3):
-            smallest = min(smallest, (weights[s, 0, k] + weights[s, 1, k] + weights[s, 2, k]) / 3.0)
-    shrink = 1.0 - 3.0 * smallest
-    for f in nb.prange(nf):
-        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-        nx = (b[1] - a[1]) * (c[2] - a[2]) - (b[2] - a[2]) * (c[1] - a[1])
-        ny = (b[2] - a[2]) * (c[0] - a[0]) - (b[0] - a[0]) * (c[2] - a[2])
-        nz = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-        norm = max(np.sqrt(nx * nx + ny * ny + nz * nz), 1e-30)
-        nx, ny, nz = nx / norm * offset, ny / norm * offset, nz / norm * offset
-        ax, ay, az = (a[0] + b[0] + c[0]) / 3.0 + nx, (a[1] + b[1] + c[1]) / 3.0 + ny, (a[2] + b[2] + c[2]) / 3.0 + nz
-        blo = np.empty(3)
-        bhi = np.empty(3)
-        for k in range(3):
-            blo[k] = min(a[k], b[k], c[k]) - 2.0 * offset
-            bhi[k] = max(a[k], b[k], c[k]) + 2.0 * offset
-        near = []                                  # faces whose box meets this triangle's
-        stack = np.empty(STACK, np.int64)
-        stack[0] = 0
-        top = 1
-        while top:
-            top -= 1
-            node = stack[top]
-            if (lo[node, 0] > bhi[0] or hi[node, 0] < blo[0] or lo[node, 1] > bhi[1] or hi[node, 1] < blo[1]
-                    or lo[node, 2] > bhi[2] or hi[node, 2] < blo[2]):
-                continue
-            if left[node] >= 0:
-                stack[top], stack[top + 1] = left[node], left[node] + 1
-                top += 2
-            else:
-                for t in range(start[node], start[node] + count[node]):
-                    near.append(t)
-        hull = np.empty((3, 3))                  # the shrunk, moved-off triangle that holds every segment
-        for v in range(3):
-            for k in range(3):
-                centre = (a[k] + b[k] + c[k]) / 3.0
-                hull[v, k] = centre + shrink * (faces[f, v, k] - centre) + (nx, ny, nz)[k]
-        clear = True
-        for t in near:
-            if not _separated(hull, tri[t]):
-                clear = False
-                break
-        if clear:
-            for s in range(ns):
-                w[f, s], settled[f, s] = anchor_w[f], True
-            continue
-        for s in range(ns):
-            px = py = pz = 0.0
-            for k in range(3):
-                cx = (weights[s, k, 0] * a[0] + weights[s, k, 1] * b[0] + weights[s, k, 2] * c[0]) / 3.0
-                cy = (weights[s, k, 0] * a[1] + weights[s, k, 1] * b[1] + weights[s, k, 2] * c[1]) / 3.0
-                cz = (weights[s, k, 0] * a[2] + weights[s, k, 1] * b[2] + weights[s, k, 2] * c[2]) / 3.0
-                px, py, pz = px + cx, py + cy, pz + cz
-            dx, dy, dz = px + nx - ax, py + ny - ay, pz + nz - az
-            length = np.sqrt(dx * dx + dy * dy + dz * dz)
-            if length == 0.0:
-                w[f, s], settled[f, s] = anchor_w[f], True
-                continue
-            tol = SURFACE_M / length
-            total = 0
-            unsure = False
-            for t in near:
-                hit, sign = _crosses(ax, ay, az, dx, dy, dz, 1.0, tol, tri[t, 0], tri[t, 1], tri[t, 2])
-                if hit == 2:
-                    unsure = True
-                    break
-                if hit == 1:
-                    total += sign
-            if not unsure:
-                w[f, s] = anchor_w[f] - total
-                settled[f, s] = True
-    return w, settled
-
-
 @nb.njit(parallel=True, cache=True)
 def _pairs_nearest(points, which, tri):
     n = len(which)
@@ -854,7 +662,7 @@ class TriangleBVH:
         if len(tri) == 0:
             raise ValueError("a BVH needs at least one triangle")
         self.order, self.tri, *nodes = _build_tree(tri, LEAF)
-        self._nodes = tuple(nodes)
+        self.nodes = tuple(nodes)          # the tree's arrays, as the kernels take them
         self._all = np.ones(len(tri), np.bool_)
 
     def _sorted_mask(self, mask: np.ndarray | None) -> np.ndarray:
@@ -864,42 +672,14 @@ class TriangleBVH:
         """Squared distance ``(N,)``, triangle ``(N,)`` (-1 where ``mask`` allows none) and
         nearest point ``(N, 3)`` among the triangles ``mask (F,)`` allows (default: all)."""
         p = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
-        sq, face, closest = _nearest(p, self.tri, self._sorted_mask(mask), *self._nodes)
+        sq, face, closest = _nearest(p, self.tri, self._sorted_mask(mask), *self.nodes)
         return sq, np.where(face >= 0, self.order[np.maximum(face, 0)], -1), closest
-
-    def winding_number(self, points: np.ndarray, fallback) -> np.ndarray:
-        """``(N,)`` winding number of ``points (N, 3)`` (1 inside a closed outward mesh, 0
-        outside, 2 inside two overlapping parts). ``fallback(points) -> (M,)`` gives it for the
-        points on the surface, where no ray settles it."""
-        p = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
-        w, settled = _winding(p, RAY_DIRECTIONS, self.tri, *self._nodes)
-        if not settled.all():
-            w[~settled] = fallback(np.ascontiguousarray(p[~settled]))
-        return w
-
-    def subtriangle_winding(self, faces: np.ndarray, anchor_w: np.ndarray, weights: np.ndarray, offset: float,
-                            fallback) -> np.ndarray:
-        """``(f, s)`` winding number of the centroids of the sub-triangles (barycentric corner
-        ``weights (s, 3, 3)``) of triangles ``faces (f, 3, 3)``, moved ``offset`` m off their outer
-        side, from the winding number ``anchor_w (f,)`` of each triangle's centroid so moved (the
-        faces a short segment between the two crosses); where that count cannot be trusted, along
-        a ray (:meth:`winding_number`)."""
-        tri = np.ascontiguousarray(faces, np.float64).reshape(-1, 3, 3)
-        w, settled = _sub_winding(tri, np.ascontiguousarray(anchor_w, np.float64), np.ascontiguousarray(weights, np.float64),
-                                  float(offset), self.tri, *self._nodes)
-        if not settled.all():
-            f, k = np.nonzero(~settled)
-            corners = np.einsum("nck,nkd->ncd", weights[k], tri[f])
-            normal = np.cross(tri[f, 1] - tri[f, 0], tri[f, 2] - tri[f, 0])
-            normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-30)
-            w[f, k] = self.winding_number(corners.mean(axis=1) + offset * normal, fallback)
-        return w
 
     def first_hit(self, origins: np.ndarray, directions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The triangle ``(N,)`` (-1: none) each ray ``origins (N, 3)`` + t ``directions (N, 3)``,
         t > 0, meets first, and its t ``(N,)`` (inf: none)."""
         o = np.ascontiguousarray(np.broadcast_to(origins, np.shape(directions)), np.float64)
-        face, t = _first_hit(o, np.ascontiguousarray(directions, np.float64), self.tri, *self._nodes)
+        face, t = _first_hit(o, np.ascontiguousarray(directions, np.float64), self.tri, *self.nodes)
         return np.where(face >= 0, self.order[np.maximum(face, 0)], -1), t
 
     def blocked(self, origin: np.ndarray, targets: np.ndarray, clearance: float) -> np.ndarray:
@@ -911,30 +691,31 @@ class TriangleBVH:
     def within(self, points: np.ndarray, radii: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
         """``(pairs, 2)`` int: (point, triangle) for every allowed triangle within ``radii (N,)`` m of each point."""
         p = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
-        pairs = _within(p, np.ascontiguousarray(radii, np.float64), self.tri, self._sorted_mask(mask), *self._nodes)
+        pairs = _within(p, np.ascontiguousarray(radii, np.float64), self.tri, self._sorted_mask(mask), *self.nodes)
         pairs[:, 1] = self.order[pairs[:, 1]]
         return pairs
+
+
+def tetrahedron() -> np.ndarray:
+    """``(4, 3, 3)`` the triangles of a small closed outward tetrahedron: what ``warm`` compiles on."""
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    return v[np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])]
 
 
 @lru_cache(maxsize=1)
 def warm() -> None:
     """Compile every kernel (or load it from numba's cache beside this file) with a tetrahedron."""
-    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-    tri = v[np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])]
+    tri = tetrahedron()
     bvh = TriangleBVH(tri)
     points = np.array([[0.1, 0.1, 0.1], [2.0, 2.0, 2.0]])
     bvh.nearest(points)
     bvh.nearest(points, np.array([True, False, True, True]))
-    bvh.winding_number(points, lambda p: np.zeros(len(p)))
     bvh.within(points, np.ones(2))
     pairs_nearest(points, np.array([0, 1]), tri[:2])
     keep_nearest(np.full(2, np.inf), np.zeros((2, 3)), np.array([0, 1]), np.ones(2), np.zeros((2, 3)))
     rank_in_groups(np.array([0, 0, 1]), np.array([2.0, 1.0, 0.0]))
-    bvh.subtriangle_winding(tri[:1], np.zeros(1), np.full((1, 3, 3), 1.0 / 3.0), 1e-5, lambda p: np.zeros(len(p)))
     bvh.first_hit(points, np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]))
     bvh.blocked(points[1], points[:1], 1e-3)
-    rasterize(np.array([0.0, 4.0, 0.0]), np.array([0.0, 0.0, 4.0]), np.array([[0, 1, 2]]), np.ones(1, np.bool_),
-              0, 2, 0, 2, np.zeros(3), np.tile([0.0, 0.0, 1.0], (4, 1)), np.ones((1, 3)), np.array([[0.0, 0.0, -1.0]]))
     signed_volume(tri)
     unit_normals(tri)
     morton_order(points)

@@ -8,7 +8,9 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from benchmark.record_kinds import kind_of
 from benchmark.records import read_predictions
+from benchmark.stream_record import stream_memo
 from core.errors import UserError
 from core.files import atomic_write
 from dataset.frames import EvalSet, load_eval_set
@@ -92,8 +94,8 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
     if out.exists() and any(not (p.is_file() and (p.suffix == ".png" or p.name in SITE_FILES)) for p in out.iterdir()):
         raise UserError(f"--out {out} holds files other than a rendered leaderboard; give an empty or new folder")
     by_hash = datasets_by_hash(data_dirs)
-    load = eval_set_memo()
-    built, verified, studies = Built(), [], {"planning": [], "gradients": [], "calibration": []}
+    load, streams = eval_set_memo(), stream_memo()
+    built, verified, studies = Built(), [], {"planning": [], "gradients": [], "calibration": [], "stream": []}
     slices: dict[int, object] = {}
     for path in record_files(results):
         record, problems = read_record(path)
@@ -104,7 +106,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
         if seal_problems(record):
             built.skipped.append((path, seal_problems(record)[0]))
             continue
-        if kind in ("planning", "gradients"):   # no predictions to recompute: schema-checked, shown as measured
+        if not kind_of(record).recomputed:      # no answers stored to recompute: schema-checked, shown as measured
             studies[kind].append(record)
             built.rendered.append(path)
             continue
@@ -118,7 +120,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
                                         "given with --data"))
             continue
         try:
-            checked = verify_record(path, by_hash[d["content_hash"]], load)
+            checked = verify_record(path, by_hash[d["content_hash"]], load, streams)
             record, problems = checked.record, checked.problems
         except UserError as exc:                 # its dataset cannot be read as the record needs: this record alone
             problems = [str(exc)]
@@ -128,7 +130,7 @@ def build_leaderboard(results: Path, data_dirs: list[Path], out: Path, markdown_
         if problems:
             built.skipped.append((path, "; ".join(problems[:3])))
             continue
-        (studies["calibration"] if kind == "calibration" else verified).append(record)
+        (studies[kind] if kind in ("calibration", "stream") else verified).append(record)
         built.rendered.append(path)
         if kind is None and record.get("slice"):        # verified: its predictions file is the one it names
             stored, _ = read_predictions(path.parent / record["predictions"]["file"], ("slice_pred",))

@@ -13,17 +13,20 @@ import html
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmark.fresh_draw import DRAW_KINDS, ranked_draw
+from benchmark.fresh_draw import DRAW_KINDS
 from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
 from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
-from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibration_rows, calibration_warnings, ci_text,
+from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibration_rows, calibration_warnings,
                               code_span, markdown_table, plain_text, ranking_marks)
-from benchmark.sandbox import RANKED_ISOLATIONS
-from benchmark.signature import seal_of
-from benchmark.timing import UNSTEADY_MEANING, timed_text
-from core.metrics import APPROACH_SPEEDS_M_S, separation_cost
+from benchmark.formatting import ci_text, number, timed_text
+from benchmark.timing import UNSTEADY_MEANING
+from core.metrics import APPROACH_SPEEDS_M_S
 from generators.sensors.profiles import PROFILES
-from runtime.safe_sdf import alpha_mark, best_variant
+from leaderboard.policy import (CALIBRATION_ALPHA, calibrated, calibration_key, draw_text, latency_ms, not_ranked,
+                                observation_of, recommend, separation)
+from leaderboard.streaming import COLUMNS as STREAM_COLUMNS
+from leaderboard.streaming import profile_order, ranked, stream_row
+from runtime.safe_sdf import alpha_mark
 
 TRACKS = ("sensor", "oracle", "offline")
 TRACK_HEADINGS = {"sensor": "sensor track", "oracle": "oracle track",
@@ -32,7 +35,6 @@ COLUMNS = ("method", "MAE m", "MAE 95% CI", "vs above", "RMSE m", "P95 m", "sign
            "missed contact %", "missed contact % 95% CI", "observed MAE m", "occluded MAE m", "occluded missed contact %",
            "unsafe p99 m", "margin @ 1% m", "clearance given up m",
            *(f"separation m @ {v:g} m/s" for v in APPROACH_SPEEDS_M_S), "query ms 1K", "query ms 20K", "prepare ms", "x trimesh 1K (prep+query)", "checked", "hardware")
-CALIBRATION_ALPHA = 0.01
 UNSTEADY_NOTE = f"A time marked `!` is unsteady: {UNSTEADY_MEANING}; its speed-up is as unsure."
 
 
@@ -53,11 +55,6 @@ def hardware(record: dict) -> str:
     if device == "cuda":
         return f"cuda: {env.get('gpu')}"
     return f"cpu: {env.get('cpu')} ({env.get('torch_threads')} threads)"
-
-
-def observation_of(record: dict) -> str:
-    """The profile a record's method saw (records from before profiles saw ``ideal``)."""
-    return record["dataset"].get("observation", "ideal")
 
 
 def split_label(record: dict) -> str:
@@ -128,18 +125,6 @@ NOT_RANKED_NOTE = ("Verified, and not ranked: a ranked record was scored on a wi
                    "here. Each table below says which of these its records lack.")
 
 
-def not_ranked(record: dict) -> str | None:
-    """Why a verified record is not ranked (``None``: it is): the policy of the board, in one place."""
-    why = []
-    if not ranked_draw(record):
-        why.append("public split" if (record.get("draw") or {}).get("kind") != "withheld" else "draw not sealed")
-    if (record.get("isolation") or {}).get("mode") not in RANKED_ISOLATIONS:
-        why.append("not sandboxed")
-    if seal_of(record) != "signed" and "rerun" not in record:
-        why.append("not signed by this harness nor re-run here")
-    return ", ".join(why) or None
-
-
 def groups(records: list[dict]) -> list[Group]:
     """The records by dataset and machine, ranked groups first; a group's records all ranked or all not, for one reason."""
     keyed: dict[tuple, list[dict]] = {}
@@ -198,7 +183,7 @@ def generalisation(records: list[dict]) -> list[tuple[str, tuple[str, ...], list
                 continue
             base = r["metrics"]["overall"]["mae"]
             cells = [_mae_cell(x) for x in [r, *others]]
-            ratios = [_num(None if x is None else x["metrics"]["overall"]["mae"] / base, ".2f") for x in others]
+            ratios = [number(None if x is None else x["metrics"]["overall"]["mae"] / base, ".2f") for x in others]
             rows.append([r["method"]["name"], *cells, *ratios])
         if rows:
             columns = ("method", "public MAE m", "fresh draw MAE m", *(f"{n} MAE m" for n in real_names),
@@ -211,40 +196,7 @@ def _mae_cell(record: dict | None) -> str:
     if record is None:
         return "-"
     m = record["metrics"]["overall"]
-    return f"{_num(m['mae'], '.4f')} {ci_text(m, 'mae', '.4f')}"
-
-
-def _num(value, fmt: str, scale: float = 1.0) -> str:
-    return "-" if value is None else format(value * scale, fmt)
-
-
-def calibration_key(record: dict) -> tuple:
-    """What a calibration record and a result record share: where they were scored, the
-    observation and the method. Two withheld draws beside one public dataset are two samples of
-    its distribution (each command draws its own), so records on them share the public dataset's
-    identity; a record on a public split, that split's content hash."""
-    if ranked_draw(record):
-        public = record["draw"]["public"]
-        where = ("withheld", public["name"], public["version"], public["content_hash"])
-    else:
-        where = ("public", record["dataset"]["content_hash"])
-    return where, observation_of(record), record["method"]["name"]
-
-
-def draw_text(record: dict) -> str:
-    """``withheld draw (seed 123)`` or ``public split (not ranked)``: what a study record was scored on."""
-    if ranked_draw(record):
-        return f"withheld draw (seed {record['draw']['seed']})"
-    return "public split (not ranked)"
-
-
-def calibrated(record: dict | None, alpha: float = CALIBRATION_ALPHA) -> tuple[float | None, float | None]:
-    """The test-split mean margin and clearance given up of a calibration record's variant chosen
-    on val (:func:`benchmark.calibration.best_variant`) at ``alpha``; ``(None, None)`` without one."""
-    if record is None or f"{alpha:g}" not in record["results"]:
-        return None, None
-    test = record["results"][f"{alpha:g}"][best_variant(record["results"], alpha)]["test"]
-    return test["mean_margin_m"], test["clearance_given_up_m"]
+    return f"{number(m['mae'], '.4f')} {ci_text(m, 'mae', '.4f')}"
 
 
 HEADLINE_COLUMNS = ("camera", "use", "clearance given up m", "margin m", "test violations %",
@@ -258,63 +210,24 @@ HEADLINE_NOTE = ("Which method to use with a given camera: of the sensor-track m
                  "(!! where its whole 95 % interval lies above it).")
 
 
-def _calibrated_runs(planning: list[dict], observation: str) -> list[dict]:
-    """The planning records on withheld scenes under ``observation`` whose methods kept their
-    calibrated margins (planning runs its methods in the harness's process)."""
-    return [r for r in planning if (r["protocol"].get("observation") or "ideal") == observation
-            and r["protocol"]["margin"] == "calibrated" and ranked_draw(r)]
-
-
 def headline(records: list[dict], studies: dict) -> list[list[str]]:
-    """One row of :data:`HEADLINE_COLUMNS` per observation profile with calibration records
-    (:data:`HEADLINE_NOTE` says how the method is chosen)."""
-    results = {calibration_key(r): r for r in records}
-    by_profile: dict[str, list[dict]] = {}
-    for c in studies.get("calibration", []):
-        if c["method"].get("track", "sensor") == "sensor" and f"{CALIBRATION_ALPHA:g}" in c["results"] \
-                and not not_ranked(c):
-            by_profile.setdefault(c["dataset"]["observation"], []).append(c)
+    """One row of :data:`HEADLINE_COLUMNS` per observation profile with a recommendation
+    (:func:`leaderboard.policy.recommend`; :data:`HEADLINE_NOTE` says how the method is chosen)."""
     rows = []
-    for profile in [p for p in PROFILES if p in by_profile]:
-        runs = _calibrated_runs(studies.get("planning", []), profile)
-        collisions = {name: m["summary"]["collision_scenes"] for r in runs for name, m in r["methods"].items()} \
-            if runs else None
-        scored = []
-        for c in by_profile[profile]:
-            chosen = c["results"][f"{CALIBRATION_ALPHA:g}"][best_variant(c["results"], CALIBRATION_ALPHA)]
-            hits = None if collisions is None else collisions.get(c["method"]["name"])
-            if chosen["test"]["clearance_given_up_m"] is not None and (collisions is None or hits == 0):
-                scored.append((chosen["test"]["clearance_given_up_m"], c, chosen, hits))
-        if not scored:
-            continue
-        given_up, c, chosen, hits = min(scored, key=lambda x: x[0])
-        test = chosen["test"]
-        r = results.get(calibration_key(c))
+    for c in recommend(records, studies):
+        test, r = c.variant["test"], c.result
         m, s = (r["metrics"]["overall"], r["metrics"]["safety"]) if r else ({}, {})
         q = ((r or {}).get("timing") or {}).get("query", {})
         speed = ((r or {}).get("speedup") or {}).get("prepare_plus_query", {})
-        rows.append([profile, c["method"]["name"], _num(given_up, ".4f"), _num(test["mean_margin_m"], ".4f"),
-                     " ".join(filter(None, (_num(test["violation_rate"], ".2f", 100), alpha_mark(chosen, CALIBRATION_ALPHA)))),
-                     _num(None if r is None else separation(r, test["mean_margin_m"], APPROACH_SPEEDS_M_S[0]), ".3f"),
-                     _num(m.get("mae"), ".4f"), _num(s.get("missed_contact_rate"), ".2f", 100),
-                     timed_text(q.get("1000"), ".2f"), _num(speed.get("1000"), ".0f"),
-                     "no calibrated planning run" if collisions is None else f"{hits} of {runs[0]['protocol']['scenes']} scenes"])
+        rows.append([c.profile, c.calibration["method"]["name"], number(test["clearance_given_up_m"], ".4f"),
+                     number(test["mean_margin_m"], ".4f"),
+                     " ".join(filter(None, (number(test["violation_rate"], ".2f", 100),
+                                            alpha_mark(c.variant, CALIBRATION_ALPHA)))),
+                     number(None if r is None else separation(r, test["mean_margin_m"], APPROACH_SPEEDS_M_S[0]), ".3f"),
+                     number(m.get("mae"), ".4f"), number(s.get("missed_contact_rate"), ".2f", 100),
+                     timed_text(q.get("1000"), ".2f"), number(speed.get("1000"), ".0f"),
+                     "no calibrated planning run" if c.collisions is None else f"{c.collisions} of {c.scenes} scenes"])
     return rows
-
-
-def latency_ms(record: dict) -> float | None:
-    """A frame's answer time (ms): the median prepare plus the median query of 1,000 points."""
-    t = record.get("timing") or {}
-    if not t.get("prepare") or "1000" not in t.get("query", {}):
-        return None
-    return t["prepare"]["median_ms"] + t["query"]["1000"]["median_ms"]
-
-
-def separation(record: dict, margin: float | None, speed: float) -> float | None:
-    """:func:`core.metrics.separation_cost` of a record's method: its calibrated ``margin`` and
-    its :func:`latency_ms`, at ``speed`` (m/s); ``None`` without either."""
-    latency = latency_ms(record)
-    return None if margin is None or latency is None else separation_cost(margin, latency, speed)
 
 
 def margin_latency(records: list[dict], studies: dict) -> list[tuple[str, float, float]]:
@@ -339,15 +252,15 @@ def row(record: dict, mark: str = "", calibration: dict | None = None) -> list[s
     t = record["timing"] or {}
     q = t.get("query", {})
     speed = (record.get("speedup") or {}).get("prepare_plus_query", {})
-    return [record["method"]["name"], _num(m["mae"], ".4f"), ci_text(m, "mae", ".4f"), mark or "-",
-            _num(m["rmse"], ".4f"), _num(m["p95"], ".4f"),
-            _num(m["sign_accuracy"], ".2f", 100), ci_text(m, "sign_accuracy", ".2f", 100),
-            _num(s["missed_contact_rate"], ".2f", 100), ci_text(s, "missed_contact_rate", ".2f", 100),
-            _num(seen.get("observed", {}).get("mae"), ".4f"), _num(seen.get("occluded", {}).get("mae"), ".4f"),
-            _num(seen.get("occluded", {}).get("missed_contact_rate"), ".2f", 100),
-            _num(s["overestimate_p99"], ".4f"), _num(margin, ".4f"), _num(given_up, ".4f"),
-            *(_num(separation(record, margin, v), ".3f") for v in APPROACH_SPEEDS_M_S), timed_text(q.get("1000"), ".2f"), timed_text(q.get("20000"), ".1f"), timed_text(t.get("prepare"), ".2f"),
-            _num(speed.get("1000"), ".0f"), checked(record), hardware(record)]
+    return [record["method"]["name"], number(m["mae"], ".4f"), ci_text(m, "mae", ".4f"), mark or "-",
+            number(m["rmse"], ".4f"), number(m["p95"], ".4f"),
+            number(m["sign_accuracy"], ".2f", 100), ci_text(m, "sign_accuracy", ".2f", 100),
+            number(s["missed_contact_rate"], ".2f", 100), ci_text(s, "missed_contact_rate", ".2f", 100),
+            number(seen.get("observed", {}).get("mae"), ".4f"), number(seen.get("occluded", {}).get("mae"), ".4f"),
+            number(seen.get("occluded", {}).get("missed_contact_rate"), ".2f", 100),
+            number(s["overestimate_p99"], ".4f"), number(margin, ".4f"), number(given_up, ".4f"),
+            *(number(separation(record, margin, v), ".3f") for v in APPROACH_SPEEDS_M_S), timed_text(q.get("1000"), ".2f"), timed_text(q.get("20000"), ".1f"), timed_text(t.get("prepare"), ".2f"),
+            number(speed.get("1000"), ".0f"), checked(record), hardware(record)]
 
 
 def checked(record: dict) -> str:
@@ -446,10 +359,30 @@ def calibration_sections(records: list[dict]) -> list[Section]:
     return out
 
 
+STREAM_NOTE = ("The streaming track (docs/streaming.md): every take replayed in time order through the method; every "
+               "figure recomputed from the answers stored beside the record and the contiguous set. Columns as on the "
+               "track's page (docs/results/streaming.md).")
+
+
+def stream_sections(records: list[dict]) -> list[Section]:
+    """One table per contiguous set and observation profile of the verified stream records."""
+    keyed: dict[tuple, list[dict]] = {}
+    for r in records:
+        d = r["dataset"]
+        keyed.setdefault((d["name"], d["version"], d["content_hash"], d["observation"]), []).append(r)
+    out = []
+    for (name, version, content_hash, profile), rs in sorted(keyed.items(),
+                                                              key=lambda kv: (kv[0][:3], profile_order(kv[0][3]))):
+        rows = [[cells[0].strip("`"), *cells[1:]] for cells in map(stream_row, ranked(rs))]
+        out.append(Section(f"Streaming: {name} {version} ({content_hash[:12]}), observed by {profile}, "
+                           f"{draw_text(rs[0])}", STREAM_NOTE, STREAM_COLUMNS, rows))
+    return out
+
+
 def sections(studies: dict) -> list[Section]:
-    """The tables of the calibration, gradient and planning records, in that order."""
+    """The tables of the calibration, gradient, planning and stream records, in that order."""
     return (calibration_sections(studies.get("calibration", [])) + [gradient_section(r) for r in studies.get("gradients", [])]
-            + [planning_section(r) for r in studies.get("planning", [])])
+            + [planning_section(r) for r in studies.get("planning", [])] + stream_sections(studies.get("stream", [])))
 
 
 def markdown(all_groups: list[Group], skipped: list[tuple[Path, str]], studies: dict | None = None) -> str:

@@ -7,10 +7,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from benchmark.formatting import after, number
 from benchmark.fresh_draw import ranked_draw
 from core.metrics import APPROACH_SPEEDS_M_S
 from generators.sensors.profiles import PROFILES
-from leaderboard.render import draw_text, not_ranked
+from leaderboard.policy import draw_text, not_ranked
 from pictures.board import margin_latency_plot
 
 COLUMNS = ("method", "MAE m [95 % CI]", "observed / occluded MAE m", "missed contacts %", "lag ms", "ghost L",
@@ -26,14 +27,6 @@ def read_stream_records(root: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(Path(root).glob("*/*.json"))]
 
 
-def _ci(ci: list | None, fmt: str) -> str:
-    return f" [{ci[0]:{fmt}}, {ci[1]:{fmt}}]" if ci else ""
-
-
-def _num(value, fmt: str, scale: float = 1.0) -> str:
-    return "-" if value is None else f"{value * scale:{fmt}}"
-
-
 def stream_row(r: dict) -> list[str]:
     """One record's cells of :data:`COLUMNS`."""
     name = f"`{r['method']['name']}`"
@@ -41,27 +34,34 @@ def stream_row(r: dict) -> list[str]:
         return [name, f"failed: {r['error']}"] + [""] * (len(COLUMNS) - 2)
     m, motion, cal = r["metrics"], r["motion"], r["calibration"]
     vis = m.get("visibility")
-    seen = f"{_num(vis['observed']['mae'], '.4f')} / {_num(vis['occluded']['mae'], '.4f')}" if vis else "-"
-    return [name, f"{m['overall']['mae']:.4f}{_ci(m['overall'].get('ci95', {}).get('mae'), '.4f')}", seen,
-            _num(m["safety"]["missed_contact_rate"], ".2f", 100), _num(motion["lag"]["lag_ms"], ".0f"),
-            _num(motion["ghost"]["ghost_volume_l"], ".2f"), _num(motion["jitter"]["jitter_m"], ".1f", 1000),
-            _num(r["separation_m"][f"{APPROACH_SPEEDS_M_S[0]:g}"], ".4f"),
-            f"{_num(cal['clearance_given_up_m'], '.4f')}{_ci(cal['clearance_given_up_ci95'], '.4f')}",
+    seen = f"{number(vis['observed']['mae'], '.4f')} / {number(vis['occluded']['mae'], '.4f')}" if vis else "-"
+    return [name, f"{m['overall']['mae']:.4f}{after(m['overall'].get('ci95', {}).get('mae'), '.4f')}", seen,
+            number(m["safety"]["missed_contact_rate"], ".2f", 100), number(motion["lag"]["lag_ms"], ".0f"),
+            number(motion["ghost"]["ghost_volume_l"], ".2f"), number(motion["jitter"]["jitter_m"], ".1f", 1000),
+            number(r["separation_m"][f"{APPROACH_SPEEDS_M_S[0]:g}"], ".4f"),
+            f"{number(cal['clearance_given_up_m'], '.4f')}{after(cal['clearance_given_up_ci95'], '.4f')}",
             f"{r['timing']['update']['median_ms']:.2f} + {r['timing']['query']['median_ms']:.2f}"]
+
+
+def ranked(records: list[dict]) -> list[dict]:
+    """One profile's records in table order: the least clearance given up first, failures last."""
+    return sorted(records, key=lambda r: (r["status"] != "ok", (r.get("calibration") or {}).get("clearance_given_up_m")
+                                          or float("inf"), r["method"]["name"]))
+
+
+def profile_order(name: str) -> int:
+    """Where profile ``name`` stands in the tables (the order of :data:`PROFILES`)."""
+    return list(PROFILES).index(name) if name in PROFILES else len(PROFILES)
 
 
 def _table(columns, rows) -> list[str]:
     return ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)] + ["| " + " | ".join(r) + " |" for r in rows]
 
 
-def _profile_order(name: str) -> int:
-    return list(PROFILES).index(name) if name in PROFILES else len(PROFILES)
-
-
 def picture_names(records: list[dict]) -> dict[str, str]:
     """The margin-latency picture of each profile with a finished record: profile -> file name."""
     return {p: f"streaming-margin-latency-{p}.png" for p in sorted({r["dataset"]["observation"] for r in records
-                                                                     if r["status"] == "ok"}, key=_profile_order)}
+                                                                     if r["status"] == "ok"}, key=profile_order)}
 
 
 def write_pictures(records: list[dict], folder: Path) -> list[Path]:
@@ -101,14 +101,19 @@ def streaming_markdown(records: list[dict]) -> str:
              f"alpha = 1 % plus {APPROACH_SPEEDS_M_S[0]:g} m/s x (update + query); clearance given up: the mean of "
              "gt - (pred - margin) within 25 cm (the variant chosen on val, test figures); update + query: harness-side "
              "medians, ms.", ""]
-    pictures = picture_names(records)
+    return "\n".join(lines + stream_tables(records, picture_names(records)))
+
+
+def stream_tables(records: list[dict], pictures: dict[str, str] | None = None, level: int = 2) -> list[str]:
+    """The lines of the track's tables: per profile every method (the best clearance given up
+    first, failures last), with its margin-latency picture where ``pictures`` names one, then the
+    paired comparisons; headings at ``level``."""
+    pictures, mark, lines = pictures or {}, "#" * level, []
     by_profile: dict[str, list[dict]] = {}
     for r in records:
         by_profile.setdefault(r["dataset"]["observation"], []).append(r)
-    for profile in sorted(by_profile, key=_profile_order):
-        rows = sorted(by_profile[profile], key=lambda r: (r["status"] != "ok", (r.get("calibration") or {}).get(
-            "clearance_given_up_m") or float("inf"), r["method"]["name"]))
-        lines += [f"## `{profile}`", ""] + _table(COLUMNS, [stream_row(r) for r in rows]) + [""]
+    for profile in sorted(by_profile, key=profile_order):
+        lines += [f"{mark} `{profile}`", ""] + _table(COLUMNS, [stream_row(r) for r in ranked(by_profile[profile])]) + [""]
         if profile in pictures:
             lines += [f"![{profile}: calibrated margin against update + query time, lines of equal separation cost]"
                       f"({pictures[profile]})", ""]
@@ -118,7 +123,7 @@ def streaming_markdown(records: list[dict]) -> str:
 
         def given(key) -> str:
             c = done[key]["calibration"] if key in done else None
-            return "-" if c is None else f"{c['clearance_given_up_m']:.4f}{_ci(c['clearance_given_up_ci95'], '.4f')}"
+            return "-" if c is None else f"{c['clearance_given_up_m']:.4f}{after(c['clearance_given_up_ci95'], '.4f')}"
 
         def missed(key) -> str:
             s = done[key]["metrics"]["safety"] if key in done else None
@@ -126,16 +131,17 @@ def streaming_markdown(records: list[dict]) -> str:
             return "-" if s is None else f"{100 * s['missed_contact_rate']:.2f}" + (
                 f" [{100 * ci[0]:.2f}, {100 * ci[1]:.2f}]" if ci else "")
         rows = []
-        for r in sorted(paired, key=lambda r: (_profile_order(r["dataset"]["observation"]), r["method"]["name"])):
+        for r in sorted(paired, key=lambda r: (profile_order(r["dataset"]["observation"]), r["method"]["name"])):
             p, obs = r["against_parent"], r["dataset"]["observation"]
             rows.append([f"`{obs}`", f"`{r['method']['name']}`", f"`{p['parent']}`",
-                         f"{p['mae_difference_m']:+.4f}{_ci(p['mae_difference_ci95'], '+.4f')}",
-                         f"{p['near_mae_difference_m']:+.4f}{_ci(p['near_mae_difference_ci95'], '+.4f')}",
-                         f"{_num(p['ghost_difference_l'], '+.2f')}{_ci(p['ghost_difference_ci95'], '+.2f')}",
+                         f"{p['mae_difference_m']:+.4f}{after(p['mae_difference_ci95'], '+.4f')}",
+                         f"{p['near_mae_difference_m']:+.4f}{after(p['near_mae_difference_ci95'], '+.4f')}",
+                         f"{number(p['ghost_difference_l'], '+.2f')}{after(p['ghost_difference_ci95'], '+.2f')}",
                          f"{given((obs, r['method']['name']))} / {given((obs, p['parent']))}",
                          f"{missed((obs, r['method']['name']))} / {missed((obs, p['parent']))}"])
-        lines += ["## Remembering against the per-frame parent", "",
+        lines += [f"{mark} Remembering against the per-frame parent", "",
                   "Paired over the same takes: the method's figure less its parent's (negative: the method is better), "
                   "with the 95 % interval of the difference over takes; then both methods' clearance given up and "
                   "missed contacts, each with its own interval.", ""] + _table(PAIRED_COLUMNS, rows) + [""]
-    return "\n".join(lines)
+    return lines
+

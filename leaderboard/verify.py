@@ -20,8 +20,10 @@ import numpy as np
 
 from benchmark.calibration_record import verify_calibration
 from benchmark.provenance import bound_dataset, changed_files
+from benchmark.record_kinds import kind_of
 from benchmark.records import people, read_predictions
 from benchmark.signature import seal_of
+from benchmark.stream_record import verify_stream
 from benchmark.timing import MIN_RUNS
 from core.errors import UserError
 from core.files import file_sha256
@@ -31,8 +33,6 @@ from dataset.leakage import training_overlap
 from dataset.reader import read_card
 from schemas import schema_errors
 
-SCHEMA_OF_KIND = {"planning": "planning_result", "calibration": "calibration_result", "gradients": "gradient_result",
-                  "stream": "stream_result"}
 
 
 @dataclass(frozen=True)
@@ -56,8 +56,7 @@ def read_record(path: Path) -> tuple[dict | None, list[str]]:
         return None, [f"{path} does not exist"]
     except (OSError, json.JSONDecodeError) as exc:
         return None, [f"{path} is not valid JSON ({exc})"]
-    kind = record.get("kind") if isinstance(record, dict) else None
-    return record, [f"schema: {e}" for e in schema_errors(SCHEMA_OF_KIND.get(kind, "result"), record)]
+    return record, [f"schema: {e}" for e in schema_errors(kind_of(record).schema, record)]
 
 
 def seal_problems(record: dict) -> list[str]:
@@ -68,13 +67,19 @@ def seal_problems(record: dict) -> list[str]:
             "hand, or written by another machine's harness: evaluate it again here)"]
 
 
-def verify_record(path: Path, data_root: Path, load=load_eval_set) -> Checked:
-    """Verify the result or calibration record in ``path`` against the dataset in ``data_root``
-    (:func:`_checked`, :func:`benchmark.calibration_record.verify_calibration`), and its
-    signature where it has one (:func:`seal_problems`)."""
+def verify_record(path: Path, data_root: Path, load=load_eval_set, streams=None) -> Checked:
+    """Verify the result, calibration or stream record in ``path`` against the dataset in
+    ``data_root`` (:func:`_checked`, :func:`benchmark.calibration_record.verify_calibration`,
+    :func:`benchmark.stream_record.verify_stream`; ``load`` and ``streams`` read the frames, or
+    a caller's memo of them), and its signature where it has one (:func:`seal_problems`)."""
     checked = _checked(path, data_root, load)
-    if checked.record is not None and checked.record.get("kind") == "calibration" and not checked.problems:
+    kind = checked.record.get("kind") if checked.record is not None else None
+    if kind == "calibration" and not checked.problems:
         checked = Checked(checked.path, checked.record, verify_calibration(checked.path, checked.record, data_root, load))
+    elif kind == "stream" and not checked.problems:
+        problems = (verify_stream(checked.path, checked.record, data_root, streams) if checked.record["status"] == "ok"
+                    else [f"the method failed ({checked.record['error']}); nothing to verify"])
+        checked = Checked(checked.path, checked.record, problems)
     if checked.record is not None and not any(p.startswith("schema:") for p in checked.problems):
         checked.problems.extend(seal_problems(checked.record))
     return checked
@@ -85,7 +90,7 @@ def _checked(path: Path, data_root: Path, load) -> Checked:
     ``load``, :func:`dataset.frames.load_eval_set` or a caller's memo of it)."""
     path = Path(path)
     record, problems = read_record(path)
-    if record is None or problems or record.get("kind") == "calibration":
+    if record is None or problems or record.get("kind") in ("calibration", "stream"):
         return Checked(path, record, problems)
     if record["status"] != "ok":
         return Checked(path, record, [f"the method failed ({record['error']}); nothing to verify"])

@@ -41,7 +41,8 @@ def plot_curves(curves: list[Curve], out: Path, target: float = PAPER_MAE) -> Pa
         ax.grid(True, which="both", alpha=0.3)
     axes[0].axvline(PAPER_QUERIES, color="0.4", ls="-.", lw=1, label="the paper's budget (1,000 epochs)")
     axes[0].legend(fontsize=8)
-    fig.suptitle("Learning curves on the seed-1 dataset (protocol 1.4.0): validation MAE against training compute")
+    trained_on = ", ".join(sorted({c.dataset for c in curves if c.dataset})) or "their datasets"
+    fig.suptitle(f"Learning curves on {trained_on}: validation MAE against training compute")
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110)
     plt.close(fig)

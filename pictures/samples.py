@@ -29,10 +29,19 @@ KEYPOINT_NEAR = 0.12   # m: keypoints this close to a slice are drawn on it
 
 
 def default_samples(dataset: Dataset, count: int = 3) -> list[str]:
-    """The first variant-0 samples of the test split (or of any split if it is empty)."""
+    """``count`` variant-0 samples of the test split (of any split if it is empty), each of a
+    subject and a motion not shown yet where the split has them (then of a new motion, then of a
+    new subject, then any), in stored order: a first picture shows how people and motions differ."""
     rows = dataset.manifest()
     test = rows[(rows["split"] == "test") & (rows["shape_variant"] == 0)]
-    return list((test if len(test) else rows)["sample_id"][:count])
+    rows = test if len(test) else rows[rows["shape_variant"] == 0]
+    picked: list = []
+    for new in (("subject", "motion"), ("motion",), ("subject",), ()):     # what a pick must not share with the others
+        for r in rows.itertuples():
+            if len(picked) < count and r not in picked and all(
+                    getattr(r, key) not in {getattr(p, key) for p in picked} for key in new):
+                picked.append(r)
+    return [r.sample_id for r in picked]
 
 
 def default_observation(card: dict) -> str:
@@ -114,14 +123,21 @@ def _overlay(ax, plane: SlicePlane, keypoints: np.ndarray, confidence: np.ndarra
     in the plane's frame; on a slice only those near it."""
     present = np.isfinite(keypoints).all(1)
     ku, kv, koff = plane.project(np.where(present[:, None], keypoints, 0.0))
-    show = present & ((np.abs(koff) < KEYPOINT_NEAR) if near_only else True)
+    show = present & ((np.abs(koff) < KEYPOINT_NEAR) if near_only else True) & _on_grid(plane, ku, kv)
     sure = confidence == 1.0
     ax.scatter(ku[show & sure], kv[show & sure], s=7, c="crimson", zorder=3)
     ax.scatter(ku[show & ~sure], kv[show & ~sure], s=9, facecolors="none", edgecolors="crimson", lw=0.7, zorder=3)
     if points is not None:
         pu, pv, poff = plane.project(points)
-        keep = np.abs(poff) < NEAR_PLANE if near_only else np.ones(len(pu), bool)
+        keep = (np.abs(poff) < NEAR_PLANE if near_only else np.ones(len(pu), bool)) & _on_grid(plane, pu, pv)
         ax.scatter(pu[keep], pv[keep], s=0.8 if near_only else 0.3, c="k", zorder=3, linewidths=0)
+    ax.set_xlim(plane.u[0], plane.u[-1])      # the axes stay on the body, whatever a stray point says
+    ax.set_ylim(plane.v[0], plane.v[-1])
+
+
+def _on_grid(plane: SlicePlane, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Which of the in-plane coordinates ``u``, ``v`` lie on the plane's grid (the body grown by its margin)."""
+    return (u >= plane.u[0]) & (u <= plane.u[-1]) & (v >= plane.v[0]) & (v <= plane.v[-1])
 
 
 def _colorbar(fig, image, ax, label: str) -> None:

@@ -89,6 +89,7 @@ def _readme_example() -> str:
     return match.group(1)
 
 
+@pytest.mark.slow
 def test_the_readme_python_example_runs_as_written(small_dataset, tmp_path):
     (tmp_path / "data" / "synthetic").mkdir(parents=True)
     (tmp_path / "data" / "synthetic" / protocol_version("synthetic")).symlink_to(small_dataset)

@@ -233,6 +233,7 @@ def test_without_bubblewrap_landlock_keeps_the_dataset_unreadable(attacks, eval_
     assert any(w.startswith("landlock") for w in result.record["isolation"]["walls"])
 
 
+@pytest.mark.slow
 @needs_sandbox
 def test_dev_shm_is_private_so_no_method_hands_answers_to_another(attacks, small_dataset):
     data = load_eval_set(small_dataset, split="test", frames=4, queries=200, seed=0)
@@ -263,7 +264,8 @@ def test_an_answer_cheap_only_when_timed_is_caught(attacks, eval_set):
     method passed its accuracy pass and was timed on a constant. Now a frame's calls come in a
     drawn order and every timed answer is checked against the truth: where the scored call came
     first the record fails, and wherever it came later the cheap answer is what is scored."""
-    from benchmark.evaluate import predict, time_method
+    from benchmark.calls import predict
+    from benchmark.evaluate import time_method
     from core.metrics import evaluate_predictions
 
     config = dataclasses.replace(TIMED, isolation=Isolation("process"))
@@ -280,6 +282,7 @@ def test_an_answer_cheap_only_when_timed_is_caught(attacks, eval_set):
         assert "timed answers are worse than its scored ones" in result.record["error"]
 
 
+@pytest.mark.slow
 def test_a_gradient_cheap_only_when_timed_is_caught_or_scored(attacks, small_dataset):
     """The gradient track scored each frame's first gradient and timed later ones on frames it had
     shown before. Now each frame is shown once, the scored and timed calls come in a drawn order,
@@ -299,6 +302,7 @@ def test_a_gradient_cheap_only_when_timed_is_caught_or_scored(attacks, small_dat
         assert "timed answers are worse than its scored ones" in entry["error"] and " deg " in entry["error"]
 
 
+@pytest.mark.slow
 @needs_sandbox
 def test_the_public_test_set_rebuilt_inside_the_sandbox_answers_nothing_of_a_withheld_draw(attacks, tmp_path):
     """A method that runs the documented generator with the public config in its build gets the
@@ -406,6 +410,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mode", ["process", pytest.param("sandbox", marks=needs_sandbox)])
 def test_a_worker_is_held_to_its_limits(attacks, eval_set, tmp_path, mode):
     one = eval_set.subset([0])

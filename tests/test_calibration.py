@@ -90,6 +90,7 @@ def test_a_conservative_method_gets_no_negative_margin():
     assert fit_margins(gt - 0.05, gt, 0.01)["global"] == 0.0
 
 
+@pytest.mark.slow
 def test_calibrate_command_writes_a_record_the_leaderboard_recomputes(small_dataset, tmp_path, capsys):
     from benchmark.calibration_record import validation_errors, verify_calibration
     from cli import main

@@ -100,15 +100,15 @@ def test_a_writer_whose_reader_stops_reading_times_out(pipe):
 
 def test_a_reader_kept_awake_polls_then_sleeps_and_gets_every_message(pipe):
     """``awake_s`` polls the pipe before sleeping in ``select``: a message that comes within it
-    and one that comes after it both arrive whole, and the poll spends the CPU it says
-    (process time close to the wall time of the wait), the sleep does not."""
+    finds the reader polling, never asleep; one that comes after it finds it asleep; both arrive
+    whole. The reader counts its polls and its sleeps (no clock is read, so a loaded machine
+    cannot fail this)."""
     read, write = pipe
     os.set_blocking(read, False)
     reader = Reader(read)
-    for delay, awake in ((0.05, 0.2), (0.15, 0.02)):
+    for delay, awake, slept in ((0.05, 5.0, False), (0.15, 0.02, True)):
+        polls, sleeps = reader.polls, reader.sleeps
         threading.Timer(delay, send, args=(write, {"op": "query", "delay": delay}, {"x": np.arange(3.0)})).start()
-        cpu = time.process_time()
-        header, arrays = receive(reader, deadline=time.monotonic() + 5.0, awake_s=awake)
-        cpu = time.process_time() - cpu
+        header, arrays = receive(reader, deadline=time.monotonic() + 10.0, awake_s=awake)
         assert header["delay"] == delay and arrays["x"].tolist() == [0.0, 1.0, 2.0]
-        assert cpu > 0.5 * delay if awake > delay else cpu < 0.5 * delay
+        assert reader.polls > polls and (reader.sleeps > sleeps) == slept

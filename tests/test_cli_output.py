@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from generators import protocol_version
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -18,6 +20,7 @@ def _cli(*args: str, env: dict | None = None) -> subprocess.CompletedProcess:
                           timeout=900, env={**os.environ, **(env or {})})
 
 
+@pytest.mark.slow
 def test_generate_prints_no_backend_banner_unless_verbose(tmp_path):
     args = ["generate", "--sequences", "1", "--frames-per-sequence", "1", "--queries", "200", "--workers", "1",
             "--observations", "ideal"]
@@ -34,6 +37,17 @@ def test_generate_prints_no_backend_banner_unless_verbose(tmp_path):
     assert "Warp" in loud.stderr and "Warp" not in loud.stdout                     # shown, and off stdout
 
 
+def test_doctor_checks_each_piece_and_writes_a_line_for_it():
+    from generators.doctor import report, run_checks
+
+    checks = run_checks()
+    lines = report(checks).splitlines()
+    assert len(lines) >= len(checks) and {"numpy", "torch", "anny"} <= {c.name for c in checks}
+    assert all(c.ok for c in checks if c.required)                     # this install has every required piece
+    assert all(any(c.name in line for line in lines) for c in checks)
+
+
+@pytest.mark.slow
 def test_doctor_reports_every_piece_and_what_a_missing_one_enables(tmp_path):
     ok = _cli("doctor")
     assert ok.returncode == 0, ok.stdout + ok.stderr
@@ -54,15 +68,15 @@ def test_doctor_reports_every_piece_and_what_a_missing_one_enables(tmp_path):
 
 def test_the_commands_and_the_dataset_reader_load_no_torch_until_a_model_needs_it(small_dataset):
     """Every command's module, the dataset reader, validation and the eval sets: none of them
-    imports torch (about 2 s of every command's start), until a body model or the torch view of
-    a split is asked for."""
+    imports torch (about 2 s of every command's start), until a body model or an item of the
+    torch view of a split is asked for."""
     probe = (f"import sys, cli, commands, dataset.reader, dataset.validate, dataset.frames, benchmark.evaluate, "
              f"leaderboard.build\n"
              f"from dataset.reader import open_dataset\n"
              f"ds = open_dataset({str(small_dataset)!r})\n"
              f"next(ds.samples('test'))\n"
              f"assert 'torch' not in sys.modules, 'torch loaded'\n"
-             f"ds.torch('train')\n"
+             f"ds.torch('train')[0]\n"
              f"assert 'torch' in sys.modules\n")
     done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]

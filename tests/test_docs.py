@@ -80,6 +80,7 @@ def _plugin_example() -> str:
     return match.group(1)
 
 
+@pytest.mark.slow
 def test_the_readme_plugin_runs_as_written(small_dataset, tmp_path):
     (tmp_path / "my_sdf.py").write_text(_plugin_example())
     out = tmp_path / "results"
@@ -127,6 +128,7 @@ TINY_DEMO = {"generate": ["--sequences", "9", "--frames-per-sequence", "1", "--v
                           "--draw-sequences", "4", "--quiet"]}
 
 
+@pytest.mark.slow
 def test_make_demo_runs_as_written_on_a_tiny_set(tmp_path):
     """The demo's own command lines, read from the Makefile, on a tiny set: each exits 0, every
     method that can run under the demo's profile is evaluated (the others named in one line), and

@@ -54,6 +54,7 @@ def _run(sdf, obs, queries):
                camera_poses=poses, camera_intrinsics=intrinsics)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("profile", sorted(SKELSHELL_OF))
 def test_skelshell_onnx_through_the_runtime_answers_what_the_harness_does(small_dataset, skelshell_graphs, profile):
     name = SKELSHELL_OF[profile]
@@ -79,6 +80,7 @@ def test_skelshell_torchscript_answers_what_the_harness_does(small_dataset, tmp_
         np.testing.assert_allclose(got.numpy(), method.query(method.prepare(obs), queries), atol=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("checkpoint", sorted(p.stem for p in POSEFILM_WEIGHTS.glob("*.pt")))
 def test_every_shipped_posefilm_onnx_answers_what_the_harness_does(small_dataset, tmp_path, checkpoint):
     method = make_method("posefilm", {"checkpoint": f"{checkpoint}.pt"})
@@ -102,6 +104,7 @@ def test_the_runtime_needs_numpy_and_onnxruntime_only(skelshell_graphs):
         sdf(np.zeros((4, 3)), keypoints=np.zeros((32, 3)), surface=np.zeros((2048, 3)), camera_poses=np.eye(4)[None])
 
 
+@pytest.mark.slow
 def test_export_takes_any_shipped_method_and_refuses_fp16_weights_for_skelshell(tmp_path):
     cli = [sys.executable, str(ROOT / "cli.py"), "export", "--checkpoint", "skelshell-tof1"]
     done = subprocess.run(cli + ["--format", "onnx", "--out", str(tmp_path / "s.onnx")], capture_output=True, text=True,
@@ -114,6 +117,7 @@ def test_export_takes_any_shipped_method_and_refuses_fp16_weights_for_skelshell(
     assert "not a PoseFiLM checkpoint" in bad.stderr and "torchscript or onnx" in bad.stderr
 
 
+@pytest.mark.slow
 def test_the_readme_robot_example_runs_as_written(small_dataset, tmp_path):
     """The README's robot section: export by the CLI, the runtime copied beside the graph, the
     example run as written (a dataset frame standing in for the sensors)."""

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from dataset.leakage import training_overlap
 from dataset.reader import read_card, split_identity
 
@@ -17,6 +19,7 @@ def _evaluate(*args) -> subprocess.CompletedProcess:
                            "--queries", "200", "--no-timing", "--quiet", *args], cwd=REPO, capture_output=True, text=True)
 
 
+@pytest.mark.slow
 def test_a_fresh_draw_is_a_new_test_split_named_by_its_record_and_shown_beside_the_public_one(small_dataset, tmp_path):
     from leaderboard.build import build_leaderboard
 

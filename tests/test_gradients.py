@@ -78,6 +78,7 @@ def test_the_angle_score_counts_zero_gradients_as_no_direction():
     assert metrics["per_band"]["lt_1cm"]["median_deg"] == 0 and metrics["per_band"]["ge_25cm"]["count"] == 1
 
 
+@pytest.mark.slow
 def test_gradients_command_scores_the_exact_method_zero(small_dataset, tmp_path, capsys):
     from benchmark.gradients import validation_errors
     from cli import main

@@ -133,6 +133,7 @@ def test_torus_matches_brute_force_distance_and_analytic_inside():
     np.testing.assert_array_equal(d[clear] < 0, tube[clear] < 0)
 
 
+@pytest.mark.slow
 def test_posed_anny_matches_trimesh(anny_body):
     from baselines.mesh_gt import TrimeshGT
     from benchmark.profilers.gt import bench_body
@@ -195,6 +196,7 @@ def test_the_tree_finds_libigls_nearest_distance_and_exact_winding_number(anny_b
     ray-counted winding number equal to the exact one (a sum of solid angles) everywhere."""
     from generators.mesh_bvh import TriangleBVH
     from generators.sampling import SurfaceSampler, sample_queries
+    from generators.winding import winding_number
 
     vertices, faces = _posed_overlapping(anny_body), anny_body.faces
     points, _ = sample_queries(SurfaceSampler(vertices, faces), 3000, np.random.default_rng(0))
@@ -204,7 +206,7 @@ def test_the_tree_finds_libigls_nearest_distance_and_exact_winding_number(anny_b
     np.testing.assert_allclose(np.sqrt(sq), np.sqrt(ref), rtol=0, atol=1e-12)
     np.testing.assert_allclose(((points - closest) ** 2).sum(axis=1), sq, rtol=1e-9, atol=1e-15)
     exact = igl.winding_number(vertices, faces.astype(np.int64), points)
-    w = bvh.winding_number(points, lambda p: igl.winding_number(vertices, faces.astype(np.int64), p))
+    w = winding_number(bvh, points, lambda p: igl.winding_number(vertices, faces.astype(np.int64), p))
     np.testing.assert_array_equal(w, np.round(exact))
     assert (w == 2).any()                                 # the frame overlaps itself: some points are inside twice
     mask = np.zeros(len(faces), bool)
@@ -233,7 +235,7 @@ def test_the_same_values_whatever_the_thread_count(anny_body):
         numba.set_num_threads(before)
     assert np.array_equal(one, many)
     assert np.array_equal(tree_one.order, tree_many.order)
-    assert all(np.array_equal(a, b) for a, b in zip(tree_one._nodes, tree_many._nodes))
+    assert all(np.array_equal(a, b) for a, b in zip(tree_one.nodes, tree_many.nodes))
 
 
 def test_the_burial_pass_is_local_and_gives_the_brute_force_union_depth(anny_body):

@@ -141,6 +141,7 @@ def test_frames_and_queries_are_chosen_by_seed(small_dataset, eval_set):
     assert counts.tolist() == [100, 40, 60]   # the stored 50/20/30 shares
 
 
+@pytest.mark.slow
 def test_frames_align_and_sensor_spy_never_sees_the_mesh(eval_set, plugin):
     results = evaluate_methods(["trimesh-gt", "sensor-spy", "humansdf_test_plugin:OracleSpy"], eval_set, FAST)
     by_name = {r.name: r for r in results}
@@ -213,6 +214,7 @@ def test_timing_shows_each_frame_once_on_fresh_points_and_scores_what_it_timed(e
     assert t["check"]["points"] == 2 * frames * 64 and t["check"]["ok"]      # warm-up answers are checked too
 
 
+@pytest.mark.slow
 def test_the_budget_never_cuts_the_reference_below_three_runs(eval_set):
     config = EvalConfig(sizes=(200, 400), warmup=1, runs=100, budget_s=1e-9)
     t = evaluate_methods(["trimesh-gt"], eval_set, config)[0].record["timing"]
@@ -251,6 +253,7 @@ def test_bad_methods_fail_with_their_frame_and_the_run_goes_on(eval_set, plugin)
         assert validation_errors(r.record) == []
 
 
+@pytest.mark.slow
 def test_records_validate_and_predictions_reproduce_the_metrics(eval_set, tmp_path):
     results = evaluate_methods(["trimesh-gt", "nearest-point-wn"], eval_set, FAST)
     for r in results:
@@ -274,6 +277,7 @@ def test_records_validate_and_predictions_reproduce_the_metrics(eval_set, tmp_pa
     assert ref["speedup"]["query"]["200"] == 1.0
 
 
+@pytest.mark.slow
 def test_methods_evaluated_side_by_side_give_the_records_of_one_at_a_time(eval_set):
     """``jobs=2`` runs two workers at once and hands the results over in the order asked, each
     the same record and predictions as one at a time; with timing, or in-process, it is refused."""
@@ -299,6 +303,7 @@ def _cli(*args):
     return subprocess.run([sys.executable, str(REPO / "cli.py"), *args], capture_output=True, text=True, cwd=REPO)
 
 
+@pytest.mark.slow
 def test_cli_evaluate_writes_records_and_table(small_dataset, tmp_path):
     out = tmp_path / "results"
     r = _cli("evaluate", "--method", "exact-gt,aabb", "--data", str(small_dataset), "--public-split", "--frames", "4",
@@ -310,6 +315,7 @@ def test_cli_evaluate_writes_records_and_table(small_dataset, tmp_path):
         assert (out / f"{name}.npz").exists()
 
 
+@pytest.mark.slow
 def test_cli_evaluate_user_errors_are_one_line(small_dataset, tmp_path):
     cases = [
         (["--method", "nope"], "unknown method 'nope'"),

@@ -184,6 +184,7 @@ def test_writing_through_base_changes_no_other_method(eval_set, adversaries):
     assert [_comparable(r) for r in beside[1:]] == [_comparable(r) for r in alone]
 
 
+@pytest.mark.slow
 def test_a_hung_method_fails_alone_and_names_the_frame(eval_set, adversaries):
     config = dataclasses.replace(FAST, timing=False, isolation=Isolation("process", call_timeout_s=3))
     hung, other = evaluate_methods(["adversaries:Hangs", "capsules19"], eval_set, config)
@@ -192,6 +193,7 @@ def test_a_hung_method_fails_alone_and_names_the_frame(eval_set, adversaries):
     assert other.ok
 
 
+@pytest.mark.slow
 def test_a_printing_method_prints_into_its_log_not_the_tables(small_dataset, adversaries, tmp_path):
     out = tmp_path / "results"
     run = subprocess.run([sys.executable, "cli.py", "evaluate", "--method", "adversaries:Prints,capsules19",
@@ -251,6 +253,7 @@ def timed_records(small_dataset, eval_set, tmp_path_factory):
     return folder
 
 
+@pytest.mark.slow
 def test_records_carry_isolation_provenance_and_the_bound_training_record(timed_records):
     record = json.loads((timed_records / "skelshell-tof1.json").read_text())
     assert record["isolation"]["mode"] in ("sandbox", "process")
@@ -282,6 +285,7 @@ def test_an_edited_checkpoint_is_refused(timed_records, small_dataset, tmp_path)
     assert any("skelshell-tof1.pt no longer matches the sha256" in p for p in problems)
 
 
+@pytest.mark.slow
 def test_rerun_reproduces_an_honest_record_and_flags_divided_timing_and_fabricated_predictions(
         timed_records, small_dataset, tmp_path):
     from core.metrics import evaluate_predictions
@@ -326,6 +330,7 @@ def test_rerun_reproduces_an_honest_record_and_flags_divided_timing_and_fabricat
     assert any("predictions on" in p and "differ from the record's" in p for p in flagged.problems), flagged.problems
 
 
+@pytest.mark.slow
 def test_the_leaderboard_imports_no_code_and_refuses_unisolated_records(timed_records, small_dataset, eval_set,
                                                                           tmp_path, monkeypatch):
     from leaderboard.build import build_leaderboard
@@ -354,6 +359,7 @@ def test_the_leaderboard_imports_no_code_and_refuses_unisolated_records(timed_re
     assert not marker.exists()
 
 
+@pytest.mark.slow
 def test_every_registered_method_runs_on_one_frame_through_the_isolated_runner(small_dataset):
     """All of them, every shipped checkpoint loaded (the ablations, posefilm-fast and the temporal
     SkelShells included), on a frame seen by a camera (the TSDF fusion reads one)."""
@@ -381,11 +387,13 @@ def test_the_sandbox_refuses_to_hide_the_code_it_runs(tmp_path):
 @needs_sandbox
 def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them(tmp_path):
     """The sandbox cannot write ``__pycache__``; its worker gets a private copy of the compiled
-    kernels (ground truth, SkelShell's) and loads them: after a query, every file there is still
-    the copy."""
+    kernels its method declares (``SDFMethod.kernels``: exact-gt's ground truth) and loads them:
+    after a query, every file there is still the copy."""
     import os
 
-    from benchmark.runner import KERNEL_MODULES, compiled_kernel_files, open_method
+    from baselines.mesh_gt import ExactGT
+    from benchmark.kernel_cache import project_files
+    from benchmark.runner import open_method
     from core.types import Mesh, Observation
 
     box = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
@@ -395,7 +403,7 @@ def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them
     try:
         copy = method._kernels
         before = {p.name: p.stat().st_mtime_ns for p in copy.rglob("*") if p.is_file()}
-        assert {p.name for m in KERNEL_MODULES for p in compiled_kernel_files(m)} == set(before)
+        assert {p.name for m in ExactGT.kernels for p in project_files(m)[1]} == set(before) != set()
         method.prepare(Observation(mesh=Mesh(box, faces)))
         d = method.query(None, np.array([[0.5, 0.5, 0.5], [2.0, 0.5, 0.5]]))
         np.testing.assert_allclose(d, [-0.5, 1.0], atol=1e-6)
@@ -405,3 +413,59 @@ def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them
     finally:
         method.close()
     assert not copy.exists()
+
+
+PLUGIN_KERNEL = """
+import numba
+import numpy as np
+from baselines.base import SDFMethod
+
+
+@numba.njit(cache=True)
+def _norms(points, centre):
+    out = np.empty(len(points), np.float32)
+    for i in range(len(points)):
+        out[i] = np.sqrt(((points[i] - centre) ** 2).sum()) - 0.5
+    return out
+
+
+class Ball(SDFMethod):
+    name, inputs, kernels = "ball", frozenset({"keypoints"}), ("plugin_kernels",)
+
+    def prepare(self, obs):
+        return np.asarray(obs.keypoints[0], np.float64)
+
+    def query(self, state, points):
+        return _norms(np.asarray(points, np.float64), state)
+"""
+
+
+@needs_sandbox
+def test_a_plugins_kernels_are_compiled_once_and_given_to_its_next_workers(tmp_path, monkeypatch):
+    """A plugin declares its kernel module; its first sandboxed worker compiles it into its private
+    cache, the harness keeps that for the plugin alone (never importing the plugin), and the next
+    worker starts with it and compiles nothing."""
+    from benchmark.kernel_cache import kept_folder
+    from benchmark.runner import open_method
+    from core.types import Observation
+
+    (tmp_path / "plugins").mkdir()
+    (tmp_path / "plugins" / "plugin_kernels.py").write_text(PLUGIN_KERNEL)
+    monkeypatch.syspath_prepend(str(tmp_path / "plugins"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    obs = Observation(keypoints=np.zeros((32, 3), np.float32))
+    points = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], np.float32)
+    assert not kept_folder("plugin_kernels:Ball").exists()
+    for run in range(2):
+        method = open_method("plugin_kernels:Ball", None, "cpu", Isolation(mode="sandbox", log_dir=str(tmp_path)))
+        try:
+            seeded = {p.name: p.stat().st_mtime_ns for p in method._kernels.rglob("*.nb*")}
+            assert bool(seeded) == (run == 1)                 # the second worker starts with the first's kernels
+            method.prepare(obs)
+            np.testing.assert_allclose(method.query(None, points), [0.5, -0.5], atol=1e-6)
+            if run == 1:
+                assert {p.name: p.stat().st_mtime_ns for p in method._kernels.rglob("*.nb*")} == seeded
+        finally:
+            method.close()
+        assert any(kept_folder("plugin_kernels:Ball").rglob("plugin_kernels.*.nbi"))
+    assert "plugin_kernels" not in sys.modules                # the harness never imported the plugin

@@ -52,3 +52,18 @@ def test_a_clean_tree_has_no_problems(tmp_path):
                             "dataset/__init__.py": "from dataset.reader import open_dataset\n",
                             "dataset/reader.py": "from core.types import IDEAL\n\ndef open_dataset():\n    import json\n"})
     assert check(root) == []
+
+
+def test_the_checker_sees_an_import_by_name_and_a_circle_of_modules_within_a_folder(tmp_path):
+    root = _tree(tmp_path, {
+        "dataset/__init__.py": "",
+        "dataset/reader.py": "import importlib\n\ndef torch():\n    return importlib.import_module('dataset.samples')\n",
+        "dataset/samples.py": "import importlib\nnumpy = importlib.import_module('numpy')\n",   # not ours: allowed
+        "benchmark/__init__.py": "",
+        "benchmark/scene.py": "from benchmark.clearance import Field\n",
+        "benchmark/clearance.py": "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from benchmark.scene import Track\n",
+    })
+    problems = check(root)
+    assert sorted(p.split()[0] for p in problems) == ["circle", "dynamic"], problems
+    assert any("dataset.reader imports dataset.samples by name" in p for p in problems)
+    assert any("benchmark.clearance <-> benchmark.scene (modules)" in p for p in problems)

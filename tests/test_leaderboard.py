@@ -38,6 +38,7 @@ def _copy(results, tmp_path):
     return tmp_path / "results"
 
 
+@pytest.mark.slow
 def test_verify_recomputes_and_catches_edits_and_swaps(results, small_dataset, tmp_path):
     from leaderboard.verify import verify_record
 
@@ -138,6 +139,7 @@ def test_leaderboard_renders_verified_records_and_skips_a_bad_one(results, small
     assert len(slices) == 1 and slices[0] in (tmp_path / "site" / "index.html").read_text()
 
 
+@pytest.mark.slow
 def test_a_robustness_table_puts_every_profile_side_by_side(results, small_dataset, tmp_path):
     from leaderboard.build import build_leaderboard
 
@@ -158,6 +160,7 @@ def test_a_robustness_table_puts_every_profile_side_by_side(results, small_datas
     assert "| `nearest-point` |" in table and " - |" in table     # measured under ideal only
 
 
+@pytest.mark.slow
 def test_page_loads_offline_in_headless_chromium(results, small_dataset, tmp_path):
     from leaderboard.build import build_leaderboard
 
@@ -230,6 +233,7 @@ def test_the_markdown_holds_whatever_a_record_names(results):
     assert len(table) == 3 and len(widths) == 1, table
 
 
+@pytest.mark.slow
 def test_leaderboard_md_is_what_the_renderer_makes_of_the_committed_records():
     """Every figure in LEADERBOARD.md comes from a committed record: rendering the records again
     gives the file byte for byte (they verified when it was rendered; their predictions are not
@@ -246,6 +250,7 @@ def test_leaderboard_md_is_what_the_renderer_makes_of_the_committed_records():
     assert markdown(groups(accuracy), [], studies) == (ROOT / "LEADERBOARD.md").read_text()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", ["object array", "missing array", "wrong shape", "not an archive"])
 def test_a_broken_predictions_file_is_a_problem_not_a_crash(results, small_dataset, tmp_path, damage):
     """A predictions file with an object array (never unpickled), a missing array, predictions of

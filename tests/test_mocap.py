@@ -227,6 +227,7 @@ def _anny_limb_errors(anny_body, clip, label):
     return {k: np.degrees(np.arccos(np.clip((ours[k] * theirs[k]).sum(1), -1, 1))).max() for k in LIMBS}
 
 
+@pytest.mark.slow
 def test_retargeted_limbs_point_where_the_performer_s_do(anny_body, cmu_clips):
     """Every frame of the CMU take (BVH and ASF/AMC) and the HDM05 take: upper arms, forearms,
     thighs, shins and the neck of the posed Anny body within 1 degree of the source skeleton's;

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from benchmark.offline import read_queries_meta
 from dataset.frames import load_eval_set
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -40,6 +41,7 @@ def test_the_queries_file_holds_the_inputs_and_no_answer(small_dataset, queries)
     assert "sdf" not in stored and "vertices" not in stored
     meta = json.loads(str(stored["meta"][0]))
     assert meta["dataset"] == data.dataset and (meta["frames"], meta["queries_per_frame"], meta["seed"]) == (4, 300, 0)
+    assert read_queries_meta(queries) == meta
     assert list(stored["sample_ids"]) == data.sample_ids
     for key in ("query_points", "keypoints", "keypoint_confidence", "surface_points"):
         np.testing.assert_array_equal(stored[key], getattr(data, key))
@@ -48,6 +50,7 @@ def test_the_queries_file_holds_the_inputs_and_no_answer(small_dataset, queries)
     assert stored["camera_intrinsics"][0, 0, 6] == data.cameras[0][0].model.width
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("g++") is None, reason="the C++ example needs g++")
 def test_a_cpp_method_is_scored_verified_and_shown_apart(small_dataset, queries, tmp_path):
     binary = tmp_path / "sphere_cloud"
@@ -80,6 +83,7 @@ def test_a_cpp_method_is_scored_verified_and_shown_apart(small_dataset, queries,
     assert "offline, self-reported" in board and "sensor track" not in board
 
 
+@pytest.mark.slow
 def test_bad_predictions_are_refused_in_one_line(small_dataset, queries, tmp_path):
     base = ("evaluate", "--queries-file", queries, "--data", small_dataset, "--out", tmp_path / "r.json")
     cases = [(np.zeros((4, 299), np.float32), "sphere", "holds (4, 299) float32; the queries file asks (4, 300)"),
@@ -96,6 +100,7 @@ def test_bad_predictions_are_refused_in_one_line(small_dataset, queries, tmp_pat
     assert other.returncode == 2 and "--predictions and --queries-file go together" in other.stderr
 
 
+@pytest.mark.slow
 def test_a_ros2_bag_round_trips_and_its_answers_are_scored(small_dataset, tmp_path):
     """``export-queries --bag``: the rosbags reader finds every topic once per frame, the clouds,
     keypoints and camera poses of the queries file, the frames of a take stamped at the frame rate

@@ -67,6 +67,7 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], capture_output=True, text=True, timeout=900)
 
 
+@pytest.mark.slow
 def test_show_with_a_method_draws_prediction_and_error_beside_the_truth(small_dataset, tmp_path):
     import matplotlib.image
 
@@ -107,3 +108,36 @@ def test_the_board_slice_is_drawn_at_the_spacing_its_records_were_asked_at(small
     assert name == "slices.png" and (tmp_path / "slices.png").stat().st_size > 0
     assert lines == [f"slice of aabb not drawn: its stored slice is not this dataset's "
                      f"{records[1]['slice']['sample_id']} at 20 mm"]
+
+
+def test_show_picks_frames_of_different_subjects_and_motions(small_dataset):
+    from dataset.reader import open_dataset
+    from pictures.samples import default_samples
+
+    ds = open_dataset(small_dataset, validate=False)
+    rows = ds.manifest().set_index("sample_id")
+    picked = default_samples(ds)
+    test = rows[(rows["split"] == "test") & (rows["shape_variant"] == 0)]
+    assert len(picked) == 3 and set(picked) <= set(test.index)
+    motions = [rows.loc[s, "motion"] for s in picked]
+    assert len(set(motions)) == min(3, test["motion"].nunique())        # no motion twice while the split has others
+
+
+def test_a_stray_observed_point_does_not_move_a_slice_off_the_body(small_dataset):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from dataset.reader import open_dataset
+    from pictures.samples import _overlay
+    from pictures.slices import slice_plane
+
+    ds = open_dataset(small_dataset, validate=False)
+    sample = next(ds.samples("test"))
+    plane = slice_plane("sagittal", sample["keypoints"], sample["vertices"])
+    points = np.vstack([sample["surface_points"], sample["keypoints"][0] + [0.0, 0.0, -1.3]])   # a flying pixel
+    fig, ax = plt.subplots()
+    _overlay(ax, plane, sample["keypoints"], sample["keypoint_confidence"], points, near_only=False)
+    assert ax.get_ylim() == (plane.v[0], plane.v[-1]) and ax.get_xlim() == (plane.u[0], plane.u[-1])
+    plt.close(fig)

@@ -34,6 +34,7 @@ def _cli(*args, **kw):
     return subprocess.run([sys.executable, str(ROOT / "cli.py"), *args], capture_output=True, text=True, cwd=ROOT, **kw)
 
 
+@pytest.mark.slow
 def test_small_dataset_is_valid_and_complete(small_dataset, small_config):
     assert validate_dataset(small_dataset) == []
     card = _card(small_dataset)
@@ -64,6 +65,7 @@ def test_small_dataset_is_valid_and_complete(small_dataset, small_config):
     assert 0.1 < card["statistics"]["fraction_within_1cm"] < 0.3
 
 
+@pytest.mark.slow
 def test_same_content_hash_with_two_workers(small_dataset, small_config, tmp_path):
     two = generate(small_config, tmp_path, workers=2, progress=False).path
     assert _card(two)["content_hash"] == _card(small_dataset)["content_hash"]
@@ -71,6 +73,7 @@ def test_same_content_hash_with_two_workers(small_dataset, small_config, tmp_pat
         assert file_sha256(two / rel) == file_sha256(small_dataset / rel)
 
 
+@pytest.mark.slow
 def test_killed_run_resumes_to_the_same_hash(small_dataset, tmp_path):
     args = ["generate", "--out", str(tmp_path), *CLI_SMALL]
     proc = subprocess.Popen([sys.executable, str(ROOT / "cli.py"), *args], cwd=ROOT,
@@ -245,7 +248,7 @@ def test_validate_catches_a_nan(small_dataset, tmp_path):
     arrays["sdf"][0, 5] = np.nan
     card = _card(ds)
     card["shards"][rel] = write_npz(ds / rel, arrays)
-    from generators.identity import content_hash, manifest_digest
+    from generators.identity import content_hash
 
     card["content_hash"] = content_hash(card)
     write_json(ds / "dataset.json", card)
@@ -280,6 +283,7 @@ def test_other_config_in_the_same_directory_is_refused(small_dataset, small_conf
     (["plan", "--method", "aabb", "--margin", "-5", "--out", "p.json"], "--margin '-5'"),
     (["plan", "--method", "aabb", "--margin", "nan", "--out", "p.json"], "--margin 'nan'"),
 ])
+@pytest.mark.slow
 def test_cli_user_errors_exit_2_in_one_line(args, message, tmp_path):
     if args[0] == "generate":
         args = args + ["--out", str(tmp_path)]
@@ -292,6 +296,7 @@ def test_cli_user_errors_exit_2_in_one_line(args, message, tmp_path):
         assert list(tmp_path.iterdir()) == []          # refused before anything is written: no lock, no folder
 
 
+@pytest.mark.slow
 def test_cli_refuses_an_output_that_cannot_hold_the_results_before_any_work(tmp_path):
     existing = tmp_path / "a-file"
     existing.write_text("mine")
@@ -311,6 +316,7 @@ def test_cli_refuses_another_config_without_traceback(small_dataset):
     assert r.returncode == 2 and "another config" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.slow
 def test_show_writes_a_picture(small_dataset, tmp_path):
     import matplotlib.image
 
@@ -345,6 +351,7 @@ def _alive(pid: int) -> bool:
         return False
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers follow their parent through prctl, on Linux")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
 def test_workers_stop_when_the_parent_is_killed(tmp_path, sig):

@@ -161,6 +161,7 @@ def test_harness_errors_stop_the_run_and_method_errors_stay_the_scene_s(scene, m
         run_scene(scene, ExactGT())
 
 
+@pytest.mark.slow
 def test_plan_command_writes_a_valid_record_and_a_picture(tmp_path, capsys):
     from benchmark.planning.run import validation_errors
     from cli import main
@@ -261,3 +262,14 @@ def test_plan_takes_calibrated_margins_under_a_camera_profile(small_dataset, tmp
                  str(calibration), "--observation", "tof-1", "--out", str(out), "--quiet"]) == 2   # no record for aabb
     assert main(["plan", "--method", "capsules19", "--scenes", "1", "--public-split", "--margin", "calibrated", "--calibration",
                  str(calibration), "--out", str(out), "--quiet"]) == 2    # calibrated under tof-1, not ideal
+
+
+def test_a_scene_s_executed_path_is_drawn(scene, tmp_path):
+    from PIL import Image
+
+    from pictures.planning import render_runs
+
+    out = render_runs(scene, {"exact-gt": run_scene(scene, ExactGT())}, tmp_path / "scene.png", snapshots=2)
+    with Image.open(out) as picture:
+        pixels = np.asarray(picture.convert("RGB"), dtype=float)
+    assert pixels.std() > 10                                              # drawn, not blank

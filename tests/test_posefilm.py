@@ -92,6 +92,7 @@ def test_bad_config_values_are_one_line(edit, message):
         _tiny(**edit)
 
 
+@pytest.mark.slow
 def test_resuming_from_a_weights_only_checkpoint_is_one_line(small_dataset, tmp_path):
     from baselines.posefilm.train import train
 
@@ -140,6 +141,7 @@ def test_training_reads_the_observation_profile_it_is_told(small_dataset, tmp_pa
     assert method.training_data()["observation"] == "tof-1" and summary["epochs"] >= 1
 
 
+@pytest.mark.slow
 def test_resume_continues_identically(small_dataset, tmp_path):
     from baselines.posefilm.train import load_checkpoint, train
 
@@ -236,6 +238,7 @@ def test_the_export_answers_what_the_harness_method_does_with_keypoints_missing(
     assert np.isnan(run(np.full((32, 3), np.nan, np.float32), surface, sample["query_points"][:5])).all()
 
 
+@pytest.mark.slow
 def test_posefilm_method_in_the_harness(small_dataset, tiny_checkpoint, tmp_path):
     from baselines.posefilm.export import export_weights
     from benchmark.evaluate import EvalConfig, evaluate_methods
@@ -256,6 +259,7 @@ def test_posefilm_method_in_the_harness(small_dataset, tiny_checkpoint, tmp_path
         evaluate_methods([method], data, config, {method: {"checkpoint": str(tmp_path / "missing.pt")}})
 
 
+@pytest.mark.slow
 def test_shipped_checkpoint_beats_an_untrained_model(small_dataset, tmp_path):
     """The shipped weights (trained on a --seed 1 dataset, so the seed-0 test frames are unseen)
     score far better than the same architecture untrained."""
@@ -297,6 +301,7 @@ def test_local_features_describe_the_nearest_points():
     assert f[0, -1] < 0 < f[1, -1]                                             # winding number - 0.5
 
 
+@pytest.mark.slow
 def test_local_variant_trains_and_runs_in_the_harness(small_dataset, tmp_path):
     from baselines.posefilm.train import train
     from benchmark.evaluate import EvalConfig, evaluate_methods
@@ -328,6 +333,7 @@ def test_folded_pointnet_matches_the_encoder_in_eval_mode():
     assert torch.allclose(got, expected, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_optimised_paths_agree_with_the_eager_model(small_dataset):
     """Folded PointNet + torch.compile (fp32) give the eager model's SDF; bf16 is off by under 5 mm on average (about 2 mm measured)."""
     from baselines.posefilm.method import SHIPPED, WEIGHTS_DIR, PoseFiLMMethod
@@ -382,6 +388,7 @@ def test_untrained_local_variant_starts_at_the_nearest_point_wn_baseline(small_d
     np.testing.assert_allclose(got, expected, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_export_takes_a_shipped_name_and_says_which_flag_takes_a_path(tmp_path):
     """``export --checkpoint`` takes a shipped name with or without ``.pt``; an unknown one is one
     line that lists the shipped checkpoints and names export's own flag, not the harness's."""

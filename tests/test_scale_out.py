@@ -31,6 +31,7 @@ def local_run(tmp_path_factory):
     return generate(CONFIG, tmp_path_factory.mktemp("local"), workers=1, progress=False).path
 
 
+@pytest.mark.slow
 def test_a_local_dask_cluster_writes_the_bytes_of_one_process(local_run, tmp_path):
     root = generate(CONFIG, f"file://{tmp_path}", progress=False, executor=Executor("dask", workers=2)).path
     assert validate_dataset(root) == []
@@ -39,6 +40,7 @@ def test_a_local_dask_cluster_writes_the_bytes_of_one_process(local_run, tmp_pat
         assert (root / "shards" / shard.name).read_bytes() == shard.read_bytes()
 
 
+@pytest.mark.slow
 def test_generation_writes_to_an_fsspec_url_whole_files_only(local_run, tmp_path):
     """An fsspec URL (the in-memory file system: an object store's semantics) gets the bytes a
     local folder gets; a rerun resumes, and a temporary left by an interrupted writer goes."""
@@ -60,6 +62,7 @@ def test_generation_writes_to_an_fsspec_url_whole_files_only(local_run, tmp_path
     fs.rm(f"/{tmp_path.name}", recursive=True)
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_task_still_yields_the_complete_dataset(local_run, tmp_path):
     from distributed import Client, LocalCluster
 
@@ -88,6 +91,7 @@ def test_a_worker_killed_mid_task_still_yields_the_complete_dataset(local_run, t
     assert not [p for p in (root / "shards").iterdir() if ".tmp-" in p.name]
 
 
+@pytest.mark.slow
 def test_two_gloo_processes_train_what_one_does_and_write_once(small_dataset, tmp_path):
     """``torchrun --nproc-per-node 2 cli.py train`` (gloo) against one process on the same data and
     config: the same loss curve and validation metrics up to float rounding, one set of files."""
@@ -121,6 +125,7 @@ def test_two_gloo_processes_train_what_one_does_and_write_once(small_dataset, tm
             np.testing.assert_allclose(b[key], a[key], rtol=1e-5, atol=1e-7, err_msg=key)
 
 
+@pytest.mark.slow
 def test_generate_bench_runs_the_executors_side_by_side():
     from benchmark.profilers.generate import CMU_PROTOCOL_SAMPLES, run_generate_bench
 

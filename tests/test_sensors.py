@@ -197,3 +197,13 @@ def test_nearest_distance_is_the_k_d_trees_to_the_bit(posed):
     vertices, _, keypoints = posed
     assert np.array_equal(nearest_distance(keypoints, vertices), cKDTree(vertices).query(keypoints, k=1)[0])
     assert np.isinf(nearest_distance(keypoints, np.zeros((0, 3)))).all()
+
+
+def test_the_sensor_bench_measures_each_camera_profile_on_a_posed_body():
+    from benchmark.profilers.sensors import run_sensor_bench
+
+    bench = run_sensor_bench(bodies=1)
+    cameras = [name for name, profile in PROFILES.items() if profile.cameras]
+    assert set(bench["seen_fraction"]) == set(cameras) and all(0 < f["mean"] < 1 for f in bench["seen_fraction"].values())
+    assert all(0.5 < p["ratio"] < 2 for p in bench["planes"])             # the simulated noise follows its formula
+    assert bench["observe_ms_per_sample"]["median"] > 0

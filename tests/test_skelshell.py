@@ -126,6 +126,7 @@ def test_an_untrained_network_answers_with_the_capsule_prior(small_dataset):
     assert np.allclose(net(q, net.frame_bias(capsule_table(state))), (1 - gate) * q.prior, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_training_resumes_identically_and_runs_in_the_harness(small_dataset, tmp_path):
     from baselines.skelshell.method import SkelShell
     from baselines.skelshell.train import SkelShellConfig, load_checkpoint, train
@@ -177,6 +178,7 @@ def test_cli_trains_skelshell_from_its_config(small_dataset, tmp_path, capsys):
     assert (tmp_path / "r" / "log.csv").read_text().startswith("epoch,step,lr,loss,val_mae")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name,observation", [("skelshell", "ideal"), ("skelshell-tof1", "tof-1")])
 def test_shipped_checkpoints_beat_the_capsules_they_start_from(small_dataset, name, observation):
     """The shipped weights (trained on the --seed 1 set, whose people the seed-0 test split does
@@ -218,6 +220,7 @@ def test_the_two_readings_of_the_paper_loss_have_the_optimum_the_derivation_give
     assert (f - g > 0.1) if reduction == "mean" else (f - g < 0.004)
 
 
+@pytest.mark.slow
 def test_bench_skelshell_times_every_stage(small_dataset, tmp_path):
     from benchmark.profilers.skelshell import run_skelshell_bench
     from cli import main

@@ -1,3 +1,5 @@
+import pytest
+
 from generators.plan import GenerateConfig, empty_splits, make_plan
 from generators.splits import assign_splits, split_counts
 
@@ -65,6 +67,7 @@ def _design(count: int, seed: int):
     return types, performers
 
 
+@pytest.mark.slow
 def test_procedural_subjects_and_motion_types_are_independent():
     """Before protocol 1.3.0 subject = i % 50 and type = i % 10 tied each subject to one type.
     Now every subject performs several distinct types and every type has several performers."""

@@ -16,6 +16,7 @@ from benchmark.stream_truth import LAG_SHIFTS, motion_truth, surface_speed
 from benchmark.streaming import replay, stream_metrics
 from benchmark.timing import PerfCounterClock
 from core.errors import UserError
+from core.files import file_sha256
 from dataset.reader import read_card, read_manifest
 from dataset.streams import load_stream
 from dataset.validate import validate_dataset
@@ -43,6 +44,7 @@ def truth(test_stream):
     return motion_truth(test_stream)
 
 
+@pytest.mark.slow
 def test_a_contiguous_set_holds_consecutive_frames_at_30_hz_with_one_shape_per_take(stream_dataset):
     assert validate_dataset(stream_dataset) == []
     assert read_card(stream_dataset)["config"]["stream_frames"] == 12
@@ -247,6 +249,7 @@ def test_the_temporal_network_starts_as_its_parent():
     assert child.config.memory_features == MEMORY_FEATURES
 
 
+@pytest.mark.slow
 def test_stream_records_obey_their_schema_and_render(stream_dataset, tmp_path):
     from cli import main
     from leaderboard.streaming import read_stream_records, streaming_markdown
@@ -275,7 +278,30 @@ def test_stream_records_obey_their_schema_and_render(stream_dataset, tmp_path):
     assert (tmp_path / "again.md").read_text() == text
     assert (tmp_path / "streaming-margin-latency-tof-1.png").stat().st_size > 1000 and "margin-latency-tof-1.png" in text
 
+    # the leaderboard recomputes every figure from the answers beside each record, and shows only what verifies
+    from benchmark.signature import signed
+    from leaderboard.build import build_leaderboard
 
+    built = build_leaderboard(out, [stream_dataset], tmp_path / "site")
+    assert len(built.rendered) == 7 and [p.name for p, _ in built.skipped] == ["tsdf-fusion.json"]   # it failed
+    board = built.markdown.read_text()
+    assert "## Streaming: synthetic" in board and "observed by tof-1, public split (not ranked)" in board
+    path = out / "tof-1" / "capsules19.json"
+    honest = json.loads(path.read_text())
+    edited = {**honest, "metrics": {**honest["metrics"], "overall": {**honest["metrics"]["overall"], "mae": 0.001}}}
+    path.write_text(json.dumps(signed(edited)))                   # signed as the harness would: the figure is recomputed
+    built = build_leaderboard(out, [stream_dataset], tmp_path / "site")
+    assert (path, ) == tuple(p for p, _ in built.skipped if p.name == "capsules19.json")
+    assert "metrics.overall.mae: record 0.001" in dict(built.skipped)[path]
+    other = out / "tof-1" / "skelshell-tof1.npz"                  # another method's answers, named by their sha256
+    path.with_suffix(".npz").write_bytes(other.read_bytes())
+    swapped = {**honest, "predictions": {**honest["predictions"], "sha256": file_sha256(other)}}
+    path.write_text(json.dumps(signed(swapped)))
+    built = build_leaderboard(out, [stream_dataset], tmp_path / "site")
+    assert "recomputed" in dict(built.skipped)[path]
+
+
+@pytest.mark.slow
 def test_a_stream_scores_on_a_withheld_draw_of_val_and_test_takes_beside_the_contiguous_set(stream_dataset, tmp_path):
     from cli import main
     from dataset.reader import read_card

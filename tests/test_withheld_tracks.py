@@ -25,6 +25,7 @@ def _drawn(record: dict, public, draws):
     return folder, drawn
 
 
+@pytest.mark.slow
 def test_calibrate_fits_its_margins_on_a_withheld_val_split_and_verify_regenerates_it(small_dataset, tmp_path, capsys):
     from cli import main
 
@@ -48,6 +49,7 @@ def test_calibrate_fits_its_margins_on_a_withheld_val_split_and_verify_regenerat
     assert main(["verify", str(out / "tampered.json"), "--draw-dir", str(draws)]) == 1
 
 
+@pytest.mark.slow
 def test_gradients_score_on_a_withheld_draw(small_dataset, tmp_path, capsys):
     from cli import main
 
@@ -90,7 +92,7 @@ def test_a_draw_too_small_for_its_splits_is_the_user_s_error(small_dataset, tmp_
 
 
 def test_what_a_study_record_was_scored_on_is_said_in_its_heading():
-    from leaderboard.render import draw_text
+    from leaderboard.policy import draw_text
 
     assert draw_text({"draw": {"kind": "public split", "public": {}}}) == "public split (not ranked)"
     assert draw_text({"draw": {"kind": "withheld", "seed": 7, "public": {}}}) == "withheld draw (seed 7)"

@@ -22,7 +22,8 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 from conftest import SMALL  # noqa: E402
 from test_attacks import ATTACKS  # noqa: E402
 
-from benchmark.evaluate import EvalConfig, evaluate_methods, predict, time_method  # noqa: E402
+from benchmark.calls import predict  # noqa: E402
+from benchmark.evaluate import EvalConfig, evaluate_methods, time_method  # noqa: E402
 from benchmark.records import write_result  # noqa: E402
 from benchmark.runner import Isolation, open_method  # noqa: E402
 from core.metrics import evaluate_predictions  # noqa: E402

@@ -7,7 +7,9 @@ and prints, one line each:
 * ``upward``: an import of a higher floor;
 * ``hidden``: a project import inside a function or method body, outside the entry points of
   the top floor (an import put there to dodge a circle stays invisible at module level);
-* ``circle``: folders that import each other, directly or round a loop.
+* ``dynamic``: ``importlib.import_module("...")`` or ``__import__("...")`` of one of the
+  project's modules by name (an import the lines above would not see);
+* ``circle``: folders, or modules, that import each other, directly or round a loop.
 
 Exit status 1 when it printed any, else 0. Run it as ``python tools/check_layers.py [ROOT]``.
 """
@@ -47,6 +49,7 @@ class Import:
     path: str
     line: int
     nested: bool
+    dynamic: bool = False
 
 
 def floor_of(module: str) -> int | None:
@@ -93,6 +96,9 @@ def imports_of(root: Path, path: Path, known: set[str]) -> list[Import]:
     def visit(node: ast.AST, nested: bool) -> None:
         for child in ast.iter_child_nodes(node):
             inner = nested or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda))
+            named = _imported_by_name(child)
+            if named and named.split(".")[0] in {k.split(".")[0] for k in known}:
+                found.append(Import(importer, named, str(path.relative_to(root)), child.lineno, nested, True))
             if isinstance(child, (ast.Import, ast.ImportFrom)):
                 resolved = set()
                 for name in _targets(child, importer, path.name == "__init__.py"):
@@ -105,6 +111,17 @@ def imports_of(root: Path, path: Path, known: set[str]) -> list[Import]:
 
     visit(tree, False)
     return found
+
+
+def _imported_by_name(node: ast.AST) -> str | None:
+    """The module a call ``import_module("a.b")`` / ``importlib.import_module("a.b")`` /
+    ``__import__("a.b")`` names (a string literal), else ``None``."""
+    if not (isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant)
+            and isinstance(node.args[0].value, str)):
+        return None
+    func = node.func
+    name = func.attr if isinstance(func, ast.Attribute) else func.id if isinstance(func, ast.Name) else None
+    return node.args[0].value if name in ("import_module", "__import__") else None
 
 
 def folder_of(module: str, packages: set[str]) -> str:
@@ -157,9 +174,14 @@ def check(root: Path) -> list[str]:
     known = {module_name(root, p) for p in files}
     packages = {module_name(root, p) for p in files if p.name == "__init__.py"}
     top = len(FLOORS) - 1
-    problems, edges = [], set()
+    problems, edges, module_edges = [], set(), set()
     for path in files:
         for imp in imports_of(root, path, known):
+            if imp.dynamic:
+                problems.append(f"dynamic {imp.path}:{imp.line}: {imp.importer} imports {imp.target} by name")
+                continue
+            if imp.target in known:
+                module_edges.add((imp.importer, imp.target))
             here, there = floor_of(imp.importer), floor_of(imp.target)
             if there > here:
                 problems.append(f"upward  {imp.path}:{imp.line}: {imp.importer} (floor {here}) imports "
@@ -170,6 +192,8 @@ def check(root: Path) -> list[str]:
             if a != b and not b.startswith(a + "."):          # a package may use its own sub-folders
                 edges.add((a, b))
     problems += [f"circle  {' <-> '.join(group)}" for group in circles(edges)]
+    problems += [f"circle  {' <-> '.join(group)} (modules)" for group in circles(module_edges)
+                 if len({folder_of(m, packages) for m in group}) == 1]     # across folders: the line above
     return problems
 
 

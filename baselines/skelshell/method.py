@@ -32,6 +32,7 @@ class SkelShell(SDFMethod):
     """SkelShell from a checkpoint (``--param checkpoint=PATH`` or a shipped name)."""
 
     name = "skelshell"
+    kernels = ("baselines.camera_kernels", "baselines.skelshell.kernels")
     inputs = INPUTS
 
     def __init__(self, checkpoint: str = "skelshell-ideal.pt", device: str = "cpu") -> None:

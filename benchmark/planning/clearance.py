@@ -10,16 +10,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.evaluate import call_method, checked
+from benchmark.calls import call_method, checked
+from benchmark.planning.person import PersonTrack
 from benchmark.planning.robot import SphereModel
-
-if TYPE_CHECKING:
-    from benchmark.planning.scene import PersonTrack
 
 BENCH_HEIGHT = 0.90            # metres: the robot's base plate, a standing workbench
 BENCH_HALF_SIZE = 0.30         # metres: the bench top is the square |x|, |y| <= this around the base

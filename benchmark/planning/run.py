@@ -19,12 +19,15 @@ import numpy as np
 
 from baselines.mesh_gt import ExactGT
 from baselines.base import SDFMethod
+from benchmark.formatting import number
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
 from benchmark.planning.margins import Margin, MarginedMethod
+from benchmark.planning.person import CONTROL_HZ
 from benchmark.planning.robot import SphereModel
-from benchmark.planning.scene import CONTROL_HZ, PERSON_MOTION, DatasetPeople, make_scene
+from benchmark.planning.scene import PERSON_MOTION, DatasetPeople, make_scene
 from benchmark.planning.sensing import observe_track
+from benchmark.record_kinds import kind_named
 from benchmark.records import environment, method_block, write_checked
 from benchmark.report import markdown_table
 from core.types import IDEAL
@@ -33,7 +36,7 @@ from runtime.safe_sdf import PRED_BANDS
 from schemas import schema_errors
 
 UNSOLVABLE = ("start_in_collision", "goal_in_collision")
-RECORD_VERSION = "1.0.0"
+RECORD_VERSION = kind_named('planning').version
 
 
 def summarise(outcomes: list[SceneOutcome]) -> dict:
@@ -156,7 +159,7 @@ def margin_label(margin: dict | None, fixed) -> str:
 def planning_rows(record: dict) -> list[list[str]]:
     """One row of :data:`PLANNING_COLUMNS` per method of a planning record."""
     def f(value, digits=3):
-        return "-" if value is None else f"{value:.{digits}f}"
+        return number(value, f".{digits}f")
 
     rows = []
     for name, entry in record["methods"].items():

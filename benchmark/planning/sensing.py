@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 
-from benchmark.planning.scene import CONTROL_HZ, PersonTrack
+from benchmark.planning.person import CONTROL_HZ, PersonTrack
 from core.errors import UserError
 from core.types import IDEAL
 from generators.sensors.observe import SampleKey, observe

@@ -19,7 +19,8 @@ import numba as nb
 import numpy as np
 
 from core.types import CameraModel
-from generators.mesh_bvh import TriangleBVH, rasterize, unit_normals
+from generators.mesh_bvh import TriangleBVH, unit_normals
+from generators.raster import rasterize
 from generators.sensors.profiles import (DEPTH_STEP_M, EDGE_JUMP_M, FLYING_FRACTION, TOF_OFFSET_BASE_M,
                                          TOF_OFFSET_PER_M, dropout_probability, lateral_sigma_px, stereo_sigma_z,
                                          tof_sigma_z)
