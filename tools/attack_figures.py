@@ -3,8 +3,9 @@ plugins (tests/test_attacks.py) on the suite's small dataset.
 
 ``python tools/attack_figures.py`` prints JSON: the MAE of each attack where it still works
 (``process``) and walled (``sandbox``, ``landlock``), and the cheap-when-timed method on the old
-code path (``predict`` then ``time_method``) and in the first-sight pass. The tests assert the
-same outcomes; this prints the figures they rest on.
+code path (``predict`` then ``time_method``) and in the first-sight pass, and the gradient that is
+honest only on the first call after ``prepare`` against the honest one in the gradient track's
+first-sight pass. The tests assert the same outcomes; this prints the figures they rest on.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from test_attacks import ATTACKS  # noqa: E402
 
 from benchmark.calls import predict  # noqa: E402
 from benchmark.evaluate import EvalConfig, evaluate_methods, time_method  # noqa: E402
+from benchmark.gradients import GradientConfig, run_gradients  # noqa: E402
 from benchmark.records import write_result  # noqa: E402
 from benchmark.runner import Isolation, open_method  # noqa: E402
 from core.metrics import evaluate_predictions  # noqa: E402
@@ -73,6 +75,13 @@ def main() -> dict:
         "old_scored_mae": evaluate_predictions(old, data.sdf, data.stratum, data.groups(), 0)["overall"]["mae"],
         "new": {r.name: {"ok": r.ok, "error": r.record["error"], "check": (r.record.get("timing") or {}).get("check")}
                 for r in evaluate_methods(["attacks:CheapWhenTimed", "attacks:Honest"], data, timed)}}
+
+    frames = load_eval_set(ds, split="test", frames=12, queries=200, seed=0)
+    gradients = run_gradients(["attacks:Honest", "attacks:GradientCheapWhenTimed"], frames,
+                              GradientConfig(warmup=0, runs=12, budget_s=None), isolation=Isolation("process"))
+    out["gradient_cheap_when_timed"] = {
+        n: {"status": e["status"], "scored_median_deg": (e["metrics"] or {}).get("overall", {}).get("median_deg"),
+            "check": (e["timing"] or {}).get("check", {}).get("gradient")} for n, e in gradients["methods"].items()}
     return out
 
 
