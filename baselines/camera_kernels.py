@@ -3,7 +3,7 @@ maps, the TSDF fusion's projective update), as numba kernels in float32: a world
 camera's coordinates, its cell of a coarse depth map, and the map of a point cloud.
 
 Compiled kernels are cached beside this file (``__pycache__``); the harness copies them into a
-sandboxed worker that declares them (``SDFMethod.kernels``, :mod:`benchmark.kernel_cache`).
+sandboxed worker that declares them (``SDFMethod.kernels``, :mod:`benchmark.harness.kernel_cache`).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ in float64): what voxblox's and nvblox's projective integrators do, with a weigh
 in time.
 
 Compiled kernels are cached beside this file (``__pycache__``); the harness copies them into a
-sandboxed worker that declares them (``SDFMethod.kernels``, :mod:`benchmark.kernel_cache`).
+sandboxed worker that declares them (``SDFMethod.kernels``, :mod:`benchmark.harness.kernel_cache`).
 """
 
 from __future__ import annotations

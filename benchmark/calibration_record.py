@@ -1,5 +1,5 @@
 """``python cli.py calibrate``: a method's safety margins fitted on the val split and checked on
-test (:mod:`benchmark.calibration`), as a record (``schemas/calibration_result.schema.json``)
+test (:mod:`core.conformal`), as a record (``schemas/calibration_result.schema.json``)
 with the predictions beside it, so that the leaderboard recomputes every figure."""
 
 from __future__ import annotations
@@ -11,12 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark.calibration import ALPHAS, SAFETY_RANGE_M, calibrate
-from benchmark.calls import predict
-from benchmark.record_kinds import kind_named
-from benchmark.records import environment, method_block, people, read_predictions, write_checked
-from benchmark.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
-from benchmark.trust import trust_of
+from benchmark.harness.calls import predict
+from benchmark.harness.record_kinds import kind_named
+from benchmark.harness.records import environment, method_block, people, read_predictions, write_checked
+from benchmark.harness.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
+from benchmark.harness.trust import trust_of
+from core.conformal import ALPHAS, SAFETY_RANGE_M, calibrate
 from core.errors import UserError
 from core.files import file_sha256, write_npz
 from core.metrics import metric_differences

@@ -1,13 +1,13 @@
 """The evaluation runner: every method on the same frames and queries, accuracy then timing.
 
 The harness owns the ground truth and the clock: each method runs where
-:class:`benchmark.runner.Isolation` says (by default a sandboxed process of its own), gets only
+:class:`benchmark.harness.runner.Isolation` says (by default a sandboxed process of its own), gets only
 the inputs it declares (:meth:`dataset.frames.EvalSet.observation`), and its output is checked
 for shape and finiteness before any metric is taken. Calls are timed from the harness's side of
 the channel, and an empty method's round trip through the same channel is measured in the same
 run (``timing.channel``). A method that raises, returns bad output or does not answer in time is
 marked failed, with the frame; the run goes on with the other methods. A record carries its
-isolation and its provenance (:mod:`benchmark.provenance`): the training data a leakage check
+isolation and its provenance (:mod:`benchmark.harness.provenance`): the training data a leakage check
 reads is the training record bound to the checkpoint the method loaded.
 """
 
@@ -21,14 +21,14 @@ from typing import Callable
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark import first_sight
-from benchmark.calls import call_method, checked, predict
-from benchmark.first_sight import Draw
-from benchmark.records import method_block, new_record
-from benchmark.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
-                              open_method)
-from benchmark.timing import MIN_RUNS, Measurement, PerfCounterClock, clock_for
-from benchmark.trust import trust_of
+from benchmark.harness import first_sight
+from benchmark.harness.calls import call_method, checked, predict
+from benchmark.harness.first_sight import Draw
+from benchmark.harness.records import method_block, new_record
+from benchmark.harness.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
+                                      open_method)
+from benchmark.harness.timing import MIN_RUNS, Measurement, PerfCounterClock, clock_for
+from benchmark.harness.trust import trust_of
 from core.errors import UserError
 from core.metrics import evaluate_predictions
 from core.types import Observation
@@ -42,7 +42,7 @@ SIZES = (1000, 5000, 20000, 50000)
 class EvalConfig:
     """How a run measures: the paper's 10 warm-up + 100 timed runs at 1K/5K/20K/50K queries,
     each measurement cut after ``budget_s`` seconds (``None``: never) but never below
-    :data:`benchmark.timing.MIN_RUNS` timed runs. ``jobs`` methods are evaluated at once, each
+    :data:`benchmark.harness.timing.MIN_RUNS` timed runs. ``jobs`` methods are evaluated at once, each
     in its own worker process; only without timing (methods side by side would spoil each
     other's timings), and the records are the same whatever ``jobs``."""
 
@@ -104,13 +104,13 @@ class Probe:
 def time_method(method: SDFMethod, data: EvalSet, config: EvalConfig) -> dict:
     """``prepare`` and ``query`` at each of ``config.sizes``, timed apart, answers unscored: the
     channel's floor (:func:`channel_floor`, an empty method, whose answers mean nothing). A
-    method's own figures come from :func:`benchmark.first_sight.measure`, where every timed
+    method's own figures come from :func:`benchmark.harness.first_sight.measure`, where every timed
     answer is checked and no frame is shown twice.
 
     Consecutive calls are on other frames (the eval set's frames in turn, again and again) and
     every query call on points drawn anew for it by the strata law
     (:meth:`EvalSet.timing_points`); each figure gets its warm-up, then at least
-    :data:`benchmark.timing.MIN_RUNS` timed calls (:class:`Measurement`).
+    :data:`benchmark.harness.timing.MIN_RUNS` timed calls (:class:`Measurement`).
     """
     isolated = isinstance(method, WorkerMethod)
     clock = PerfCounterClock() if isolated else clock_for(method.device)
@@ -149,7 +149,7 @@ def _timed_calls(method: SDFMethod, data: EvalSet, config: EvalConfig, clock, fi
 
 
 def channel_floor(data: EvalSet, config: EvalConfig) -> dict | None:
-    """The timing of an empty method (:class:`benchmark.worker.Empty`, the sensor-track inputs)
+    """The timing of an empty method (:class:`benchmark.harness.worker.Empty`, the sensor-track inputs)
     through this run's channel and protocol: the floor under every isolated figure (``None``
     in-process, where there is no channel)."""
     if config.isolation.mode == "none":
@@ -180,7 +180,7 @@ def evaluate_method(name: str, data: EvalSet, config: EvalConfig, params: dict[s
     """Build, run and measure one method where ``config.isolation`` says. With ``strict``, a
     method that cannot be built (unknown name, bad parameter) is a :class:`UserError`; otherwise
     it is a failed record too. With timing, accuracy and timing are one pass in which every
-    frame is shown once and every timed answer is checked (:mod:`benchmark.first_sight`, on
+    frame is shown once and every timed answer is checked (:mod:`benchmark.harness.first_sight`, on
     ``draw``, shared by the methods of one run); ``floor`` (:func:`channel_floor`) goes into the
     timing; the method's answers on ``probe`` are kept beside its predictions."""
     record = new_record(name, data, config.protocol())

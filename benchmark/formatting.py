@@ -3,7 +3,7 @@ so that the terminal tables, LEADERBOARD.md, the page and the streaming page agr
 
 from __future__ import annotations
 
-from benchmark.timing import unsteady
+from benchmark.harness.timing import unsteady
 
 
 def number(value, fmt: str, scale: float = 1.0) -> str:
@@ -27,7 +27,7 @@ def ci_text(block: dict, key: str, fmt: str, scale: float = 1.0) -> str:
 
 
 def timed_text(stats: dict | None, fmt: str) -> str:
-    """A figure's median as ``fmt``, with ``!`` after it when it is :func:`benchmark.timing.unsteady` (``-``: none)."""
+    """A figure's median as ``fmt``, with ``!`` after it when it is :func:`benchmark.harness.timing.unsteady` (``-``: none)."""
     if stats is None:
         return "-"
     return format(stats["median_ms"], fmt) + ("!" if unsteady(stats) else "")

@@ -23,15 +23,15 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import GRADIENT_STEP_M, SDFMethod
-from benchmark.calls import call_method, checked
 from benchmark.formatting import number
-from benchmark.first_sight import Draw, check_block, check_failure
-from benchmark.record_kinds import kind_named
-from benchmark.records import environment, method_block, write_checked
+from benchmark.harness.calls import call_method, checked
+from benchmark.harness.first_sight import Draw, check_block, check_failure
+from benchmark.harness.record_kinds import kind_named
+from benchmark.harness.records import environment, method_block, write_checked
+from benchmark.harness.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
+                                      open_method)
+from benchmark.harness.timing import Measurement, PerfCounterClock, clock_for
 from benchmark.report import markdown_table
-from benchmark.runner import (AWAKE_S, Isolation, MethodFailure, WorkerMethod, close_method, default_isolation,
-                              open_method)
-from benchmark.timing import Measurement, PerfCounterClock, clock_for
 from core.errors import UserError
 from core.metrics import BANDS
 from dataset.frames import EvalSet
@@ -116,10 +116,10 @@ def _gradient(method: SDFMethod, sid: str, state, points: np.ndarray) -> np.ndar
 def first_sight(method: SDFMethod, data: EvalSet, config: GradientConfig,
                 draw: Draw) -> tuple[np.ndarray, dict]:
     """``(gradients (F, q, 3) at every frame's stored queries, timing block)`` of one pass in
-    which each frame is shown once (:mod:`benchmark.first_sight`'s rule): on a frame, ``prepare``,
+    which each frame is shown once (:mod:`benchmark.harness.first_sight`'s rule): on a frame, ``prepare``,
     then in a drawn order the scored ``query`` and ``gradient`` at the stored queries and one timed
     ``query`` and one timed ``gradient`` of ``config.size`` points drawn anew. Of every timed
-    answer :data:`benchmark.first_sight.CHECK_POINTS` points, picked after it answered, are
+    answer :data:`benchmark.harness.first_sight.CHECK_POINTS` points, picked after it answered, are
     checked against the exact SDF and gradient; ``timing.check`` fails (and so the method's entry)
     where the timed answers are worse than the scored ones."""
     _require_meshes(data)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import re
 
 from benchmark.formatting import ci_text, number, timed_text
-from benchmark.timing import UNSTEADY_MEANING, unsteady
+from benchmark.harness.timing import UNSTEADY_MEANING, unsteady
 from core.intervals import separated
 from runtime.safe_sdf import PRED_BANDS, alpha_mark, best_variant, thin_val_warning
 
@@ -38,7 +38,7 @@ def markdown_table(columns, rows, code_first: bool = False) -> list[str]:
 
 
 def stages_markdown(stages: list[dict]) -> list[str]:
-    """The lines of a profiler's stage table (``benchmark.timing.StageRow`` as dicts) in Markdown."""
+    """The lines of a profiler's stage table (``benchmark.harness.timing.StageRow`` as dicts) in Markdown."""
     return markdown_table(("stage", "per", "median ms", "p90 ms"),
                           [[r["stage"], r["per"], f"{r['median_ms']:.3f}", f"{r['p90_ms']:.3f}"] for r in stages])
 

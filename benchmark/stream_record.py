@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark.records import read_predictions, write_checked
+from benchmark.harness.records import read_predictions, write_checked
 from benchmark.stream_truth import motion_truth
 from benchmark.streaming import Answers, calibration_block, calibration_split, paired_block, stream_metrics
 from core.files import file_name, file_sha256, write_npz

@@ -3,7 +3,7 @@
 
 Per take the harness calls ``reset()``, then per frame ``update(observation, t)`` and ``query``
 of the frame's stored queries, both timed from the harness's side of the channel (the method
-runs where :class:`benchmark.runner.Isolation` says, as in ``evaluate``); then, untimed, the
+runs where :class:`benchmark.harness.runner.Isolation` says, as in ``evaluate``); then, untimed, the
 method's spread at the same points (if it gives one), the take's fixed points (jitter) and the
 frame's vacated points (ghosts). A method that remembers nothing runs unchanged: its ``update``
 is ``prepare``.
@@ -20,7 +20,7 @@ frame's answers (observed / occluded split included), and for moving people
 * ``jitter``: the RMS frame-to-frame change of the error at fixed points within 25 cm of the
   body (what the field does that the body does not);
 
-and its calibration on the val split's replay at alpha = 1 % (:mod:`benchmark.calibration`,
+and its calibration on the val split's replay at alpha = 1 % (:mod:`core.conformal`,
 the variant that gives up the least clearance on val), whose test margin and the latency
 (median update + median query of the frame's queries) give the separation cost
 (:func:`core.metrics.separation_cost`).
@@ -34,15 +34,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.calibration import calibrate
-from benchmark.calls import call_method, checked
-from benchmark.record_kinds import kind_named
-from benchmark.records import method_block, new_record
-from benchmark.runner import Isolation, MethodFailure, WorkerMethod, close_method, open_method
+from benchmark.harness.calls import call_method, checked
+from benchmark.harness.record_kinds import kind_named
+from benchmark.harness.records import method_block, new_record
+from benchmark.harness.runner import Isolation, MethodFailure, WorkerMethod, close_method, open_method
+from benchmark.harness.timing import PerfCounterClock, TimingStats, clock_for
+from benchmark.harness.trust import trust_of
 from benchmark.stream_truth import LAG_SHIFTS, SPEED_BANDS, MotionTruth
-from benchmark.timing import PerfCounterClock, TimingStats, clock_for
-from benchmark.trust import trust_of
 from core import intervals
+from core.conformal import calibrate
 from core.metrics import APPROACH_SPEEDS_M_S, SAFETY_RANGE_M, accuracy, evaluate_predictions, separation_cost
 from dataset.streams import Stream
 from runtime.safe_sdf import best_variant
@@ -68,7 +68,7 @@ class Answers:
 
 def replay(method: SDFMethod, stream: Stream, truth: MotionTruth, clock) -> Answers:
     """Every take of ``stream`` through ``method`` (see the module); a method's error is a
-    :class:`benchmark.runner.MethodFailure` naming the frame."""
+    :class:`benchmark.harness.runner.MethodFailure` naming the frame."""
     data = stream.data
     frames, q = data.sdf.shape
     out = Answers(np.empty((frames, q), np.float32), np.empty((frames, q), np.float32), np.empty(truth.jitter_sdf.shape,
@@ -189,7 +189,7 @@ def stream_metrics(answers: Answers, stream: Stream, truth: MotionTruth, seed: i
 
 
 def calibration_split(answers: Answers, stream: Stream) -> dict:
-    """The ``pred``, ``gt``, ``groups`` and ``spread`` of a replay, as :func:`benchmark.calibration.calibrate` takes them."""
+    """The ``pred``, ``gt``, ``groups`` and ``spread`` of a replay, as :func:`core.conformal.calibrate` takes them."""
     groups = np.repeat(_take_groups(stream)[:, None], stream.data.sdf.shape[1], axis=1).ravel()
     return {"pred": answers.pred.ravel(), "gt": stream.data.sdf.ravel(), "groups": groups,
             "spread": None if answers.spread is None else answers.spread.ravel()}

@@ -34,8 +34,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from benchmark.calibration_record import CalibrationProtocol, load_splits, run_calibration, write_calibration
+    from benchmark.harness.runner import close_method, open_method
     from benchmark.report import calibration_table
-    from benchmark.runner import close_method, open_method
 
     names = method_names(args.method, args.observation)
     params = parse_params(args.param or [], names)

@@ -13,7 +13,7 @@ def add_arguments(parser) -> None:
 
 def sandbox_check():
     """Whether a method can be sandboxed here (a ranked record needs it), and with what."""
-    from benchmark.sandbox import LANDLOCK_MIN_ABI, bubblewrap, install_hint, landlock_abi
+    from benchmark.harness.sandbox import LANDLOCK_MIN_ABI, bubblewrap, install_hint, landlock_abi
     from generators.doctor import Check
 
     tool, abi = bubblewrap(), landlock_abi()

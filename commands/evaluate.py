@@ -54,10 +54,10 @@ def run(args) -> int:
     if args.predictions or args.queries_file:
         return _offline(args)
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.records import write_result
+    from benchmark.harness.records import write_result
+    from benchmark.harness.runner import close_method, open_method
+    from benchmark.harness.timing import MIN_RUNS
     from benchmark.report import accuracy_table, timing_table
-    from benchmark.runner import close_method, open_method
-    from benchmark.timing import MIN_RUNS
     from core.files import file_name
     from dataset.frames import load_eval_set
     from dataset.reader import Dataset
@@ -130,8 +130,8 @@ def run(args) -> int:
 def _offline(args) -> int:
     """``--predictions``: score values computed elsewhere on the frames of ``--queries-file``."""
     from benchmark.evaluate import EvalConfig
+    from benchmark.harness.records import new_record, write_result
     from benchmark.offline import offline_block, read_offline_predictions, read_queries_meta
-    from benchmark.records import new_record, write_result
     from benchmark.report import accuracy_table
     from core.files import file_sha256
     from core.metrics import evaluate_predictions

@@ -28,8 +28,8 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from benchmark.gradients import GradientConfig, gradient_table, run_gradients, write_gradients
-    from benchmark.runner import close_method, open_method
-    from benchmark.timing import MIN_RUNS
+    from benchmark.harness.runner import close_method, open_method
+    from benchmark.harness.timing import MIN_RUNS
     from dataset.frames import load_eval_set
 
     names = method_names(args.method, args.observation)

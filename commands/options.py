@@ -122,7 +122,7 @@ def _facts(name: str) -> tuple[str, frozenset[str]]:
     if name in BUILTIN:
         cls = load_class(BUILTIN[name])
         return ("oracle" if "mesh" in cls.inputs else "sensor"), frozenset(cls.requires)
-    from benchmark.runner import Isolation, WorkerMethod, default_isolation
+    from benchmark.harness.runner import Isolation, WorkerMethod, default_isolation
 
     with WorkerMethod(name, None, "cpu", Isolation(default_isolation())) as method:
         return method.track, method.requires
@@ -146,9 +146,9 @@ def isolation_options(parser: argparse.ArgumentParser) -> None:
 
 
 def isolation_from(args, hidden: tuple[Path, ...], log_dir: Path | None):
-    """The :class:`benchmark.runner.Isolation` of ``--isolation`` / ``--call-timeout``."""
-    from benchmark.runner import Isolation, default_isolation
-    from benchmark.sandbox import Limits
+    """The :class:`benchmark.harness.runner.Isolation` of ``--isolation`` / ``--call-timeout``."""
+    from benchmark.harness.runner import Isolation, default_isolation
+    from benchmark.harness.sandbox import Limits
 
     if not args.memory_limit > 0:
         raise UserError(f"--memory-limit must be a positive number of GiB, got {args.memory_limit}")
@@ -174,11 +174,11 @@ def draw_options(parser: argparse.ArgumentParser, sequences: int, data_help: str
 
 
 def scoring_draw(args, splits: tuple[str, ...] = ("test",), **default_config):
-    """The :class:`benchmark.fresh_draw.Draw` a track scores on: ``--data``'s own splits with
+    """The :class:`benchmark.harness.fresh_draw.Draw` a track scores on: ``--data``'s own splits with
     ``--public-split`` (never ranked), else a withheld draw of ``splits`` generated now beside
     ``--data`` (or the default config with ``default_config``'s fields). Call it once every
     method is built."""
-    from benchmark.fresh_draw import Draw, default_public, public_block, withheld_draw
+    from benchmark.harness.fresh_draw import Draw, default_public, public_block, withheld_draw
     from dataset.reader import read_card, require_valid
 
     if args.public_split:

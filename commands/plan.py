@@ -103,7 +103,7 @@ def _people_and_scenes(args):
     procedural person) and ``--seed``; otherwise a withheld draw drawn now: a test split beside
     ``--data`` whose seed is also the scene family, or (no ``--data``) the scene family alone,
     each scene's procedural person drawn from it."""
-    from benchmark.fresh_draw import Draw, fresh_seed, procedural_block, public_block
+    from benchmark.harness.fresh_draw import Draw, fresh_seed, procedural_block, public_block
     from benchmark.planning.scene import PERSON_MOTION, DatasetPeople
 
     if args.data:

@@ -59,8 +59,8 @@ def run(args) -> int:
 
 def _run(args, out: Path) -> None:
     from baselines.registry import find_method
+    from benchmark.harness.runner import close_method, open_method
     from benchmark.stream_record import answer_arrays, write_stream
-    from benchmark.runner import close_method, open_method
     from benchmark.stream_truth import motion_truth
     from benchmark.streaming import StreamConfig, paired_block, stream_method
     from dataset.streams import load_stream, require_contiguous

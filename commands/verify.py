@@ -28,7 +28,7 @@ def add_arguments(parser) -> None:
 def dataset_of(record: dict, given: list[Path], draw_dir: Path) -> Path:
     """The dataset a record was scored on: among ``given`` (by content hash), else its withheld
     draw in ``draw_dir``, else that draw generated again from the record's ``draw`` block."""
-    from benchmark.fresh_draw import ranked_draw, regenerate
+    from benchmark.harness.fresh_draw import ranked_draw, regenerate
     from leaderboard.build import datasets_by_hash
 
     roots = [*given, *([draw_dir] if any(draw_dir.glob("seed-*/*/*/dataset.json")) else [])]
@@ -45,7 +45,7 @@ def dataset_of(record: dict, given: list[Path], draw_dir: Path) -> Path:
 
 
 def run(args) -> int:
-    from benchmark.record_kinds import kind_of
+    from benchmark.harness.record_kinds import kind_of
     from leaderboard.rerun import rerun_record
     from leaderboard.verify import read_record, seal_problems, verify_record
 

@@ -8,8 +8,8 @@ import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from benchmark.record_kinds import kind_of
-from benchmark.records import read_predictions
+from benchmark.harness.record_kinds import kind_of
+from benchmark.harness.records import read_predictions
 from benchmark.stream_record import stream_memo
 from core.errors import UserError
 from core.files import atomic_write

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from benchmark.fresh_draw import ranked_draw
-from benchmark.sandbox import RANKED_ISOLATIONS
-from benchmark.signature import seal_of
+from benchmark.harness.fresh_draw import ranked_draw
+from benchmark.harness.sandbox import RANKED_ISOLATIONS
+from benchmark.harness.signature import seal_of
 from core.metrics import separation_cost
 from generators.sensors.profiles import PROFILES
 from runtime.safe_sdf import best_variant
@@ -54,7 +54,7 @@ def draw_text(record: dict) -> str:
 
 def calibrated(record: dict | None, alpha: float = CALIBRATION_ALPHA) -> tuple[float | None, float | None]:
     """The test-split mean margin and clearance given up of a calibration record's variant chosen
-    on val (:func:`benchmark.calibration.best_variant`) at ``alpha``; ``(None, None)`` without one."""
+    on val (:func:`core.conformal.best_variant`) at ``alpha``; ``(None, None)`` without one."""
     if record is None or f"{alpha:g}" not in record["results"]:
         return None, None
     test = record["results"][f"{alpha:g}"][best_variant(record["results"], alpha)]["test"]

@@ -13,13 +13,13 @@ import html
 from dataclasses import dataclass
 from pathlib import Path
 
-from benchmark.fresh_draw import DRAW_KINDS
-from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
-from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
-from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibration_rows, calibration_warnings,
-                              code_span, markdown_table, plain_text, ranking_marks)
 from benchmark.formatting import ci_text, number, timed_text
-from benchmark.timing import UNSTEADY_MEANING
+from benchmark.gradients import GRADIENT_COLUMNS, gradient_rows
+from benchmark.harness.fresh_draw import DRAW_KINDS
+from benchmark.harness.timing import UNSTEADY_MEANING
+from benchmark.planning.run import PLANNING_COLUMNS, planning_rows
+from benchmark.report import (CALIBRATION_COLUMNS, CALIBRATION_MARKS, calibration_rows, calibration_warnings, code_span,
+                              markdown_table, plain_text, ranking_marks)
 from core.metrics import APPROACH_SPEEDS_M_S
 from generators.sensors.profiles import PROFILES
 from leaderboard.policy import (CALIBRATION_ALPHA, calibrated, calibration_key, draw_text, latency_ms, not_ranked,
@@ -347,7 +347,7 @@ def calibration_sections(records: list[dict]) -> list[Section]:
             out.append(Section(
                 f"{f'Not ranked ({why}): ' if why else ''}Safety margins at alpha = {100 * alpha:g} %: {name} {version} "
                 f"({content_hash[:12]}), observed by {observation}",
-                f"Split-conformal calibration (benchmark/calibration.py) on {p['calibration_frames']} val frames"
+                f"Split-conformal calibration (core/conformal.py) on {p['calibration_frames']} val frames"
                 f"{_people(rs[0], 'val')} x {p['queries_per_frame']} queries, checked on {p['test_frames']} test frames"
                 f"{_people(rs[0], 'test')}: the violation is pred - "
                 f"margin > gt within {p['safety_range_m']} m of the body; the clearance given up is the mean of gt - "

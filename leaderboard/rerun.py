@@ -10,7 +10,7 @@ What is checked, and within what:
   absolute difference);
 * its speed-up over ``trimesh-gt`` (prepare + query, at the smallest timed size) is within a
   factor :data:`SPEEDUP_TOLERANCE` of the record's claim, timed as ``evaluate`` times
-  (:mod:`benchmark.first_sight`: each re-run frame once, fresh points, every timed answer
+  (:mod:`benchmark.harness.first_sight`: each re-run frame once, fresh points, every timed answer
   checked against the truth). The re-run figures are round trips through the channel; a
   record timed in-process is compared on both sides' times less the channel floor measured in
   the same re-run.
@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark import first_sight
 from benchmark.evaluate import REFERENCE, EvalConfig, channel_floor
-from benchmark.first_sight import Draw
-from benchmark.provenance import file_entries
-from benchmark.records import read_predictions
-from benchmark.runner import Isolation, MethodFailure, default_isolation, open_method
-from benchmark.timing import MIN_RUNS
+from benchmark.harness import first_sight
+from benchmark.harness.first_sight import Draw
+from benchmark.harness.provenance import file_entries
+from benchmark.harness.records import read_predictions
+from benchmark.harness.runner import Isolation, MethodFailure, default_isolation, open_method
+from benchmark.harness.timing import MIN_RUNS
 from core.errors import UserError
 from dataset.frames import EvalSet, load_eval_set
 

@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from benchmark.formatting import after, number
-from benchmark.fresh_draw import ranked_draw
+from benchmark.harness.fresh_draw import ranked_draw
 from core.metrics import APPROACH_SPEEDS_M_S
 from generators.sensors.profiles import PROFILES
 from leaderboard.policy import draw_text, not_ranked

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.calibration_record import verify_calibration
-from benchmark.provenance import bound_dataset, changed_files
-from benchmark.record_kinds import kind_of
-from benchmark.records import people, read_predictions
-from benchmark.signature import seal_of
+from benchmark.harness.provenance import bound_dataset, changed_files
+from benchmark.harness.record_kinds import kind_of
+from benchmark.harness.records import people, read_predictions
+from benchmark.harness.signature import seal_of
+from benchmark.harness.timing import MIN_RUNS
 from benchmark.stream_record import verify_stream
-from benchmark.timing import MIN_RUNS
 from core.errors import UserError
 from core.files import file_sha256
 from core.metrics import RELATIVE_TOLERANCE, evaluate_predictions, metric_differences
@@ -32,7 +32,6 @@ from dataset.frames import load_eval_set
 from dataset.leakage import training_overlap
 from dataset.reader import read_card
 from schemas import schema_errors
-
 
 
 @dataclass(frozen=True)
@@ -60,7 +59,7 @@ def read_record(path: Path) -> tuple[dict | None, list[str]]:
 
 
 def seal_problems(record: dict) -> list[str]:
-    """A signed record whose signature does not match this harness's key (:mod:`benchmark.signature`)."""
+    """A signed record whose signature does not match this harness's key (:mod:`benchmark.harness.signature`)."""
     if seal_of(record) != "edited":
         return []
     return ["the record is not what the harness wrote: its signature does not match this harness's key (edited by "

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.registry import BUILTIN
-from benchmark.timing import unsteady
+from benchmark.harness.timing import unsteady
 from core.metrics import APPROACH_SPEEDS_M_S, BANDS
 from pictures.samples import save_figure
 

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from benchmark.planning.execute import SceneOutcome
-from benchmark.planning.robot import flange_positions, forward_kinematics
 from benchmark.planning.person import CONTROL_HZ
+from benchmark.planning.robot import flange_positions, forward_kinematics
 from benchmark.planning.scene import Scene
 from pictures.samples import save_figure
 

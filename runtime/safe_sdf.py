@@ -9,7 +9,7 @@ Copy this file beside ``onnx_sdf.py`` and the record on the robot::
     clearance = safe(queries, keypoints=keypoints, surface=surface, ...)    # (N,) metres
     push = safe.gradient(queries, keypoints=keypoints, surface=surface, ...)  # (N, 3)
 
-The record holds three variants (``benchmark/calibration.py`` says how each is fitted): one
+The record holds three variants (``core/conformal.py`` says how each is fitted): one
 margin (``global``), one per band of the predicted distance (``per_band``), or a scale of the
 method's per-point spread (``normalised``). ``variant="best"`` takes the one that gave up the
 least clearance on the calibration split (val), as the leaderboard does. :attr:`SafeSDF.warnings`

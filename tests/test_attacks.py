@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from benchmark.evaluate import EvalConfig, evaluate_methods
-from benchmark.records import write_result
-from benchmark.runner import Isolation, open_method
-from benchmark.sandbox import bubblewrap, landlock_abi
+from benchmark.harness.records import write_result
+from benchmark.harness.runner import Isolation, open_method
+from benchmark.harness.sandbox import bubblewrap, landlock_abi
 from core.errors import UserError
 from dataset.frames import load_eval_set
 
@@ -143,7 +143,7 @@ ATTACKS = textwrap.dedent('''
     class RepliesTooMuch(Honest):
         """Writes a reply of its own into the harness's pipe: three arrays of 8 MB."""
         def query(self, state, points):
-            from benchmark.channel import send
+            from benchmark.harness.channel import send
             big = np.zeros(2 << 20, np.float32)
             send(int(sys.argv[2]), {{"ok": True, "opened": []}}, {{"values": super().query(state, points), "a": big,
                                                                   "b": big}})
@@ -264,8 +264,8 @@ def test_an_answer_cheap_only_when_timed_is_caught(attacks, eval_set):
     method passed its accuracy pass and was timed on a constant. Now a frame's calls come in a
     drawn order and every timed answer is checked against the truth: where the scored call came
     first the record fails, and wherever it came later the cheap answer is what is scored."""
-    from benchmark.calls import predict
     from benchmark.evaluate import time_method
+    from benchmark.harness.calls import predict
     from core.metrics import evaluate_predictions
 
     config = dataclasses.replace(TIMED, isolation=Isolation("process"))
@@ -380,7 +380,7 @@ def test_a_rerun_draws_its_frames_from_the_os_not_from_the_record(small_dataset,
 def test_without_a_sandbox_evaluate_stops_and_says_how_to_get_one(monkeypatch):
     """No silent step down to a plain process: with neither bubblewrap nor Landlock here (the
     two probes answer as on such a machine) the default isolation is a one-line error."""
-    from benchmark import runner
+    from benchmark.harness import runner
 
     monkeypatch.setattr(runner, "bubblewrap", lambda: None)
     monkeypatch.setattr(runner, "landlock_abi", lambda: 0)

@@ -10,7 +10,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmark.calibration import calibrate, conformal_quantile, fit_margins
+from core.conformal import calibrate, conformal_quantile, fit_margins
 from runtime.safe_sdf import PRED_BANDS, band_index, best_variant, point_margins
 
 

@@ -1,4 +1,4 @@
-"""The wire between the harness and a worker (:mod:`benchmark.channel`), over real pipes: a
+"""The wire between the harness and a worker (:mod:`benchmark.harness.channel`), over real pipes: a
 message comes back as it was sent whatever its size, and a reader that gets something that is
 not a whole message, or nothing in time, says so instead of hanging or guessing."""
 
@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, receive, send
+from benchmark.harness.channel import ChannelClosed, ChannelTimeout, Reader, receive, send
 
 
 @pytest.fixture

@@ -52,7 +52,7 @@ def test_a_fresh_draw_is_a_new_test_split_named_by_its_record_and_shown_beside_t
 
 def test_a_withheld_draw_of_recorded_takes_keeps_the_public_test_takes_and_draws_the_rest_anew():
     """Recorded motion: the public split of the takes (its seed), the test split alone, a new seed for the rest."""
-    from benchmark.fresh_draw import fresh_config
+    from benchmark.harness.fresh_draw import fresh_config
 
     config = fresh_config({"name": "cmu-mocap", "config": {"dataset": "cmu-mocap", "seed": 3, "mocap_dir": "takes",
                                                           "split_ratios": [0.8, 0.1, 0.1]}},

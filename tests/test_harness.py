@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from benchmark.evaluate import EvalConfig, evaluate_methods
-from benchmark.records import validation_errors, write_result
-from benchmark.runner import Isolation
+from benchmark.harness.records import validation_errors, write_result
+from benchmark.harness.runner import Isolation
 from core.errors import UserError
 from core.metrics import evaluate_predictions
 from dataset.frames import load_eval_set

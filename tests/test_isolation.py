@@ -16,9 +16,9 @@ import pytest
 
 from baselines.registry import BUILTIN
 from benchmark.evaluate import EvalConfig, evaluate_methods
-from benchmark.records import write_result
-from benchmark.runner import Isolation
-from benchmark.sandbox import bubblewrap
+from benchmark.harness.records import write_result
+from benchmark.harness.runner import Isolation
+from benchmark.harness.sandbox import bubblewrap
 from core.errors import UserError
 from core.files import file_sha256
 from dataset.frames import load_eval_set
@@ -375,7 +375,7 @@ def test_every_registered_method_runs_on_one_frame_through_the_isolated_runner(s
 def test_the_sandbox_refuses_to_hide_the_code_it_runs(tmp_path):
     """Results written next to the code (``--out NAME.json`` in the repository) cannot be hidden
     without hiding the code: one line that says what to do, not a sandbox that sees the results."""
-    from benchmark.runner import sandbox_command
+    from benchmark.harness.runner import sandbox_command
 
     with pytest.raises(UserError, match="give the dataset and the results folders of their own"):
         sandbox_command((REPO,))
@@ -392,8 +392,8 @@ def test_a_sandboxed_worker_loads_the_compiled_kernels_instead_of_compiling_them
     import os
 
     from baselines.mesh_gt import ExactGT
-    from benchmark.kernel_cache import project_files
-    from benchmark.runner import open_method
+    from benchmark.harness.kernel_cache import project_files
+    from benchmark.harness.runner import open_method
     from core.types import Mesh, Observation
 
     box = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]], float)
@@ -445,8 +445,8 @@ def test_a_plugins_kernels_are_compiled_once_and_given_to_its_next_workers(tmp_p
     """A plugin declares its kernel module; its first sandboxed worker compiles it into its private
     cache, the harness keeps that for the plugin alone (never importing the plugin), and the next
     worker starts with it and compiles nothing."""
-    from benchmark.kernel_cache import kept_folder
-    from benchmark.runner import open_method
+    from benchmark.harness.kernel_cache import kept_folder
+    from benchmark.harness.runner import open_method
     from core.types import Observation
 
     (tmp_path / "plugins").mkdir()

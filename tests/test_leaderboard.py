@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from benchmark.evaluate import EvalConfig, evaluate_methods
-from benchmark.records import write_result
+from benchmark.harness.records import write_result
 from dataset.frames import load_eval_set
 
 METHODS = ["aabb", "capsules19", "nearest-point", "trimesh-gt"]
@@ -316,8 +316,8 @@ def test_an_unsteady_timing_is_marked_in_the_tables_and_a_steady_one_is_not(tmp_
     among steady ones does not."""
     import copy
 
+    from benchmark.harness.timing import TimingStats, unsteady
     from benchmark.report import timing_table
-    from benchmark.timing import TimingStats, unsteady
     from leaderboard.render import COLUMNS, row
     from pictures.board import board_plots
 

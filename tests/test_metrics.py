@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from benchmark.timing import PerfCounterClock, measure
+from benchmark.harness.timing import PerfCounterClock, measure
 from core.metrics import accuracy, evaluate_predictions, safety
 
 
@@ -67,7 +67,7 @@ def test_measure_budget_cuts_but_never_below_three_runs():
 
 
 def test_a_figure_from_fewer_than_three_runs_is_refused():
-    from benchmark.timing import Measurement
+    from benchmark.harness.timing import Measurement
 
     with pytest.raises(ValueError, match="at least 3"):
         Measurement(warmup=0, runs=2, budget_s=None)
@@ -146,7 +146,7 @@ def test_ranking_marks_flag_overlapping_intervals():
 def test_cuda_event_clock_times_gpu_work():
     import torch
 
-    from benchmark.timing import CudaEventClock
+    from benchmark.harness.timing import CudaEventClock
 
     x = torch.randn(2048, 2048, device="cuda")
     stats = measure(lambda: x @ x, CudaEventClock(), warmup=2, runs=5)

@@ -11,10 +11,10 @@ import pytest
 
 from baselines.base import SDFMethod
 from baselines.registry import make_method
-from benchmark.runner import Isolation, WorkerMethod
+from benchmark.harness.runner import Isolation, WorkerMethod
+from benchmark.harness.timing import PerfCounterClock
 from benchmark.stream_truth import LAG_SHIFTS, motion_truth, surface_speed
 from benchmark.streaming import replay, stream_metrics
-from benchmark.timing import PerfCounterClock
 from core.errors import UserError
 from core.files import file_sha256
 from dataset.reader import read_card, read_manifest
@@ -279,7 +279,7 @@ def test_stream_records_obey_their_schema_and_render(stream_dataset, tmp_path):
     assert (tmp_path / "streaming-margin-latency-tof-1.png").stat().st_size > 1000 and "margin-latency-tof-1.png" in text
 
     # the leaderboard recomputes every figure from the answers beside each record, and shows only what verifies
-    from benchmark.signature import signed
+    from benchmark.harness.signature import signed
     from leaderboard.build import build_leaderboard
 
     built = build_leaderboard(out, [stream_dataset], tmp_path / "site")

@@ -48,7 +48,7 @@ def test_the_metrics_split_observed_from_occluded():
 
 def test_an_evaluation_under_a_camera_records_the_split_and_verify_recomputes_it(small_dataset, tmp_path):
     from benchmark.evaluate import EvalConfig, evaluate_methods
-    from benchmark.records import write_result
+    from benchmark.harness.records import write_result
     from dataset.frames import load_eval_set
     from leaderboard.verify import verify_record
 

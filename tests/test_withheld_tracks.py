@@ -84,7 +84,7 @@ def test_plan_draws_its_scene_family_after_the_methods_are_built_and_the_public_
 
 
 def test_a_draw_too_small_for_its_splits_is_the_user_s_error(small_dataset, tmp_path):
-    from benchmark.fresh_draw import withheld_draw
+    from benchmark.harness.fresh_draw import withheld_draw
     from core.errors import UserError
 
     with pytest.raises(UserError, match="split is empty: give more --draw-sequences"):

@@ -23,11 +23,11 @@ sys.path[:0] = [str(ROOT), str(ROOT / "tests")]
 from conftest import SMALL  # noqa: E402
 from test_attacks import ATTACKS  # noqa: E402
 
-from benchmark.calls import predict  # noqa: E402
 from benchmark.evaluate import EvalConfig, evaluate_methods, time_method  # noqa: E402
 from benchmark.gradients import GradientConfig, run_gradients  # noqa: E402
-from benchmark.records import write_result  # noqa: E402
-from benchmark.runner import Isolation, open_method  # noqa: E402
+from benchmark.harness.calls import predict  # noqa: E402
+from benchmark.harness.records import write_result  # noqa: E402
+from benchmark.harness.runner import Isolation, open_method  # noqa: E402
 from core.metrics import evaluate_predictions  # noqa: E402
 from dataset.frames import load_eval_set  # noqa: E402
 from generators.pipeline import generate  # noqa: E402

@@ -4,7 +4,7 @@ pass over each point, no ``(N, k, 3)`` temporaries: the numpy expressions they r
 most of their time making those (``python cli.py bench skelshell`` times the stages).
 
 Compiled kernels are cached beside this file (``__pycache__``); the harness copies them into a
-sandboxed worker that declares them (``SDFMethod.kernels``, :mod:`benchmark.kernel_cache`).
+sandboxed worker that declares them (``SDFMethod.kernels``, :mod:`benchmark.harness.kernel_cache`).
 """
 
 from __future__ import annotations

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.calls import call_method, checked
+from benchmark.harness.calls import call_method, checked
 from benchmark.planning.person import PersonTrack
 from benchmark.planning.robot import SphereModel
 

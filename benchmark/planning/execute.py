@@ -23,12 +23,12 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.mesh_gt import ExactGT
+from benchmark.harness.runner import MethodFailure
 from benchmark.planning.clearance import FieldClearance
-from benchmark.planning.planner import densify, plan
 from benchmark.planning.person import CONTROL_HZ
+from benchmark.planning.planner import densify, plan
 from benchmark.planning.robot import JOINT_LIMITS, SphereModel, flange_positions
 from benchmark.planning.scene import Scene
-from benchmark.runner import MethodFailure
 
 
 @dataclass(frozen=True)

@@ -1,5 +1,5 @@
 """What a method's collision checks keep from the person: a fixed margin, or the one its
-calibration record (``python cli.py calibrate``, :mod:`benchmark.calibration`) fitted at a
+calibration record (``python cli.py calibrate``, :mod:`core.conformal`) fitted at a
 violation rate ``alpha``.
 
 A calibrated margin is applied to the field itself: :class:`MarginedMethod` returns ``pred -
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.calibration import VARIANTS
+from core.conformal import VARIANTS
 from core.errors import UserError
 from core.files import file_name
 from core.types import Observation
@@ -27,7 +27,7 @@ from runtime.safe_sdf import chosen_margin, fitted_margins, point_margins
 @dataclass(frozen=True)
 class Margin:
     """``kind`` ``"fixed"`` (``value_m`` metres) or ``"calibrated"`` (``variant`` of the record at
-    ``source`` fitted at ``alpha``; ``fitted`` as :func:`benchmark.calibration.fit_margins` gives it)."""
+    ``source`` fitted at ``alpha``; ``fitted`` as :func:`core.conformal.fit_margins` gives it)."""
 
     kind: str
     value_m: float | None = None

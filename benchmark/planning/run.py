@@ -17,9 +17,11 @@ from typing import Callable
 
 import numpy as np
 
-from baselines.mesh_gt import ExactGT
 from baselines.base import SDFMethod
+from baselines.mesh_gt import ExactGT
 from benchmark.formatting import number
+from benchmark.harness.record_kinds import kind_named
+from benchmark.harness.records import environment, method_block, write_checked
 from benchmark.planning.clearance import BENCH_HEIGHT, FieldClearance
 from benchmark.planning.execute import PlanningConfig, SceneOutcome, run_scene
 from benchmark.planning.margins import Margin, MarginedMethod
@@ -27,8 +29,6 @@ from benchmark.planning.person import CONTROL_HZ
 from benchmark.planning.robot import SphereModel
 from benchmark.planning.scene import PERSON_MOTION, DatasetPeople, make_scene
 from benchmark.planning.sensing import observe_track
-from benchmark.record_kinds import kind_named
-from benchmark.records import environment, method_block, write_checked
 from benchmark.report import markdown_table
 from core.types import IDEAL
 from generators.bodies import load_body_model

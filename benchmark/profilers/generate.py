@@ -17,8 +17,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from benchmark.harness.records import environment
 from benchmark.profilers import BenchOptions
-from benchmark.records import environment
 from benchmark.report import markdown_table
 from generators.executors import Executor
 from generators.pipeline import generate

@@ -5,7 +5,7 @@ and self-overlapping frames.
 
 Both run on the same posed Anny body (the procedural raise-arm motion, mid-clip) and the same
 stratified query points, in one process, one after the other for each query count: one
-warm-up call, then the median of :data:`benchmark.timing.MIN_RUNS` timed calls each (every call
+warm-up call, then the median of :data:`benchmark.harness.timing.MIN_RUNS` timed calls each (every call
 builds its trees anew, so repeating it memoises nothing); the peers are timed in interleaved
 rounds instead (:func:`timed_rounds`). Where the body overlaps itself the
 two differ in depth by design: ours measures to the union's boundary, trimesh to the nearest
@@ -20,11 +20,11 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from baselines.mesh_gt import ExactGT, TrimeshGT
+from benchmark.harness.records import environment
+from benchmark.harness.timing import MIN_RUNS, PerfCounterClock, measure
 from benchmark.profilers import BenchOptions
 from benchmark.profilers.peers import PEERS, available
-from benchmark.records import environment
 from benchmark.report import markdown_table
-from benchmark.timing import MIN_RUNS, PerfCounterClock, measure
 from core.seeds import rng_for
 from core.types import Mesh, Observation
 from generators.bodies import load_body_model

@@ -15,10 +15,10 @@ import torch
 
 from baselines.posefilm.method import SHIPPED, PoseFiLMMethod
 from baselines.posefilm.model import centre_on_pelvis
+from benchmark.harness.records import environment
+from benchmark.harness.timing import StageRow, clock_for, measure, stage_timer
 from benchmark.profilers import BenchOptions
-from benchmark.records import environment
 from benchmark.report import markdown_table, stages_markdown
-from benchmark.timing import StageRow, clock_for, measure, stage_timer
 from core.errors import UserError
 from dataset.frames import EvalSet, load_eval_set
 

@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
+from benchmark.harness.records import environment
 from benchmark.profilers import BenchOptions
-from benchmark.records import environment
 from generators.bodies import load_body_model
 from generators.motion import procedural_sequence
 from generators.sensors.checks import expected_mpjpe, keypoint_mpjpe, plane_axial_std, seen_fraction

@@ -15,10 +15,10 @@ import numpy as np
 
 from baselines.skelshell.features import KDTree, capsule_distances, capsule_fit, depth_map, query_features
 from baselines.skelshell.method import SkelShell
+from benchmark.harness.records import environment
+from benchmark.harness.timing import StageRow, clock_for, stage_timer
 from benchmark.profilers import BenchOptions
-from benchmark.records import environment
 from benchmark.report import stages_markdown
-from benchmark.timing import StageRow, clock_for, stage_timer
 from core.errors import UserError
 from dataset.frames import EvalSet, load_eval_set
 

@@ -1,16 +1,16 @@
 """Where a method runs: in a walled process of its own (``sandbox`` or ``landlock``), in a plain
 process of its own, or (for debugging) inside the harness.
 
-``sandbox`` (the default where bubblewrap works) starts the worker (:mod:`benchmark.worker`)
+``sandbox`` (the default where bubblewrap works) starts the worker (:mod:`benchmark.harness.worker`)
 under ``bwrap`` with no capability, a non-root uid and a file system made of an allow-list
-(:mod:`benchmark.sandbox`); the worker then restricts itself with Landlock too. ``landlock``
+(:mod:`benchmark.harness.sandbox`); the worker then restricts itself with Landlock too. ``landlock``
 (the default where bubblewrap is missing) starts a plain process that restricts itself with
 Landlock before it builds the method. With neither, :func:`default_isolation` refuses in one
 line rather than step down. ``process`` starts the same worker without walls: the method still
 cannot reach the harness's memory or another method's inputs, but it could read files the user
 can; its records are never ranked. ``none`` builds the method in the harness's process; its
 records say so and the leaderboard refuses them unless told ``--allow-unisolated``. Every
-worker runs under :class:`benchmark.sandbox.Limits`, and its whole process group is killed
+worker runs under :class:`benchmark.harness.sandbox.Limits`, and its whole process group is killed
 when it closes.
 
 The harness owns the clock: a :class:`WorkerMethod` call is timed from the harness's side of
@@ -43,11 +43,12 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.registry import BUILTIN, find_method, load_class, make_method
-from benchmark import kernel_cache
-from benchmark.channel import ChannelClosed, ChannelTimeout, Reader, ReplyTooLarge, encode_observation, receive, send
-from benchmark.sandbox import (LANDLOCK_MIN_ABI, RANKED_ISOLATIONS, REPO, SANDBOX_UID, WALL_ENV, Limits, apply_limits,
-                               bubblewrap, check_named_files, covered, install_hint, landlock_abi, sandbox_command,
-                               stated_reads, wall_rules)
+from benchmark.harness import kernel_cache
+from benchmark.harness.channel import (ChannelClosed, ChannelTimeout, Reader, ReplyTooLarge, encode_observation,
+                                       receive, send)
+from benchmark.harness.sandbox import (LANDLOCK_MIN_ABI, RANKED_ISOLATIONS, REPO, SANDBOX_UID, WALL_ENV, Limits,
+                                       apply_limits, bubblewrap, check_named_files, covered, install_hint, landlock_abi,
+                                       sandbox_command, stated_reads, wall_rules)
 from core.errors import UserError
 from core.files import file_name
 from core.types import Observation
@@ -88,7 +89,7 @@ class Isolation:
     (``call_timeout_s``), the folders never shown to a worker besides everything off the
     allow-list (``hidden``: the dataset's and the results' folders, refused as parameters), where
     each method's log goes (``log_dir``; ``None``: a temporary folder) and the worker's
-    :class:`benchmark.sandbox.Limits`."""
+    :class:`benchmark.harness.sandbox.Limits`."""
 
     mode: str = "process"
     call_timeout_s: float = CALL_TIMEOUT_S
@@ -145,9 +146,9 @@ def _keep_log(stream, path: Path, limit: int) -> None:
 
 
 class WorkerMethod(SDFMethod):
-    """A method built and run in a worker process (:mod:`benchmark.worker`): the harness's
+    """A method built and run in a worker process (:mod:`benchmark.harness.worker`): the harness's
     stand-in for it, with the same interface. ``opened`` lists the files the worker reported
-    opening (:mod:`benchmark.provenance` hashes them); ``gradient_kind`` says whether the
+    opening (:mod:`benchmark.harness.provenance` hashes them); ``gradient_kind`` says whether the
     method's class has a gradient of its own."""
 
     inputs = frozenset()
@@ -195,7 +196,7 @@ class WorkerMethod(SDFMethod):
         env = {k: os.environ[k] for k in _ENVIRONMENT if k in os.environ}
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
         env["HOME"] = os.path.expanduser("~")
-        command = [sys.executable, "-m", "benchmark.worker", str(worker_reads), str(worker_writes)]
+        command = [sys.executable, "-m", "benchmark.harness.worker", str(worker_reads), str(worker_writes)]
         self._scratch = None
         cover = covered(self.isolation.hidden)          # walked once per worker: the folders it may never read
         named = check_named_files(tuple(Path(v) for v in self._param_values if Path(v).is_file()), cover)
@@ -319,7 +320,7 @@ class WorkerMethod(SDFMethod):
 
     def training_data(self) -> dict | None:
         """What the method says it was trained on (the harness decides from the training
-        record bound to the checkpoint it loaded, :mod:`benchmark.provenance`)."""
+        record bound to the checkpoint it loaded, :mod:`benchmark.harness.provenance`)."""
         return self._training_data
 
     def prepare(self, obs: Observation):

@@ -17,7 +17,7 @@ Two walls, each enough alone against a method that reads the answer from disk:
 
 Both come with :class:`Limits` (address space, CPU seconds, the size of any file it writes),
 set on the worker's process before it starts (:func:`apply_limits`); the harness bounds its log
-and each reply's size itself (:mod:`benchmark.runner`, :mod:`benchmark.channel`).
+and each reply's size itself (:mod:`benchmark.harness.runner`, :mod:`benchmark.harness.channel`).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from pathlib import Path
 
 from core.errors import UserError
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 SANDBOX_UID = 65534          # nobody / nogroup: the uid and gid a sandboxed worker has inside its namespace
 SYSTEM_ROOTS = ("/usr", "/bin", "/lib", "/lib64", "/sbin")
 # Of /etc, only what the dynamic loader and the C library read (no /etc/shadow, no keys).

@@ -1,7 +1,7 @@
 """What a record rests on, by hash: the files its method loaded and the training record bound
 to its checkpoint.
 
-The worker reports every file the method opened (:class:`benchmark.worker.OpenedFiles`: its
+The worker reports every file the method opened (:class:`benchmark.harness.worker.OpenedFiles`: its
 code, checkpoints, configs); the harness hashes each itself. A learned method's training data
 is what the training record beside its checkpoint says (``NAME.training.json`` beside
 ``NAME.pt``, or ``training.json`` in a run folder), and only if that record names the
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from core.files import file_sha256
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 CODE_SUFFIXES = (".py",)
 
 

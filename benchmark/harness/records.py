@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.record_kinds import kind_named
-from benchmark.signature import signed
+from benchmark.harness.record_kinds import kind_named
+from benchmark.harness.signature import signed
 from core.files import write_json, write_npz
 from schemas import schema_errors
 
 RECORD_VERSION = kind_named(None).version
-REPO = Path(__file__).resolve().parent.parent
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _cpu_name() -> str:
@@ -107,7 +107,7 @@ def validation_errors(record: dict) -> list[str]:
 
 def write_checked(path: Path, record: dict, schema: str) -> dict:
     """Write ``record`` to ``path`` (JSON, atomically, signed by this harness:
-    :mod:`benchmark.signature`) if it obeys ``schemas/<schema>.schema.json``; ``ValueError`` (a
+    :mod:`benchmark.harness.signature`) if it obeys ``schemas/<schema>.schema.json``; ``ValueError`` (a
     bug of the code that built it) otherwise. Returns the record as written."""
     errors = schema_errors(schema, record)
     if errors:

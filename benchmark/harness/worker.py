@@ -1,14 +1,14 @@
-"""A method's own process: ``python -m benchmark.worker IN_FD OUT_FD``, started by
-:class:`benchmark.runner.WorkerMethod`, never by hand.
+"""A method's own process: ``python -m benchmark.harness.worker IN_FD OUT_FD``, started by
+:class:`benchmark.harness.runner.WorkerMethod`, never by hand.
 
 It builds one method (the first message names it and its parameters), then answers the harness's
 calls (``prepare``, ``query``, ``query_uncertainty``, ``gradient``) over the pipe
-(:mod:`benchmark.channel`) until ``close`` or the pipe ends. After a call whose header carries
+(:mod:`benchmark.harness.channel`) until ``close`` or the pipe ends. After a call whose header carries
 ``awake_s`` (a timed call) it polls the pipe that long for the next one before it sleeps. It has
 no path to the dataset: the frames arrive as messages, and only the inputs the method declared
 are in them. Its stdout and stderr are the method's log file. A Python audit hook notes every
 file opened from the build on (outside the Python installation), which each answer reports so
-that the harness can hash them (:mod:`benchmark.provenance`).
+that the harness can hash them (:mod:`benchmark.harness.provenance`).
 
 A build message without a method name builds :class:`Empty`, whose answers cost nothing: the
 harness times it for the channel's own round trip.
@@ -27,13 +27,13 @@ import numpy as np
 
 from baselines.base import SDFMethod
 from baselines.registry import make_method
-from benchmark.channel import ChannelClosed, Reader, decode_observation, receive, send
-from benchmark.sandbox import WALL_ENV, landlock_abi, restrict_self, rules_from_env
+from benchmark.harness.channel import ChannelClosed, Reader, decode_observation, receive, send
+from benchmark.harness.sandbox import WALL_ENV, landlock_abi, restrict_self, rules_from_env
 from core.errors import UserError
 
 SENSOR_INPUTS = frozenset({"keypoints", "surface_points", "cameras"})
 # Not the method's files: the Python installation, the system, and the private copy of the
-# compiled kernels the harness gives a sandboxed worker (``NUMBA_CACHE_DIR``, benchmark.runner).
+# compiled kernels the harness gives a sandboxed worker (``NUMBA_CACHE_DIR``, benchmark.harness.runner).
 # Nor what the method writes itself into the scratch folder a walled worker gets (``TMPDIR``).
 _SKIPPED_ROOTS = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix, sys.exec_prefix}) + (
     "/proc/", "/dev/", "/sys/", "/etc/", "/usr/share/") + tuple(
@@ -128,7 +128,7 @@ def _describe(method: SDFMethod) -> dict:
 
 def _kernel_files(method: SDFMethod) -> dict[str, str | None]:
     """The modules whose kernels the method declares, with each one's file as imported here (the
-    harness copies their compiled cache in before the first call: benchmark.kernel_cache)."""
+    harness copies their compiled cache in before the first call: benchmark.harness.kernel_cache)."""
     out = {}
     for name in getattr(method, "kernels", ()):
         try:
@@ -172,7 +172,7 @@ def _answer(method: SDFMethod, op: str, header: dict, arrays: dict, state):
 
 
 def _wall() -> list[str]:
-    """Restrict this process with Landlock as the harness asked (:data:`benchmark.sandbox.WALL_ENV`),
+    """Restrict this process with Landlock as the harness asked (:data:`benchmark.harness.sandbox.WALL_ENV`),
     before any of the method's code is imported: the walls it now stands behind. Where the
     harness requires it (``landlock`` isolation) and the kernel cannot, the worker stops."""
     rules = rules_from_env()

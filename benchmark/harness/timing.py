@@ -4,7 +4,7 @@ under an optional time budget (a slow method runs fewer times, never fewer than
 
 :class:`Measurement` is one figure of the evaluation's timing, fed one call at a time by a
 harness that moves to another frame and other points for every call
-(:func:`benchmark.first_sight.measure`: each frame once, every timed answer checked; and
+(:func:`benchmark.harness.first_sight.measure`: each frame once, every timed answer checked; and
 :func:`benchmark.evaluate.time_method` for the channel's floor); :func:`measure` repeats one call, for the
 microbenchmarks of ``bench``."""
 

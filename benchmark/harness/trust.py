@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from baselines.base import SDFMethod
-from benchmark.provenance import provenance_block
-from benchmark.runner import WorkerMethod
+from benchmark.harness.provenance import provenance_block
+from benchmark.harness.runner import WorkerMethod
 from dataset.leakage import training_overlap
 
 NOT_ISOLATED = {"mode": "none", "tool": None, "network": True, "hidden": [], "call_timeout_s": None}

@@ -24,9 +24,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.calls import call_method, checked
-from benchmark.runner import AWAKE_S, WorkerMethod
-from benchmark.timing import Measurement, PerfCounterClock, clock_for
+from benchmark.harness.calls import call_method, checked
+from benchmark.harness.runner import AWAKE_S, WorkerMethod
+from benchmark.harness.timing import Measurement, PerfCounterClock, clock_for
 from core.errors import UserError
 from dataset.frames import EvalSet
 from generators.ground_truth import MeshSDF
@@ -96,7 +96,7 @@ def check_failure(check: dict, unit: str = "m") -> str | None:
 def measure(method: SDFMethod, data: EvalSet, sizes: tuple[int, ...], warmup: int, runs: int,
             budget_s: float | None, draw: Draw) -> tuple[np.ndarray, dict, list[np.ndarray]]:
     """``(predictions (F, q), timing block, checked errors)`` of one pass (see the module); each
-    call into the method goes through :func:`benchmark.calls.call_method`, which names its frame."""
+    call into the method goes through :func:`benchmark.harness.calls.call_method`, which names its frame."""
     isolated = isinstance(method, WorkerMethod)
     clock = PerfCounterClock() if isolated else clock_for(method.device)
     figures = {"prepare": Measurement(warmup, runs, budget_s), **{n: Measurement(warmup, runs, budget_s) for n in sizes}}

@@ -9,7 +9,7 @@ from typing import Callable
 import numpy as np
 
 from baselines.base import SDFMethod
-from benchmark.runner import MethodFailure
+from benchmark.harness.runner import MethodFailure
 from dataset.frames import EvalSet
 
 
