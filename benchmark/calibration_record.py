@@ -13,12 +13,13 @@ import numpy as np
 
 from benchmark.harness.calls import predict
 from benchmark.harness.record_kinds import kind_named
-from benchmark.harness.records import environment, method_block, people, read_predictions, write_checked
+from benchmark.harness.records import (environment, identity_problems, method_block, people, predictions_file_problems,
+                                       read_predictions, write_checked)
 from benchmark.harness.runner import Isolation, MethodFailure, close_method, default_isolation, open_method
 from benchmark.harness.trust import trust_of
 from core.conformal import ALPHAS, SAFETY_RANGE_M, calibrate
 from core.errors import UserError
-from core.files import file_sha256, write_npz
+from core.files import write_npz
 from core.metrics import metric_differences
 from dataset.frames import EvalSet, load_eval_set
 from dataset.leakage import training_overlap
@@ -129,18 +130,11 @@ def verify_calibration(path: Path, record: dict, data_root: Path, load=load_eval
     """What is wrong with a calibration record: its predictions file, its dataset, its frames,
     and every figure recomputed from the stored predictions and the dataset's ground truth
     (its frames read by ``load``, as in :func:`load_splits`)."""
-    card = json.loads((Path(data_root) / "dataset.json").read_text())
-    ds, problems = record["dataset"], []
-    for key in ("name", "version", "content_hash"):
-        if ds[key] != card[key]:
-            problems.append(f"dataset {key}: record {ds[key]!r}, {data_root} {card[key]!r}")
-    npz = Path(path).parent / record["predictions"]["file"]
-    if not npz.exists():
-        return problems + [f"predictions {npz.name} are missing beside the record"]
-    if file_sha256(npz) != record["predictions"]["sha256"]:
-        return problems + [f"predictions {npz.name} do not match the sha256 the record names"]
+    ds = record["dataset"]
+    problems = identity_problems(ds, data_root) + predictions_file_problems(path, record)
     if problems:
         return problems
+    npz = Path(path).parent / record["predictions"]["file"]
     stored, unreadable = read_predictions(npz, ("val_sample_ids", "test_sample_ids", "val_pred", "test_pred"))
     if unreadable:
         return [unreadable]

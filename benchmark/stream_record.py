@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmark.harness.records import read_predictions, write_checked
+from benchmark.harness.records import identity_problems, predictions_file_problems, read_predictions, write_checked
 from benchmark.stream_truth import motion_truth
 from benchmark.streaming import Answers, calibration_block, calibration_split, paired_block, stream_metrics
-from core.files import file_name, file_sha256, write_npz
+from core.files import file_name, write_npz
 from core.metrics import APPROACH_SPEEDS_M_S, metric_differences, separation_cost
 from dataset.streams import Stream, load_stream
 
@@ -93,11 +93,10 @@ def _stored(path: Path, record: dict) -> tuple[dict | None, list[str]]:
     if not record.get("predictions"):
         return None, ["the record stores no answers to recompute its figures from (written before stream records "
                       "kept them: run python cli.py stream again)"]
+    wrong = predictions_file_problems(path, record)
+    if wrong:
+        return None, wrong
     npz = Path(path).parent / record["predictions"]["file"]
-    if not npz.exists():
-        return None, [f"predictions {npz.name} are missing beside the record"]
-    if file_sha256(npz) != record["predictions"]["sha256"]:
-        return None, [f"predictions {npz.name} do not match the sha256 the record names"]
     stored, unreadable = read_predictions(npz, STORED)
     if unreadable:
         return None, [unreadable]
@@ -111,10 +110,8 @@ def verify_stream(path: Path, record: dict, data_root: Path, memo=None) -> list[
     its dataset, its answers file, its frames, and every figure recomputed (see the module).
     ``memo``: a :func:`stream_memo` shared by the records of one run."""
     load, truth_of = memo or stream_memo()
-    card = json.loads((Path(data_root) / "dataset.json").read_text())
-    ds, problems = record["dataset"], []
-    problems += [f"dataset {k}: record {ds[k]!r}, {data_root} {card[k]!r}" for k in ("name", "version", "content_hash")
-                 if ds[k] != card[k]]
+    ds = record["dataset"]
+    problems = identity_problems(ds, data_root)
     stored, wrong = _stored(path, record)
     if problems or wrong:
         return problems + wrong

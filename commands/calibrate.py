@@ -5,8 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from commands.options import (draw_options, frame_options, hidden_folders, isolation_from, isolation_options,
-                              method_names, method_options, parse_params, scoring_draw)
+from commands.options import (build_each, draw_options, frame_options, hidden_folders, isolation_from,
+                              isolation_options, method_names, method_options, parse_params, scoring_draw)
 from core.errors import UserError
 from core.files import file_name
 from generators.sensors.profiles import PROFILES
@@ -34,7 +34,7 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from benchmark.calibration_record import CalibrationProtocol, load_splits, run_calibration, write_calibration
-    from benchmark.harness.runner import close_method, open_method
+    from benchmark.harness.records import write_checked
     from benchmark.report import calibration_table
 
     names = method_names(args.method, args.observation)
@@ -46,8 +46,7 @@ def run(args) -> int:
         raise UserError(f"--out {out}: with several methods --out is a directory (DIR/<method>.json is written)")
     folder = out.parent if out.suffix == ".json" else out
     isolation = isolation_from(args, hidden=hidden_folders(args, folder), log_dir=None)
-    for name in names:  # every method built before the draw exists; a bad name or parameter stops here
-        close_method(open_method(name, params.get(name), "cpu", isolation))
+    build_each(names, params, "cpu", isolation)
     protocol = CalibrationProtocol(args.calibration_frames, args.frames, args.queries, args.seed,
                                    tuple(sorted({args.alpha, 0.01, 0.001}, reverse=True)))
     draw = scoring_draw(args, ("val", "test"))
@@ -60,11 +59,10 @@ def run(args) -> int:
         record, predictions = run_calibration(name, val, test, protocol, params.get(name), progress=not args.quiet,
                                               isolation=isolation)
         path = out if out.suffix == ".json" else out / file_name(name)
-        written.append((path, write_calibration(path, {**record, "draw": draw.block}, predictions, val, test),
-                        predictions))
-    records = [write_calibration(path, {**record, "draw": draw.sealed()}, predictions, val, test)
-               for path, record, predictions in written]   # scoring has finished: the seed is revealed
-    for path, _, _ in written:
+        written.append((path, write_calibration(path, {**record, "draw": draw.block}, predictions, val, test)))
+    records = [write_checked(path, {**record, "draw": draw.sealed()}, "calibration_result")
+               for path, record in written]   # scoring has finished: the seed is revealed (the predictions stay)
+    for path, _ in written:
         if not args.quiet:
             print(f"wrote {path}", file=sys.stderr)
     if draw.seed is not None:

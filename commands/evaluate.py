@@ -6,8 +6,9 @@ import sys
 from pathlib import Path
 
 from baselines.registry import BUILTIN
-from commands.options import (draw_options, frame_options, hidden_folders, isolation_from, isolation_options,
-                              method_names, method_options, parse_params, parse_sizes, scoring_draw)
+from commands.options import (build_each, draw_options, frame_options, hidden_folders, isolation_from,
+                              isolation_options, method_names, method_options, parse_params, parse_sizes,
+                              require_test_split, scoring_draw)
 from core.errors import UserError
 from generators.sensors.profiles import PROFILES
 
@@ -55,7 +56,6 @@ def run(args) -> int:
         return _offline(args)
     from benchmark.evaluate import EvalConfig, evaluate_methods
     from benchmark.harness.records import write_result
-    from benchmark.harness.runner import close_method, open_method
     from benchmark.harness.timing import MIN_RUNS
     from benchmark.report import accuracy_table, timing_table
     from core.files import file_name
@@ -81,16 +81,13 @@ def run(args) -> int:
     sizes = parse_sizes(args.sizes)
     results_dir = out if several else out.parent
     results_dir.mkdir(parents=True, exist_ok=True)
-    if args.split != "test" and not args.public_split:
-        raise UserError(f"--split {args.split}: a withheld draw is a test split; add --public-split to score on "
-                        f"--data's {args.split} split (never ranked)")
+    require_test_split(args)
     timing = not args.no_timing and bool(sizes)
     if timing and args.frames < args.warmup + MIN_RUNS:
         raise UserError(f"timing shows each frame once: it needs at least --warmup + {MIN_RUNS} = "
                         f"{args.warmup + MIN_RUNS} --frames, got {args.frames} (or --no-timing)")
     isolation = isolation_from(args, hidden=hidden_folders(args, results_dir), log_dir=results_dir)
-    for name in names:  # every method built before the draw exists; a bad name or parameter stops here
-        close_method(open_method(name, params.get(name), args.device, isolation))
+    build_each(names, params, args.device, isolation)
     config = EvalConfig(seed=args.seed, device=args.device, sizes=sizes, warmup=args.warmup, runs=args.runs,
                         budget_s=args.time_budget or None, timing=timing, isolation=isolation, jobs=args.jobs)
     draw = scoring_draw(args)

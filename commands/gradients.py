@@ -5,8 +5,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from commands.options import (draw_options, frame_options, hidden_folders, isolation_from, isolation_options,
-                              method_names, method_options, parse_params, scoring_draw)
+from commands.options import (build_each, draw_options, frame_options, hidden_folders, isolation_from,
+                              isolation_options, method_names, method_options, parse_params, require_test_split,
+                              scoring_draw)
 from core.errors import UserError
 from generators.sensors.profiles import PROFILES
 
@@ -28,22 +29,18 @@ def add_arguments(parser) -> None:
 
 def run(args) -> int:
     from benchmark.gradients import GradientConfig, gradient_table, run_gradients, write_gradients
-    from benchmark.harness.runner import close_method, open_method
     from benchmark.harness.timing import MIN_RUNS
     from dataset.frames import load_eval_set
 
     names = method_names(args.method, args.observation)
     params = parse_params(args.param or [], names)
-    if args.split != "test" and not args.public_split:
-        raise UserError(f"--split {args.split}: a withheld draw is a test split; add --public-split to score on "
-                        f"--data's {args.split} split (never ranked)")
+    require_test_split(args)
     config = GradientConfig(seed=args.seed, runs=args.runs)
     if args.frames < config.warmup + MIN_RUNS:
         raise UserError(f"timing shows each frame once: it needs at least {config.warmup} warm-up + {MIN_RUNS} timed "
                         f"frames, --frames {config.warmup + MIN_RUNS}; got {args.frames}")
     isolation = isolation_from(args, hidden=hidden_folders(args, Path(args.out).parent), log_dir=None)
-    for name in names:  # every method built before the draw exists; a bad name or parameter stops here
-        close_method(open_method(name, params.get(name), "cpu", isolation))
+    build_each(names, params, "cpu", isolation)
     draw = scoring_draw(args)
     data = load_eval_set(draw.path, split=args.split, frames=args.frames, queries=args.queries, seed=args.seed,
                          observation=args.observation)

@@ -193,6 +193,22 @@ def scoring_draw(args, splits: tuple[str, ...] = ("test",), **default_config):
                          progress=not args.quiet)
 
 
+def build_each(names: list[str], params: dict, device: str, isolation) -> None:
+    """Build and close every method of ``names`` where ``isolation`` says, before any draw exists:
+    a bad name or parameter stops the command here (a :class:`UserError`)."""
+    from benchmark.harness.runner import close_method, open_method
+
+    for name in names:
+        close_method(open_method(name, params.get(name), device, isolation))
+
+
+def require_test_split(args) -> None:
+    """A withheld draw is a test split: ``--split`` other than test needs ``--public-split``."""
+    if args.split != "test" and not args.public_split:
+        raise UserError(f"--split {args.split}: a withheld draw is a test split; add --public-split to score on "
+                        f"--data's {args.split} split (never ranked)")
+
+
 def hidden_folders(args, *more: Path) -> tuple[Path, ...]:
     """The folders no method's worker may read: the draws, the public dataset's parent and ``more``."""
     return tuple(p.resolve() for p in (Path(args.draw_dir), *more, *((Path(args.data).parent,) if args.data else ())))

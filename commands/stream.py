@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from commands.options import (draw_options, hidden_folders, isolation_from, isolation_options, method_names,
+from commands.options import (build_each, draw_options, hidden_folders, isolation_from, isolation_options, method_names,
                               method_options, parse_params, scoring_draw)
 from core.errors import UserError
 from core.files import file_name
@@ -59,7 +59,6 @@ def run(args) -> int:
 
 def _run(args, out: Path) -> None:
     from baselines.registry import find_method
-    from benchmark.harness.runner import close_method, open_method
     from benchmark.stream_record import answer_arrays, write_stream
     from benchmark.stream_truth import motion_truth
     from benchmark.streaming import StreamConfig, paired_block, stream_method
@@ -79,8 +78,7 @@ def _run(args, out: Path) -> None:
         require_contiguous(Path(args.data))   # before any draw is made beside it
     log = (lambda _: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr))
     isolation = isolation_from(args, hidden=hidden_folders(args, out), log_dir=out)
-    for name in names:  # every method built before the draw exists; a bad parameter stops here
-        close_method(open_method(name, params.get(name), args.device, isolation))
+    build_each(names, params, args.device, isolation)
     draw = scoring_draw(args, ("val", "test"), **STREAM_DEFAULT)
     config = StreamConfig(args.seed, args.device, isolation)
     truth, written, paths = {}, [], []

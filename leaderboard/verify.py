@@ -21,16 +21,14 @@ import numpy as np
 from benchmark.calibration_record import verify_calibration
 from benchmark.harness.provenance import bound_dataset, changed_files
 from benchmark.harness.record_kinds import kind_of
-from benchmark.harness.records import people, read_predictions
+from benchmark.harness.records import identity_problems, people, predictions_file_problems, read_predictions
 from benchmark.harness.signature import seal_of
 from benchmark.harness.timing import MIN_RUNS
 from benchmark.stream_record import verify_stream
 from core.errors import UserError
-from core.files import file_sha256
 from core.metrics import RELATIVE_TOLERANCE, evaluate_predictions, metric_differences
 from dataset.frames import load_eval_set
 from dataset.leakage import training_overlap
-from dataset.reader import read_card
 from schemas import schema_errors
 
 
@@ -95,18 +93,11 @@ def _checked(path: Path, data_root: Path, load) -> Checked:
         return Checked(path, record, [f"the method failed ({record['error']}); nothing to verify"])
     if not (Path(data_root) / "dataset.json").exists():
         raise UserError(f"--data {data_root} is not a dataset directory (no dataset.json)")
-    card = read_card(data_root)
     ds = record["dataset"]
-    for key in ("name", "version", "content_hash"):
-        if ds[key] != card[key]:
-            problems.append(f"dataset {key}: record {ds[key]!r}, {data_root} {card[key]!r}")
-    npz = path.parent / record["predictions"]["file"]
-    if not npz.exists():
-        problems.append(f"predictions {npz.name} are missing beside the record")
-    elif file_sha256(npz) != record["predictions"]["sha256"]:
-        problems.append(f"predictions {npz.name} do not match the sha256 the record names")
+    problems += identity_problems(ds, data_root) + predictions_file_problems(path, record)
     if problems:
         return Checked(path, record, problems)
+    npz = path.parent / record["predictions"]["file"]
     stored, unreadable = read_predictions(npz, ("sample_ids", "query_points", "sdf", "pred", "stratum"))
     if unreadable:
         return Checked(path, record, [unreadable])

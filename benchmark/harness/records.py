@@ -3,6 +3,7 @@ and writing them with the per-query predictions beside them."""
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import subprocess
@@ -15,7 +16,7 @@ import numpy as np
 from baselines.base import SDFMethod
 from benchmark.harness.record_kinds import kind_named
 from benchmark.harness.signature import signed
-from core.files import write_json, write_npz
+from core.files import file_sha256, write_json, write_npz
 from schemas import schema_errors
 
 RECORD_VERSION = kind_named(None).version
@@ -146,3 +147,20 @@ def read_predictions(npz: Path, keys: tuple[str, ...]) -> tuple[dict | None, str
     if missing:
         return None, f"predictions {npz.name} lack the arrays {', '.join(missing)}"
     return stored, None
+
+
+def identity_problems(dataset: dict, data_root: Path) -> list[str]:
+    """Where a record's ``dataset`` (name, version, content hash) is not the dataset in ``data_root``."""
+    card = json.loads((Path(data_root) / "dataset.json").read_text())
+    return [f"dataset {k}: record {dataset[k]!r}, {data_root} {card[k]!r}" for k in ("name", "version", "content_hash")
+            if dataset[k] != card[k]]
+
+
+def predictions_file_problems(path: Path, record: dict) -> list[str]:
+    """What is wrong with the predictions file a record at ``path`` names: missing, or another sha256."""
+    npz = Path(path).parent / record["predictions"]["file"]
+    if not npz.exists():
+        return [f"predictions {npz.name} are missing beside the record"]
+    if file_sha256(npz) != record["predictions"]["sha256"]:
+        return [f"predictions {npz.name} do not match the sha256 the record names"]
+    return []
